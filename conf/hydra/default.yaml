@@ -1,0 +1,9 @@
+# Run directory keyed on run_name (see train.yaml), so DDP processes and SLURM requeues share it.
+run:
+  dir: ${paths.run_dir}
+sweep:
+  dir: ${paths.output_dir}/multirun/${experiment_name}
+  subdir: ${hydra.job.num}
+job:
+  chdir: false
+output_subdir: hydra   # resolved config lands in ${paths.run_dir}/hydra/config.yaml

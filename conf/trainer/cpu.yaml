@@ -1,0 +1,17 @@
+_target_: lightning.pytorch.Trainer
+default_root_dir: ${paths.run_dir}
+accelerator: cpu
+devices: 1
+num_nodes: 1
+strategy: auto
+precision: bf16-mixed          # CPU bf16 autocast is ~2x faster here (AMX)
+max_epochs: 6
+max_steps: -1
+gradient_clip_val: 0.3
+gradient_clip_algorithm: norm
+accumulate_grad_batches: 1
+log_every_n_steps: 5
+check_val_every_n_epoch: 1
+num_sanity_val_steps: 0
+deterministic: false
+enable_progress_bar: true

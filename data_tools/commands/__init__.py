@@ -1,0 +1,1 @@
+"""One module per `lad-data` subcommand (see data_tools/cli.py)."""

@@ -1,0 +1,1 @@
+"""Console entry points: `lad-train` (Hydra) and `lad-eval` (subcommands)."""

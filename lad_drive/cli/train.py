@@ -1,0 +1,37 @@
+"""`lad-train`: compose the Hydra config and run the configured pipeline stages.
+
+Examples::
+
+    lad-train experiment=tiny                      # the embedded default (what `make train` runs)
+    lad-train experiment=paper trainer=ddp         # paper scale; needs LAD_LLM_PATH etc. (see README)
+    lad-train -m experiment=table3_diffusion,table3_lat_ego seed=1,2,3   # multirun sweep
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+from lad_drive import config as _config  # noqa: F401  (registers resolvers)
+from lad_drive.errors import CommandError, ConfigError
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+def _hydra_main(cfg: DictConfig) -> float | None:
+    from lad_drive.pipeline import run_pipeline
+
+    return run_pipeline(cfg)
+
+
+def main() -> None:
+    try:
+        _hydra_main()
+    except (ConfigError, CommandError) as exc:
+        print(f"lad-train: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

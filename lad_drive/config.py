@@ -1,0 +1,46 @@
+"""Hydra/OmegaConf helpers: where `conf/` lives, custom resolvers, composing configs from code.
+
+Import this module before composing a config (the CLIs and the tests do) so the resolvers exist.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+# `conf/` sits at the repository root next to the packages (editable install). LAD_CONFIG_DIR overrides.
+CONF_DIR = Path(os.environ.get("LAD_CONFIG_DIR", Path(__file__).resolve().parents[1] / "conf"))
+
+
+def wandb_offline() -> bool:
+    """wandb runs offline unless the user configured it to go online (API key or WANDB_MODE=online)."""
+    mode = os.environ.get("WANDB_MODE", "").lower()
+    if mode in ("offline", "disabled", "dryrun"):
+        return True
+    if mode == "online":
+        return False
+    return not os.environ.get("WANDB_API_KEY")
+
+
+def _register_resolvers() -> None:
+    if not OmegaConf.has_resolver("lad_wandb_offline"):
+        OmegaConf.register_new_resolver("lad_wandb_offline", wandb_offline)
+
+
+_register_resolvers()
+
+
+def compose(overrides: list[str] | None = None, config_name: str = "train") -> DictConfig:
+    """Compose a config from ``conf/`` outside of a Hydra app (tests, notebooks, benchmarks)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
+
+
+def experiment_names() -> list[str]:
+    """Every experiment defined in ``conf/experiment/`` (one YAML per experiment)."""
+    return sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))

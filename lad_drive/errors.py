@@ -1,0 +1,12 @@
+"""Errors shared by the LAD-Drive package."""
+
+
+class ConfigError(ValueError):
+    """A configuration problem the user can fix (missing weights, wrong path, incompatible checkpoint).
+
+    The message must name the config key or environment variable to change.
+    """
+
+
+class CommandError(RuntimeError):
+    """A user-facing CLI failure: printed as one line, exit code 2, no traceback."""

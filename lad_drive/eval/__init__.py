@@ -1,0 +1,1 @@
+"""Evaluation: open-loop metrics, leaderboard-1.0 scoring, closed-loop runs and reports."""

@@ -1,0 +1,1 @@
+"""One module per `lad-eval` subcommand (see lad_drive/cli/evaluate.py)."""

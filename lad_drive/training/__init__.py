@@ -1,0 +1,1 @@
+"""Lightning training: the system, the curriculum callback, optimisation, tracking."""

@@ -1,0 +1,48 @@
+"""The console scripts are installed, start, and document every subcommand."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from data_tools.cli import SUBCOMMANDS as DATA_SUBCOMMANDS
+from lad_drive.cli.evaluate import SUBCOMMANDS as EVAL_SUBCOMMANDS
+
+BIN = Path(sys.executable).parent
+
+
+def _run(*cmd: str) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("script", ["lad-data", "lad-train", "lad-eval"])
+def test_console_script_help(script):
+    exe = shutil.which(script, path=str(BIN)) or shutil.which(script)
+    assert exe, f"{script} is not installed (pip install -e .)"
+    out = _run(exe, "--help")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip()
+
+
+@pytest.mark.parametrize("name", sorted(DATA_SUBCOMMANDS))
+def test_lad_data_subcommand_help(name):
+    out = _run(str(BIN / "lad-data"), name, "--help")
+    assert out.returncode == 0, out.stderr
+    assert "usage: lad-data " + name in out.stdout
+
+
+@pytest.mark.parametrize("name", sorted(EVAL_SUBCOMMANDS))
+def test_lad_eval_subcommand_help(name):
+    out = _run(str(BIN / "lad-eval"), name, "--help")
+    assert out.returncode == 0, out.stderr
+    assert "usage: lad-eval " + name in out.stdout
+
+
+def test_unknown_subcommand_fails_cleanly():
+    out = _run(str(BIN / "lad-data"), "no-such-command")
+    assert out.returncode != 0
+    assert "Traceback" not in out.stderr

@@ -1,0 +1,68 @@
+"""Config contracts: every experiment composes, paths are relative/env-driven, run dirs are keyed on a name."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from lad_drive.config import CONF_DIR, compose, experiment_names
+
+EXPERIMENTS = experiment_names()
+
+
+def test_experiments_exist():
+    assert {"tiny", "paper"} <= set(EXPERIMENTS)
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_composes_and_resolves(experiment, lad_env):
+    cfg = compose([f"experiment={experiment}"])
+    # Everything resolves (no missing interpolations) except user-supplied paper-scale paths, which may be null.
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert resolved["experiment_name"] == experiment
+    assert resolved["paths"]["run_dir"].startswith(str(lad_env / "outputs"))
+    for key in ("data", "model", "trainer", "logger", "callbacks"):
+        assert key in resolved
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_trainer_loggers_callbacks_instantiate(experiment, lad_env):
+    # Instantiate at CPU size: the trainer group of every experiment must be constructible here.
+    cfg = compose([f"experiment={experiment}", "trainer=cpu", "trainer.max_epochs=1"])
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    loggers = [instantiate(c) for c in cfg.logger.values()]
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    assert trainer.max_epochs == 1
+    assert len(callbacks) >= 1
+
+
+@pytest.mark.parametrize("trainer", ["cpu", "gpu", "ddp", "fsdp", "slurm"])
+def test_trainer_group_composes(trainer, lad_env):
+    cfg = compose(["experiment=tiny", f"trainer={trainer}"])
+    assert cfg.trainer._target_ == "lightning.pytorch.Trainer"
+
+
+def test_run_dir_is_keyed_on_run_name_not_time(lad_env, monkeypatch):
+    monkeypatch.setenv("LAD_RUN_NAME", "job-1234")
+    cfg = compose(["experiment=tiny"])
+    assert cfg.paths.run_dir.endswith("job-1234")
+    text = "\n".join(p.read_text() for p in CONF_DIR.rglob("*.yaml"))
+    assert "${now:" not in text, "timestamped run dirs multiply under DDP"
+
+
+def test_no_absolute_paths_in_configs():
+    pattern = re.compile(r"(^|[\s:'\"])/(home|data|mnt|scratch|users|root|opt|tmp|work)/")
+    offenders = [str(p) for p in CONF_DIR.rglob("*.yaml") if pattern.search(p.read_text())]
+    assert not offenders, f"absolute paths in {offenders}"
+
+
+def test_wandb_offline_without_api_key(lad_env, monkeypatch):
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    cfg = compose(["experiment=tiny"])
+    assert cfg.logger.wandb.offline is True
+    monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
+    assert compose(["experiment=tiny"]).logger.wandb.offline is False
