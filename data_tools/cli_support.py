@@ -1,0 +1,53 @@
+"""Helpers shared by the ``lad-data`` subcommands: config files with CLI overrides, shard arguments."""
+
+from __future__ import annotations
+
+import glob
+import json
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from data_tools.errors import CommandError
+from lad_drive.config import CONF_DIR
+
+
+def load_group_config(group: str, name_or_path: str | None, overrides: dict | None = None) -> dict:
+    """``conf/<group>/<name>.yaml`` (or a YAML path) with non-None ``overrides`` merged on top."""
+    name_or_path = name_or_path or "default"
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = CONF_DIR / group / f"{name_or_path}.yaml"
+    if not path.is_file():
+        available = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+        raise CommandError(f"{group} config {name_or_path!r} not found (available: {available})")
+    cfg = OmegaConf.load(path)
+    clean = {k: v for k, v in (overrides or {}).items() if v is not None}
+    return OmegaConf.to_container(OmegaConf.merge(cfg, clean), resolve=True)
+
+
+def resolve_shards(specs: list[str], split: str | None = None) -> list[str]:
+    """Shard URLs from CLI arguments: a packed folder (its manifest, optionally one split), files, globs or
+    webdataset brace patterns. Raises a one-line error when nothing matches."""
+    urls: list[str] = []
+    for spec in specs:
+        p = Path(spec)
+        if p.is_dir():
+            manifest = p / "manifest.json"
+            if manifest.is_file():
+                data = json.loads(manifest.read_text())
+                names = [s["name"] for s in data["shards"] if split is None or s["split"] == split]
+            else:
+                names = sorted(x.name for x in p.glob("*.tar"))
+            urls.extend(str(p / n) for n in names)
+        elif "{" in spec:
+            urls.append(spec)
+        elif any(ch in spec for ch in "*?["):
+            urls.extend(sorted(glob.glob(spec)))
+        elif p.is_file():
+            urls.append(str(p))
+        else:
+            raise CommandError(f"{spec}: no such shard, folder or pattern")
+    if not urls:
+        raise CommandError(f"no shards found in {' '.join(specs)}" + (f" for split {split!r}" if split else ""))
+    return urls

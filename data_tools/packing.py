@@ -1,0 +1,390 @@
+"""``lad-data pack``: LMDrive/GraphPilot routes -> webdataset clip shards + ``manifest.json``.
+
+Planning (clip windows, instruction text, split, shard assignment) happens up front and only depends on the
+config and the side files, so the result does not depend on the number of workers. Each shard is one job:
+a worker reads the routes of its clips once, builds the samples and writes the shard atomically, then leaves
+a small record in ``OUT/.pack/``. A re-run reuses every shard whose record matches (resume), and the
+manifest accounts for every navigation line: written, or skipped with a reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+import time
+from collections import Counter
+from collections.abc import Mapping
+from contextlib import nullcontext
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
+from data_tools.errors import CommandError
+from data_tools.labeling import LabelingConfig
+from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route
+from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
+from data_tools.shard_writer import ShardWriter, sha256_file
+from lad_drive.config import CONF_DIR
+from lad_drive.data.instructions import InstructionTable
+from lad_drive.data.sensors import CameraSizes
+from lad_drive.errors import ConfigError
+
+MANIFEST = "manifest.json"
+STATE_DIR = ".pack"
+MANIFEST_SCHEMA = "lad-drive-clip-shards/1"
+LABEL_SOURCES = ("geometric", "gt_command")
+
+
+# --- config -----------------------------------------------------------------------------------------------
+
+
+def load_pack_config(name_or_path: str | Path = "default", overrides: Mapping | None = None,
+                     labeling: str | Path | Mapping | None = "default") -> dict:
+    """``conf/pack/<name>.yaml`` (or a YAML path) with ``conf/labeling/<labeling>.yaml`` under ``labeling``.
+
+    ``overrides`` (a nested mapping) is merged last. Returns a plain dict (what the manifest records).
+    """
+    cfg = OmegaConf.merge(_yaml(CONF_DIR / "pack" / "default.yaml"), _yaml(_conf_path("pack", name_or_path)))
+    if isinstance(labeling, Mapping):
+        label_cfg = OmegaConf.create(dict(labeling))
+    else:
+        label_cfg = _yaml(_conf_path("labeling", labeling or "default"))
+    cfg = OmegaConf.merge(cfg, {"labeling": label_cfg})
+    if overrides:
+        cfg = OmegaConf.merge(cfg, OmegaConf.create(_plain(overrides)))
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def _conf_path(group: str, name_or_path: str | Path) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise ConfigError(f"{group} config {path} does not exist")
+        return path
+    path = CONF_DIR / group / f"{name_or_path}.yaml"
+    if not path.is_file():
+        names = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+        raise ConfigError(f"{group} config {name_or_path!r} not found; available: {names}")
+    return path
+
+
+def _yaml(path: Path) -> DictConfig:
+    return OmegaConf.load(path)
+
+
+def _plain(cfg) -> dict:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return json.loads(json.dumps(dict(cfg), default=str))
+
+
+def _resolve_config(config) -> dict:
+    if config is None:
+        return load_pack_config()
+    if isinstance(config, (str, Path)):
+        return load_pack_config(config)
+    cfg = _plain(config)
+    if "labeling" not in cfg:
+        return load_pack_config(overrides=cfg)
+    return load_pack_config(overrides=cfg, labeling=cfg["labeling"])
+
+
+def _fingerprint(cfg: dict, src: Path) -> str:
+    text = json.dumps({"config": cfg, "source": str(src.resolve())}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _validate(cfg: dict) -> None:
+    if cfg.get("label_source") not in LABEL_SOURCES:
+        raise ConfigError(f"label_source={cfg.get('label_source')!r}; choose one of {LABEL_SOURCES}")
+    try:
+        CameraSizes.from_config(cfg.get("cameras"))
+        ClipConfig.from_config(cfg.get("clips"))
+        LabelingConfig.from_config(cfg.get("labeling"))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"pack config: {exc}") from exc
+    per_shard = int(cfg["shards"]["clips_per_shard"])
+    if per_shard < 1:
+        raise ConfigError("shards.clips_per_shard must be >= 1")
+
+
+# --- planning ---------------------------------------------------------------------------------------------
+
+
+def _assign_shards(specs: list[ClipSpec], cfg: dict, seed: int) -> list[dict]:
+    """Contiguous chunks of the (seeded) route order per split; counts from config or clips_per_shard."""
+    shards_cfg = cfg["shards"]
+    routes = sorted({s.route for s in specs})
+    if shards_cfg.get("shuffle_routes", True):
+        order = np.random.default_rng(seed).permutation(len(routes))
+        routes = [routes[i] for i in order]
+    rank = {r: i for i, r in enumerate(routes)}
+    jobs = []
+    for split in ("train", "val"):
+        clips = sorted((s for s in specs if s.split == split), key=lambda s: (rank[s.route], s.line))
+        fixed = (shards_cfg.get("num_shards") or {}).get(split)
+        count = int(fixed) if fixed else math.ceil(len(clips) / int(shards_cfg["clips_per_shard"]))
+        for i, chunk in enumerate(np.array_split(np.arange(len(clips)), count) if count else []):
+            jobs.append({"name": f"{split}-{i:06d}.tar", "split": split,
+                         "clips": [clips[j].to_dict() for j in chunk]})
+    return jobs
+
+
+# --- the per-shard job (runs in worker processes) -------------------------------------------------------
+
+_PROGRESS = None
+
+
+def _init_worker(counter) -> None:
+    global _PROGRESS
+    _PROGRESS = counter
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _tick() -> None:
+    if _PROGRESS is not None:
+        with _PROGRESS.get_lock():
+            _PROGRESS.value += 1
+
+
+def _skip_record(clip: ClipSpec, reason: str, detail: str) -> dict:
+    return {"key": clip.key, "line": clip.line, "route": clip.route, "reason": reason, "detail": detail}
+
+
+def _pack_shard(job: dict) -> dict:
+    """Write one shard; returns its record (samples, skips with reasons, sha256)."""
+    cfg = job["config"]
+    opts = SampleOptions(CameraSizes.from_config(cfg.get("cameras")), int(cfg["jpeg_quality"]),
+                         float(cfg["lidar"]["ego_half_extent_m"]), cfg["label_source"])
+    labeling = LabelingConfig.from_config(cfg.get("labeling"))
+    out = Path(job["out"]) / job["name"]
+    clips = [ClipSpec.from_dict(c) for c in job["clips"]]
+    by_route: dict[str, list[ClipSpec]] = {}
+    for clip in clips:
+        by_route.setdefault(clip.route, []).append(clip)
+    written, skipped = [], []
+    notes: Counter = Counter()
+    with ShardWriter(out) as writer:
+        for route_name_, route_clips in by_route.items():
+            frames = set()
+            for c in route_clips:
+                frames.update(c.frames)
+                frames.update(f - 1 for f in c.frames if f > 0)
+            try:
+                route = open_route(Path(job["locations"][route_name_]), frames)
+                measurements = load_measurements(route, route_clips[0].route_frames)
+                arrays = RouteArrays(measurements, labeling)
+            except SourceError as exc:
+                reason, detail = exc.reason, exc.detail
+            except Exception as exc:  # noqa: BLE001 - a broken route must be counted, never crash the run
+                reason, detail = "unexpected_error", f"{route_name_}: {type(exc).__name__}: {exc}"
+            else:
+                reason = None
+            if reason is not None:
+                for c in route_clips:
+                    skipped.append(_skip_record(c, reason, detail))
+                    _tick()
+                continue
+            for clip in route_clips:
+                try:
+                    members, clip_notes = build_sample(clip, route, arrays, opts)
+                except SkipClip as exc:
+                    skipped.append(_skip_record(clip, exc.reason, exc.detail))
+                except Exception as exc:  # noqa: BLE001 - bad data must be counted, never crash the run
+                    skipped.append(_skip_record(clip, "unexpected_error", f"{type(exc).__name__}: {exc}"))
+                else:
+                    writer.write(clip.key, members)
+                    written.append(clip.key)
+                    notes.update(clip_notes)
+                _tick()
+            del route
+    record = {"name": job["name"], "split": job["split"], "num_samples": len(written), "samples": written,
+              "skipped": skipped, "sha256": sha256_file(out), "size_bytes": out.stat().st_size,
+              "frames": int(notes["frames"]), "frames_without_actors": int(notes["frames_without_actors"]),
+              "lidar_points": int(notes["lidar_points"]), "fingerprint": job["fingerprint"]}
+    _write_json_atomic(Path(job["out"]) / STATE_DIR / f"{job['name']}.json", record)
+    return record
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def _complete_record(out: Path, name: str, fingerprint: str) -> dict | None:
+    """The record of a finished shard from an earlier run with the same config, else None."""
+    rec_path = out / STATE_DIR / f"{name}.json"
+    shard = out / name
+    if not rec_path.is_file() or not shard.is_file():
+        return None
+    try:
+        record = json.loads(rec_path.read_text())
+    except json.JSONDecodeError:
+        return None
+    if record.get("fingerprint") != fingerprint or record.get("size_bytes") != shard.stat().st_size:
+        return None
+    return record
+
+
+# --- orchestration ----------------------------------------------------------------------------------------
+
+
+class _LocalCounter:
+    """Same interface as ``multiprocessing.Value`` for single-process packing."""
+
+    def __init__(self):
+        self.value = 0
+
+    def get_lock(self):
+        return nullcontext()
+
+
+def _run_jobs(jobs: list[dict], workers: int, total_clips: int, progress: bool, context: str) -> list[dict]:
+    from tqdm import tqdm
+
+    bar = tqdm(total=total_clips, unit="clip", desc="pack", disable=not progress, dynamic_ncols=True)
+    records = []
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            import cv2
+
+            threads = cv2.getNumThreads()
+            counter = _LocalCounter()
+            _init_worker(counter)
+            try:
+                for job in jobs:
+                    records.append(_pack_shard(job))
+                    bar.update(counter.value - bar.n)
+            finally:
+                _init_worker(None)
+                cv2.setNumThreads(threads)
+        else:
+            ctx = mp.get_context(context)
+            counter = ctx.Value("q", 0)
+            with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(counter,)) as pool:
+                pending = pool.map_async(_pack_shard, jobs, chunksize=1)
+                while not pending.ready():
+                    pending.wait(0.25)
+                    bar.update(counter.value - bar.n)
+                records = pending.get()
+                bar.update(counter.value - bar.n)
+    finally:
+        bar.close()
+    return records
+
+
+def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True, overwrite: bool = False) -> dict:
+    """Pack the dataset root ``src`` into shards under ``out``; returns (and writes) the manifest.
+
+    ``config``: None (``conf/pack/default.yaml``), a config name/path, or a mapping merged over the default.
+    Re-running with the same config resumes (complete shards are kept); a different config needs
+    ``overwrite=True`` (discard what OUT holds and start over) or a new ``out``. With ``workers > 1`` the
+    calling script needs the usual ``if __name__ == "__main__":`` guard (spawned worker processes).
+    """
+    t0 = time.perf_counter()
+    src, out = Path(src), Path(out)
+    cfg = _resolve_config(config)
+    _validate(cfg)
+    seed = int(cfg["seed"])
+    root = DatasetRoot(src)
+    fingerprint = _fingerprint(cfg, src)
+    _prepare_out(out, fingerprint, overwrite)
+
+    table = InstructionTable.load(cfg.get("instruction_table"))
+    entries, malformed = root.navigation_entries()
+    notices = root.notices()
+    lengths = root.dataset_index()
+    clip_cfg = ClipConfig.from_config(cfg.get("clips"))
+    split_cfg = cfg["split"]
+    specs, plan_skips = plan_clips(entries, notices, lengths, table, clip_cfg, seed,
+                                   set(split_cfg.get("val_weathers") or []), set(split_cfg.get("val_towns") or []))
+    locations, located = {}, []
+    for spec in specs:
+        if spec.route not in locations:
+            loc = root.locate(spec.route_path)
+            locations[spec.route] = str(loc) if loc is not None else None
+        if locations[spec.route] is None:
+            plan_skips.append(PlanSkip(spec.line, spec.route, "route_not_found", spec.route_path, spec.key))
+        else:
+            located.append(spec)
+    jobs = _assign_shards(located, cfg, seed)
+    records, todo = {}, []
+    for job in jobs:
+        job.update(config=cfg, out=str(out), locations=locations, fingerprint=fingerprint)
+        done = _complete_record(out, job["name"], fingerprint)
+        if done is not None:
+            records[job["name"]] = done
+        else:
+            todo.append(job)
+    resumed = len(records)
+    context = str(cfg.get("multiprocessing_context", "spawn"))
+    for rec in _run_jobs(todo, workers, sum(len(j["clips"]) for j in todo), progress, context):
+        records[rec["name"]] = rec
+    manifest = _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, len(entries) + len(malformed),
+                         root.warnings, resumed, time.perf_counter() - t0, workers)
+    _write_json_atomic(out / MANIFEST, manifest)
+    return manifest
+
+
+def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
+    """Create OUT; refuse shards of another config/source unless ``overwrite`` (which always starts over)."""
+    out.mkdir(parents=True, exist_ok=True)
+    plan = out / STATE_DIR / "plan.json"
+    if overwrite:
+        for p in list(out.glob("*.tar")) + [out / MANIFEST]:
+            p.unlink(missing_ok=True)
+        shutil.rmtree(out / STATE_DIR, ignore_errors=True)
+    elif plan.is_file() and json.loads(plan.read_text()).get("fingerprint") != fingerprint:
+        raise CommandError(
+            f"{out} holds shards packed with a different config or source; pass --overwrite or a new OUT"
+        )
+    for stale in out.glob(".*.tmp"):
+        stale.unlink()
+    _write_json_atomic(plan, {"fingerprint": fingerprint})
+
+
+def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, source_clips, warnings, resumed,
+              seconds, workers) -> dict:
+    skipped = [{"key": "", "line": m.line, "route": "", "reason": "malformed_navigation_entry", "detail": m.detail}
+               for m in malformed]
+    skipped += [{"key": s.key, "line": s.line, "route": s.route, "reason": s.reason, "detail": s.detail}
+                for s in plan_skips]
+    shards = []
+    for job in jobs:
+        rec = records[job["name"]]
+        skipped += rec["skipped"]
+        shards.append({k: rec[k] for k in ("name", "split", "num_samples", "sha256", "size_bytes", "frames")})
+    skipped.sort(key=lambda s: (s["line"], s["key"]))
+    written = sum(s["num_samples"] for s in shards)
+    if written + len(skipped) != source_clips:
+        raise RuntimeError(f"accounting mismatch: {written} written + {len(skipped)} skipped != {source_clips}")
+    splits = {}
+    for split in ("train", "val"):
+        names = [s["name"] for s in shards if s["split"] == split]
+        splits[split] = {"shards": names, "num_samples": sum(s["num_samples"] for s in shards if s["split"] == split)}
+    return {
+        "schema": MANIFEST_SCHEMA,
+        "source_root": str(Path(src).resolve()),
+        "fingerprint": fingerprint,
+        "config": cfg,
+        "splits": splits,
+        "shards": shards,
+        "source_clips": source_clips,
+        "written_clips": written,
+        "skipped_clips": len(skipped),
+        "skip_reasons": dict(sorted(Counter(s["reason"] for s in skipped).items())),
+        "skipped": skipped,
+        "frames_without_actors": sum(records[j["name"]].get("frames_without_actors", 0) for j in jobs),
+        "warnings": list(warnings),
+        "run": {"workers": workers, "resumed_shards": resumed, "seconds": round(seconds, 2)},
+    }
