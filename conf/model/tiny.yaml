@@ -1,2 +1,119 @@
 # CPU-sized LAD-Drive: same architecture as the paper config, small widths, random-initialised LLM.
+# Every key is documented in docs/model.md; experiments override them (e.g. model.kind=regression).
 name: lad_drive_tiny
+kind: diffusion              # diffusion (LAD-Drive) | regression (LMDrive heads, Table 3 rows 1-2)
+
+vision_encoder:
+  kind: small                # small (CPU) | lmdrive (memfuser, paper)
+  checkpoint: null           # LMDrive encoder weights (lmdrive kind only)
+  require_checkpoint: false
+  frozen: true
+  chunk_size: 64             # frames per encoder call (bounds memory)
+  embed_dim: 64
+  views: [front, left, right, rear, center]
+  camera_grids: {front: 2, left: 1, right: 1, rear: 1, center: 1}   # tokens per view = grid^2
+  camera_widths: [16, 32, 64]
+  camera_kernels_strides: [[5, 4], [3, 2], [3, 2]]
+  lidar_grid: 4
+  num_heads: 4
+  ffn_dim: 128
+  dropout: 0.0
+  init_std: 0.02
+  lidar:
+    bn_eps: 1.0e-3
+    bn_momentum: 0.01
+    pillars:
+      range_lo: [-16.0, -32.0]   # ego frame (x forward, y left), metres
+      range_hi: [48.0, 32.0]
+      pixels_per_meter: 0.5
+      point_features: [16]
+
+qformer:
+  hidden_size: 128
+  num_layers: 2
+  num_heads: 4
+  intermediate_size: 256
+  cross_attention_frequency: 1
+  max_position_embeddings: 64
+  num_queries: 4
+  dropout: 0.0
+  init_std: 0.02
+
+llm:
+  source: random             # random (small Llama) | pretrained (folder at llm.path)
+  path: ${oc.env:LAD_LLM_PATH,null}
+  frozen: true
+  dtype: float32
+  attn_implementation: sdpa
+  architecture:
+    hidden_size: 128
+    intermediate_size: 256
+    num_hidden_layers: 2
+    num_attention_heads: 4
+    num_key_value_heads: 4
+    rms_norm_eps: 1.0e-5
+    max_position_embeddings: 512
+
+tokenizer:
+  kind: word                 # word (offline, from the instruction table) | llama (LLM folder)
+  max_length: 32
+  vocab_size: null           # only read when no tokenizer can be built (meta-device skeletons)
+  pad_id: 0
+
+action_decoder:
+  hidden_dim: null           # null = LLM width (4096 -> 4096 -> 6 at paper size)
+  longitudinal: false        # Table 3 row "+lat+long+ego"
+
+regression:
+  hidden_dim: null
+
+diffusion:
+  d_model: 128
+  bottleneck: mlp            # mlp (h_LLM -> d) | bypass (raw LLM state, d = LLM width; Table 4 "4096")
+  context: single            # single (paper: h' = one token) | query_tokens (the frame's Q query-token states)
+  num_layers: 2              # cascade of refinement layers, reused at both denoising steps
+  num_heads: 4
+  ffn_dim: 256
+  dropout: 0.1
+  time_hidden: null          # null = d_model
+  time_max_period: 10000.0
+  confidence_prior: 0.01     # initial sigmoid confidence of every mode
+  ego_dim: 3                 # speed, sin dyaw, cos dyaw (contract C2)
+  num_modes: 20              # placeholder anchors only; real K comes from anchors.npy
+  upstream_parity: false     # reproduce the released forward (FFN w/o residual, fixed box, [50, 0] @ 100 steps)
+  deterministic: false       # true = zero noise at inference
+  inference_seed: 0          # seed of the default generator when predict() gets none
+  state_intent:
+    use_ego: true
+    use_lateral: true
+    use_longitudinal: false
+  anchor_encoder:
+    point_embed_dim: 32      # sine features per coordinate per waypoint
+    sine_scale: 6.283185307179586
+    sine_temperature: 10000.0
+  parity_box:                # released normalisation box, LMDrive ego frame (x right, y = -forward)
+    low: [-2.5, -11.5]
+    high: [0.2, 0.5]
+  placeholder_anchors:
+    max_speed: 8.0
+    max_curvature: 0.1
+    box_margin: 1.0
+  schedule:
+    num_train_timesteps: 1000
+    beta_schedule: scaled_linear
+    beta_start: 1.0e-4
+    beta_end: 0.02
+    clip_sample: true
+    clip_sample_range: 1.0
+    set_alpha_to_one: true
+    t_trunc: 50
+    parity_scheduler_steps: 100
+
+loss:
+  lambda_wp: 8.0
+  lambda_cls: 10.0
+  focal: false
+  focal_gamma: 2.0
+  focal_alpha: 0.25
+  regression_lambda_wp: 1.0
+  regression_lambda_end: 0.2

@@ -1,0 +1,243 @@
+"""Checkpoint interop: LMDrive's vision encoder, LLaVA/LLaMA folders and the released LAD-Drive ``model`` dict.
+
+Each loader maps keys explicitly, lists every key it ignores (by name, with the reason), and is strict by
+default: a missing, unexpected or mis-shaped key raises :class:`ConfigError` with the list. Formats are those of
+``shared/reference/manifests/`` (the tests build random state dicts from those manifests and load them).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from lad_drive.errors import ConfigError
+
+# --- reports -------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class LoadReport:
+    """What a loader did: tensors loaded, keys the file lacked / had extra, keys ignored on purpose (by reason)."""
+
+    loaded: int = 0
+    missing: list[str] = field(default_factory=list)
+    unexpected: list[str] = field(default_factory=list)
+    mismatched: list[str] = field(default_factory=list)
+    ignored: dict[str, list[str]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not (self.missing or self.unexpected or self.mismatched)
+
+    def summary(self) -> str:
+        parts = [f"loaded {self.loaded}", f"missing {len(self.missing)}", f"unexpected {len(self.unexpected)}",
+                 f"mismatched {len(self.mismatched)}"]
+        parts += [f"ignored {len(keys)} ({reason})" for reason, keys in self.ignored.items()]
+        return ", ".join(parts + self.notes)
+
+    def raise_if_failed(self, what: str) -> None:
+        if self.ok:
+            return
+        listing = "; ".join(f"{name}: {keys[:5]}{' …' if len(keys) > 5 else ''}" for name, keys in
+                            (("missing", self.missing), ("unexpected", self.unexpected),
+                             ("mismatched", self.mismatched)) if keys)
+        raise ConfigError(f"{what} does not match the model ({self.summary()}): {listing}")
+
+
+def load_into(module: nn.Module, state: dict[str, torch.Tensor], report: LoadReport, strict: bool, what: str,
+               scope: tuple[str, ...] = ()) -> None:
+    """Compare ``state`` with the module's own keys (minus those starting with ``scope``), then load."""
+    own = {k: v for k, v in module.state_dict().items() if not (scope and k.startswith(scope))}
+    report.missing = sorted(set(own) - set(state))
+    report.unexpected = sorted(report.unexpected + sorted(set(state) - set(own)))
+    report.mismatched = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    if strict:
+        report.raise_if_failed(what)
+    usable = {k: v for k, v in state.items() if k in own and k not in report.mismatched}
+    assign = any(t.is_meta for t in own.values())
+    module.load_state_dict(usable, strict=False, assign=assign)
+    report.loaded = len(usable)
+
+
+def read_state_dict(source, inner_key: str | None = None) -> dict[str, torch.Tensor]:
+    """A state dict from a path (``torch.load(weights_only=True)``) or a dict; ``inner_key`` picks a sub-dict."""
+    if isinstance(source, (str, Path)):
+        path = Path(source)
+        if not path.is_file():
+            raise ConfigError(f"checkpoint {str(path)!r} not found")
+        source = torch.load(path, map_location="cpu", weights_only=True)
+    if inner_key is not None and inner_key in source:
+        source = source[inner_key]
+    return dict(source)
+
+
+# --- LMDrive vision encoder ----------------------------------------------------------------------------------
+
+BACKBONE_PREFIX = "rgb_backbone."
+BACKBONE_ALIAS_PREFIX = "rgb_patch_embed.backbone."
+
+
+def resolve_backbone_alias(state: dict[str, torch.Tensor], report: LoadReport) -> dict[str, torch.Tensor]:
+    """The ResNet is one module under two names; fill whichever prefix a file lacks, and check both agree."""
+    state = dict(state)
+    primary = {k[len(BACKBONE_PREFIX):]: v for k, v in state.items() if k.startswith(BACKBONE_PREFIX)}
+    alias = {k[len(BACKBONE_ALIAS_PREFIX):]: v for k, v in state.items() if k.startswith(BACKBONE_ALIAS_PREFIX)}
+    if primary and alias:
+        differing = [k for k in primary if k in alias and not primary[k].is_meta
+                     and not torch.equal(primary[k], alias.get(k, primary[k]))]
+        if differing:
+            raise ConfigError(f"the two ResNet copies in the encoder checkpoint differ (e.g. {differing[0]})")
+        report.notes.append(f"aliased ResNet copy verified ({len(alias)} tensors)")
+    elif primary or alias:
+        source, target = (primary, BACKBONE_ALIAS_PREFIX) if primary else (alias, BACKBONE_PREFIX)
+        state.update({target + k: v for k, v in source.items()})
+        report.notes.append(f"aliased ResNet copy filled from the other prefix ({len(source)} tensors)")
+    return state
+
+
+def load_lmdrive_vision_encoder(encoder: nn.Module, source, strict: bool = True) -> LoadReport:
+    """LMDrive ``vision-encoder-r50.pth.tar`` (key ``state_dict``) → :class:`LMDriveVisionEncoder`, strict."""
+    report = LoadReport()
+    state = resolve_backbone_alias(read_state_dict(source, "state_dict"), report)
+    load_into(encoder, state, report, strict, "LMDrive vision-encoder checkpoint (model.vision_encoder.checkpoint)")
+    return report
+
+
+# --- LLaVA / LLaMA folders ------------------------------------------------------------------------------------
+
+LLAMA_IGNORED = (
+    ("lm_head.", "language-model head; the readout uses hidden states"),
+    ("model.mm_projector.", "LLaVA multimodal projector (CLIP features are not used)"),
+    ("rotary_emb.inv_freq", "rotary buffer, recomputed by transformers"),
+)
+
+
+def llama_state_to_model(state: dict[str, torch.Tensor], model: nn.Module, strict: bool = True) -> LoadReport:
+    """``LlamaForCausalLM``-style keys (``model.*``) → our ``LlamaModel``; extras ignored by name; the embedding
+    grows to the tokenizer's vocabulary (the new ``[PAD]`` rows start at the mean embedding)."""
+    report = LoadReport()
+    mapped: dict[str, torch.Tensor] = {}
+    for key, value in state.items():
+        reason = next((why for pattern, why in LLAMA_IGNORED if pattern in key), None)
+        if reason is not None:
+            report.ignored.setdefault(reason, []).append(key)
+        elif key.startswith("model."):
+            mapped[key[len("model."):]] = value
+        else:
+            mapped[key] = value
+    embed = mapped.get("embed_tokens.weight")
+    vocab = model.config.vocab_size
+    if embed is not None and embed.shape[0] < vocab:
+        extra = embed.float().mean(0, keepdim=True).to(embed.dtype).expand(vocab - embed.shape[0], -1)
+        mapped["embed_tokens.weight"] = torch.cat([embed, extra])
+        report.notes.append(f"embedding resized {embed.shape[0]} → {vocab}")
+    load_into(model, mapped, report, strict, "LLM weights (model.llm.path)")
+    return report
+
+
+def read_llama_folder(folder: Path) -> dict[str, torch.Tensor]:
+    """Every tensor of a Hugging Face model folder (safetensors or ``pytorch_model*.bin`` shards)."""
+    folder = Path(folder)
+    shards = sorted(folder.glob("*.safetensors"))
+    state: dict[str, torch.Tensor] = {}
+    if shards:
+        from safetensors.torch import load_file
+
+        for shard in shards:
+            state.update(load_file(str(shard)))
+        return state
+    shards = sorted(folder.glob("pytorch_model*.bin"))
+    if not shards:
+        raise ConfigError(f"no weight files (*.safetensors / pytorch_model*.bin) in {str(folder)!r}: check model.llm.path")
+    for shard in shards:
+        state.update(torch.load(shard, map_location="cpu", weights_only=True))
+    return state
+
+
+def load_llama_folder(model: nn.Module, folder: Path, strict: bool = True) -> LoadReport:
+    return llama_state_to_model(read_llama_folder(folder), model, strict)
+
+
+# --- released LAD-Drive checkpoint ------------------------------------------------------------------------
+
+# Prefix map (upstream → ours), applied first; then the inner renames below.
+UPSTREAM_PREFIXES = (
+    ("Qformer.bert.", "qformer.qformer."),
+    ("query_tokens", "qformer.query_tokens"),
+    ("ln_vision.", "qformer.ln_vision."),
+    ("llm_proj.", "qformer.llm_proj."),
+    ("command_predictor.", "action_decoder.lateral."),
+    ("llm_to_diff.", "diffusion_decoder.bottleneck.net."),
+    ("ego_status_fc.", "diffusion_decoder.state_intent.net."),
+    ("plan_anchor_encoder.", "diffusion_decoder.anchor_encoder.mlp."),
+    ("time_mlp.", "diffusion_decoder.time_embedding.net."),
+    ("diff_decoder.layers.", "diffusion_decoder.layers."),
+)
+UPSTREAM_INNER = (
+    (".attention.self.", ".attention.attention."),       # LAVIS BERT → transformers InstructBLIP Q-Former
+    (".crossattention.self.", ".crossattention.attention."),
+    ("embeddings.LayerNorm.", "embeddings.layernorm."),
+    (".cross_plan_attention.", ".context_attention."),
+    (".cross_ego_attention.", ".state_intent_attention."),
+    (".time_modulation.scale_shift_mlp.", ".time_film.net."),
+    (".task_decoder.plan_cls_branch.", ".confidence_head.net."),
+    (".task_decoder.plan_reg_branch.", ".offset_head.net."),
+)
+UPSTREAM_IGNORED = (
+    ("visual_encoder.", "frozen encoder entries the save filter missed (BatchNorm buffers, aliased ResNet); "
+                        "the encoder loads from the LMDrive file"),
+    ("Qformer.bert.embeddings.position_ids", "position-id buffer, recomputed"),
+)
+# Parts of our model the released file never holds (frozen, or rebuilt from other files).
+NOT_IN_UPSTREAM = ("vision_encoder.", "llm.", "anchors", "normaliser.")
+
+
+def upstream_key(key: str) -> str | None:
+    """Our name for an upstream ``model`` dict key; ``None`` if the key is not mapped."""
+    for old, new in UPSTREAM_PREFIXES:
+        if key.startswith(old):
+            key = new + key[len(old):]
+            for inner_old, inner_new in UPSTREAM_INNER:
+                key = key.replace(inner_old, inner_new)
+            return key
+    return None
+
+
+def load_upstream_lad_drive(model: nn.Module, source, strict: bool = True) -> LoadReport:
+    """Released ``checkpoint_<epoch>.pth`` (``model`` dict of trainable params) → our Q-Former, projection, action
+    decoder and diffusion decoder. Evaluate it with ``model.diffusion.upstream_parity=true`` (its forward)."""
+    report = LoadReport()
+    mapped: dict[str, torch.Tensor] = {}
+    for key, value in read_state_dict(source, "model").items():
+        reason = next((why for prefix, why in UPSTREAM_IGNORED if key.startswith(prefix)), None)
+        if reason is not None:
+            report.ignored.setdefault(reason, []).append(key)
+            continue
+        ours = upstream_key(key)
+        if ours is None:
+            report.unexpected.append(key)
+        else:
+            mapped[ours] = value
+    load_into(model, mapped, report, strict, "released LAD-Drive checkpoint", scope=NOT_IN_UPSTREAM)
+    return report
+
+
+# --- manifests -----------------------------------------------------------------------------------------------
+
+MANIFEST_DIR = Path(__file__).resolve().parent / "manifests"
+
+
+def read_manifest(name: str) -> list[tuple[str, tuple[int, ...]]]:
+    """(key, shape) rows of ``manifests/<name>.tsv`` in state-dict order."""
+    rows = []
+    with open(MANIFEST_DIR / f"{name}.tsv", encoding="utf-8") as fh:
+        for line in fh:
+            if line.strip() and not line.startswith("#"):
+                key, shape = line.rstrip("\n").split("\t")
+                rows.append((key, tuple(json.loads(shape))))
+    return rows

@@ -1,0 +1,288 @@
+"""LADDriveModel: vision encoder → Q-Former → LLM → action decoder + diffusion decoder (or LMDrive regression heads).
+
+Implements contract C3 (``docs/architecture.md``): ``encode_frames``, ``predict``, ``training_loss`` and
+``tokenizer``. Frames are processed only where ``frame_mask`` is true; anchors and the normalisation box are
+buffers saved with the weights.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+from lad_drive.constants import NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
+from lad_drive.data.frames import ego_to_lmdrive_ego, lmdrive_ego_to_ego
+from lad_drive.errors import ConfigError
+from lad_drive.models import losses
+from lad_drive.models.checkpoints import LoadReport, load_into, load_lmdrive_vision_encoder, read_state_dict
+from lad_drive.models.diffusion_decoder import DiffusionDecoder
+from lad_drive.models.heads import ActionDecoder, RegressionHeads
+from lad_drive.models.llm import LanguageModel
+from lad_drive.models.qformer import InstructionQFormer
+from lad_drive.models.truncated_diffusion import TrajectoryNormaliser, TruncatedDDIM
+from lad_drive.models.vision import build_vision_encoder
+
+KINDS = ("diffusion", "regression")
+
+
+def _frame_matrix(convert) -> torch.Tensor:
+    """Matrix M of a linear frame conversion (row vectors: p_out = p_in @ M), taken from lad_drive.data.frames."""
+    return torch.from_numpy(np.asarray(convert(np.eye(2)), dtype=np.float32))
+
+
+class LADDriveModel(nn.Module):
+    def __init__(self, cfg, anchors: torch.Tensor, box: tuple[list[float], list[float]], tokenizer):
+        super().__init__()
+        if cfg.kind not in KINDS:
+            raise ConfigError(f"model.kind must be one of {KINDS}, got {cfg.kind!r}")
+        self.cfg = cfg
+        self.kind = cfg.kind
+        self.tokenizer = tokenizer
+        vocab_size = tokenizer.vocab_size if tokenizer is not None else int(cfg.tokenizer.vocab_size)
+        pad_id = tokenizer.pad_id if tokenizer is not None else int(cfg.tokenizer.pad_id)
+        self.vision_encoder = build_vision_encoder(cfg.vision_encoder)
+        self.encoder_load_report = self._load_encoder_weights(cfg.vision_encoder)
+        self.llm = LanguageModel(cfg.llm, vocab_size, pad_id)
+        hidden = self.llm.hidden_size
+        self.qformer = InstructionQFormer(cfg.qformer, int(cfg.vision_encoder.embed_dim), hidden, vocab_size, pad_id)
+        self.action_decoder = ActionDecoder(cfg.action_decoder, hidden)
+        self.chunk_size = int(cfg.vision_encoder.chunk_size)
+        if self.kind == "diffusion":
+            self._build_diffusion(cfg.diffusion, anchors, box, hidden)
+        else:
+            self.regression_heads = RegressionHeads(cfg.regression, hidden)
+        self.vision_encoder.requires_grad_(not cfg.vision_encoder.frozen)
+        self.llm.requires_grad_(not cfg.llm.frozen)
+        self.train()
+
+    def _build_diffusion(self, dcfg, anchors: torch.Tensor, box, hidden: int) -> None:
+        si = dcfg.state_intent
+        if si.use_longitudinal and not self.cfg.action_decoder.longitudinal:
+            raise ConfigError("model.diffusion.state_intent.use_longitudinal needs model.action_decoder.longitudinal")
+        if dcfg.context not in ("single", "query_tokens"):
+            raise ConfigError(f"model.diffusion.context must be 'single' or 'query_tokens', got {dcfg.context!r}")
+        if dcfg.bottleneck not in ("mlp", "bypass"):
+            raise ConfigError(f"model.diffusion.bottleneck must be 'mlp' or 'bypass', got {dcfg.bottleneck!r}")
+        state_dim = (int(dcfg.ego_dim) if si.use_ego else 0) + (NUM_LATERAL_ACTIONS if si.use_lateral else 0)
+        state_dim += NUM_LONGITUDINAL_ACTIONS if si.use_longitudinal else 0
+        self.upstream_parity = bool(dcfg.upstream_parity)
+        self.diffusion_decoder = DiffusionDecoder(dcfg, hidden, state_dim, self.upstream_parity)
+        self.schedule = TruncatedDDIM(dcfg.schedule, self.upstream_parity)
+        self.register_buffer("anchors", anchors.float().clone())
+        # The decoder works in the released code's LMDrive frame under upstream_parity, in the ego frame otherwise.
+        to_dec = _frame_matrix(ego_to_lmdrive_ego) if self.upstream_parity else torch.eye(2, device="cpu")
+        from_dec = _frame_matrix(lmdrive_ego_to_ego) if self.upstream_parity else torch.eye(2, device="cpu")
+        self.register_buffer("to_decoder_frame", to_dec, persistent=False)
+        self.register_buffer("from_decoder_frame", from_dec, persistent=False)
+        if self.upstream_parity:
+            box = (list(dcfg.parity_box.low), list(dcfg.parity_box.high))
+        self.normaliser = TrajectoryNormaliser(*box)
+        if not self.upstream_parity:
+            normed = self.normaliser.normalise(anchors.float())
+            if normed.abs().max() > 1:
+                raise ConfigError("an anchor lies outside anchor_stats.json normalisation box: rerun `lad-data anchors`")
+        self.deterministic = bool(dcfg.deterministic)
+        self.inference_seed = int(dcfg.inference_seed)
+
+    def _load_encoder_weights(self, vcfg):
+        """LMDrive's released encoder (strict, aliased ResNet handled) or a pretrained small encoder."""
+        if not vcfg.checkpoint:
+            if vcfg.require_checkpoint and torch.empty(0).device.type != "meta":
+                raise ConfigError("the vision encoder needs weights: set model.vision_encoder.checkpoint "
+                                  "or LAD_VISION_ENCODER_CKPT")
+            return None
+        if vcfg.kind == "lmdrive":
+            return load_lmdrive_vision_encoder(self.vision_encoder, vcfg.checkpoint)
+        report = LoadReport()
+        load_into(self.vision_encoder, read_state_dict(vcfg.checkpoint, "state_dict"), report, True,
+                   "vision-encoder checkpoint (model.vision_encoder.checkpoint)")
+        return report
+
+    # --- C3 ----------------------------------------------------------------------------------------------
+
+    def train(self, mode: bool = True):
+        """Frozen parts stay in eval mode (BatchNorm statistics and dropout untouched) while the rest trains.
+
+        "Frozen" is read from ``requires_grad`` each time, so a training recipe that unfreezes a part later
+        (``training.unfreeze``) gets it back in train mode."""
+        super().train(mode)
+        for part in (self.vision_encoder, self.llm):
+            if _is_frozen(part):
+                part.eval()
+        return self
+
+    def encode_frames(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Vision tokens [B, T, N, C]; precomputed ``vision_tokens`` pass through; chunked over valid frames."""
+        if "vision_tokens" in features:
+            return features["vision_tokens"]
+        frame_mask = features["frame_mask"]
+        batch, frames = frame_mask.shape
+        valid = frame_mask.reshape(-1)
+        inputs = {f"rgb_{v}": features[f"rgb_{v}"].flatten(0, 1)[valid] for v in self.vision_encoder.views}
+        inputs["lidar"] = features["lidar"].flatten(0, 1)[valid]
+        inputs["lidar_num_points"] = features["lidar_num_points"].flatten(0, 1)[valid]
+        inputs["speed"] = features["ego_status"][..., 0].flatten(0, 1)[valid]
+        n_valid = int(valid.sum())
+        chunks = []
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not _is_frozen(self.vision_encoder)):
+            for start in range(0, n_valid, self.chunk_size):
+                chunks.append(self.vision_encoder({k: v[start : start + self.chunk_size] for k, v in inputs.items()}))
+        n_tok, dim = self.vision_encoder.num_tokens, self.vision_encoder.embed_dim
+        dtype = chunks[0].dtype if chunks else torch.float32
+        out = frame_mask.new_zeros((batch * frames, n_tok, dim), dtype=dtype)
+        if chunks:
+            out[valid] = torch.cat(chunks)
+        return out.view(batch, frames, n_tok, dim)
+
+    def forward(self, features: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> dict:
+        return self.predict(features, generator)
+
+    def _backbone(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(readout [B, T, H], query-token states [B, T, Q, H]) of the LLM."""
+        frame_mask = features["frame_mask"]
+        batch, frames = frame_mask.shape
+        tokens = self.encode_frames(features)
+        valid = frame_mask.reshape(-1)
+        clip_of_frame = torch.arange(batch, device=frame_mask.device).repeat_interleave(frames)[valid]
+        ids, mask = features["instruction_ids"], features["instruction_mask"]
+        queries = self.qformer(tokens.flatten(0, 1)[valid].float(), ids[clip_of_frame], mask[clip_of_frame])
+        visual = queries.new_zeros((batch * frames, *queries.shape[1:]))
+        visual[valid] = queries
+        return self.llm(ids, mask, visual.view(batch, frames, *queries.shape[1:]), frame_mask)
+
+    def _state_intent(self, ego: torch.Tensor, actions: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        si = self.cfg.diffusion.state_intent
+        parts = [ego] if si.use_ego else []
+        if si.use_lateral:
+            parts.append(actions["lateral_logits"].float().softmax(-1))
+        if si.use_longitudinal:
+            parts.append(actions["longitudinal_logits"].float().softmax(-1))
+        return torch.cat(parts, dim=-1) if parts else None
+
+    def _decode(self, points_ego: torch.Tensor, t: torch.Tensor, context: torch.Tensor, state: torch.Tensor | None,
+                confidence: str = "all"):
+        """Decoder call in ego-frame metres (frame change for upstream parity handled here)."""
+        outs = self.diffusion_decoder(points_ego @ self.to_decoder_frame, t, context, state, confidence)
+        return [(p.float() @ self.from_decoder_frame, None if c is None else c.float()) for p, c in outs]
+
+    def _normalise(self, points_ego: torch.Tensor) -> torch.Tensor:
+        return self.normaliser.normalise(points_ego @ self.to_decoder_frame)
+
+    def _denormalise(self, z: torch.Tensor) -> torch.Tensor:
+        return self.normaliser.denormalise(z) @ self.from_decoder_frame
+
+    def _rows(self, features):
+        readout, query_states = self._backbone(features)
+        valid = features["frame_mask"]
+        readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
+        context = readout[:, None] if self.cfg.get("diffusion") is None or self.cfg.diffusion.context == "single" \
+            else query_states
+        return readout, context, features["ego_status"][valid].float()
+
+    def training_loss(self, features: dict, targets: dict, lambda_action: float) -> dict[str, torch.Tensor]:
+        """Weighted loss terms over valid frames (masked frames and waypoints contribute nothing); ``loss`` = sum."""
+        readout, context, ego = self._rows(features)
+        valid = features["frame_mask"]
+        actions = self.action_decoder(readout)
+        gt, wp_mask = targets["waypoints"][valid].float(), targets["waypoint_mask"][valid]
+        lcfg = self.cfg.loss
+        out: dict[str, torch.Tensor] = {}
+        if self.kind == "diffusion":
+            keep = wp_mask.any(dim=-1)
+            state = self._state_intent(ego, actions)
+            positive = losses.closest_anchor(self.anchors, gt[keep], wp_mask[keep])
+            n = int(keep.sum())
+            t = self.schedule.sample_training_timesteps(n, gt.device)
+            x0 = self._normalise(self.anchors)[None].expand(n, -1, -1, -1)
+            z = self.schedule.clip(self.schedule.add_noise(x0, t, torch.randn_like(x0)))
+            layer_outputs = self._decode(self._denormalise(z), t, context[keep],
+                                         state[keep] if state is not None else None)
+            out.update(losses.planning_loss(layer_outputs, positive, gt[keep], wp_mask[keep], lcfg))
+        else:
+            reg = self.regression_heads(readout)
+            out["loss_wp"] = float(lcfg.regression_lambda_wp) * losses.masked_l1(reg["waypoints"].float(), gt, wp_mask)
+            out["loss_end"] = float(lcfg.regression_lambda_end) * losses.action_cross_entropy(
+                reg["end_logits"], targets["end_flag"][valid].long())
+        out["loss_action"] = float(lambda_action) * losses.action_cross_entropy(
+            actions["lateral_logits"], targets["lateral_action"][valid])
+        if "longitudinal_logits" in actions:
+            out["loss_longitudinal"] = float(lambda_action) * losses.action_cross_entropy(
+                actions["longitudinal_logits"], targets["longitudinal_action"][valid])
+        out["loss"] = sum(out.values())
+        return out
+
+    @torch.no_grad()
+    def predict(self, features: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Trajectory (highest-confidence mode), all modes, mode probabilities and p̂ for every frame.
+
+        Runs in eval mode (no dropout) whatever the module's mode, and restores that mode afterwards.
+        """
+        was_training = self.training
+        self.eval()
+        try:
+            return self._predict(features, generator)
+        finally:
+            self.train(was_training)
+
+    def _predict(self, features: dict, generator: torch.Generator | None) -> dict[str, torch.Tensor]:
+        readout, context, ego = self._rows(features)
+        rows = self.heads_from_rows(readout, context, ego, generator)
+        return {k: _scatter_rows(v, features["frame_mask"]) for k, v in rows.items()}
+
+    def heads_from_rows(self, readout: torch.Tensor, context: torch.Tensor, ego: torch.Tensor,
+                        generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Inference of the heads on N valid-frame rows: readout [N, H], decoder context [N, M, H], ego [N, E].
+
+        This is everything after the LLM (action decoder, two DDIM updates or the regression heads), the part
+        ``benchmarks/decoder_latency.py`` times.
+        """
+        actions = self.action_decoder(readout)
+        rows: dict[str, torch.Tensor] = {"action_probs": actions["lateral_logits"].float().softmax(-1)}
+        if "longitudinal_logits" in actions:
+            rows["longitudinal_probs"] = actions["longitudinal_logits"].float().softmax(-1)
+        if self.kind == "diffusion":
+            modes, logits = self._sample(context, self._state_intent(ego, actions), generator)
+            rows["modes"], rows["mode_scores"] = modes, logits.softmax(-1)
+        else:
+            rows["modes"] = self.regression_heads(readout)["waypoints"].float()[:, None]
+            rows["mode_scores"] = rows["modes"].new_ones(rows["modes"].shape[:2])
+        best = rows["mode_scores"].argmax(-1)
+        rows["trajectory"] = rows["modes"][torch.arange(best.shape[0], device=best.device), best]
+        return rows
+
+    def _sample(self, context, state, generator):
+        """Two DDIM updates from the anchors noised at t_trunc; returns the last decoder call's modes and logits."""
+        n = context.shape[0]
+        x0 = self._normalise(self.anchors)[None].expand(n, -1, -1, -1)
+        if self.deterministic:
+            noise = torch.zeros_like(x0)
+        else:
+            if generator is None:
+                generator = torch.Generator(device="cpu").manual_seed(self.inference_seed)
+            noise = torch.randn(x0.shape, generator=generator, device=generator.device).to(x0)
+        steps = self.schedule.inference_timesteps()
+        t0 = torch.full((n,), steps[0][0], dtype=torch.long, device=x0.device)
+        z = self.schedule.clip(self.schedule.add_noise(x0, t0, noise))
+        for step, (t, t_next) in enumerate(steps):
+            t_rows = torch.full((n,), t, dtype=torch.long, device=x0.device)
+            confidence = "last" if step == len(steps) - 1 else "none"  # only the final call's scores are used
+            points, logits = self._decode(self._denormalise(z), t_rows, context, state, confidence)[-1]
+            z = self.schedule.ddim_update(self._normalise(points), z, t, t_next)
+        return points, logits
+
+    def hyperparameters(self) -> dict:
+        """What a checkpoint needs to rebuild this model: the resolved model config and the tokenizer JSON."""
+        return {"model_cfg": OmegaConf.to_container(self.cfg, resolve=True),
+                "tokenizer": self.tokenizer.to_json_dict() if self.tokenizer is not None else None}
+
+
+def _is_frozen(module: nn.Module) -> bool:
+    return not any(p.requires_grad for p in module.parameters())
+
+
+def _scatter_rows(rows: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    out = rows.new_zeros((*valid.shape, *rows.shape[1:]))
+    out[valid] = rows
+    return out
