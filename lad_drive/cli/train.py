@@ -14,11 +14,12 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from lad_drive import config as _config  # noqa: F401  (registers resolvers)
+from lad_drive.config import CONF_DIR  # importing lad_drive.config also registers the resolvers
 from lad_drive.errors import CommandError, ConfigError
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+# An absolute path: a relative one would be resolved inside the installed package, where conf/ is not.
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
 def _hydra_main(cfg: DictConfig) -> float | None:
     from lad_drive.pipeline import run_pipeline
 
