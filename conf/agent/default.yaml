@@ -1,0 +1,51 @@
+# Closed-loop agent (lad_drive/agent): controller, history buffer, inference. Loaded by
+# lad_drive.agent.config.load_agent_config(); other files in this folder are deltas merged on top of this one.
+
+# LMDrive's control law with LAD-Drive's re-tuned turn gains (lad_drive/agent/pid.py).
+controller:
+  turn_pid: {k_p: 1.2, k_i: 0.8, k_d: 0.35, window: 40}   # LMDrive: 1.25, 0.75, 0.3
+  speed_pid: {k_p: 5.0, k_i: 0.5, k_d: 1.0, window: 40}
+  aim_waypoints: [0, 1]        # aim point = mean of these waypoints (between the first two)
+  speed_waypoints: [0, 1]      # desired speed = ||wp_a - wp_b|| / waypoint_dt_s
+  waypoint_dt_s: 0.5           # spacing of the predicted waypoints (s): desired speed = 2 * ||wp0 - wp1||
+  max_throttle: 0.75
+  clip_delta: 0.35             # the speed error fed to the speed PID is clipped to [0, clip_delta] m/s
+  brake_speed: 0.1             # brake when the desired speed is below this (m/s)
+  brake_ratio: 1.1             # ... or when speed / desired speed exceeds this
+  brake_value: 1.0             # brake command while braking (LMDrive: the boolean as a float)
+  brake_deadzone: 0.05         # brake commands below this become 0
+  brake_cuts_throttle: 0.1     # brake commands above this force throttle 0
+  steer_scale: 0.8             # final steer multiplier
+  min_speed_for_steer: 0.01    # no steering while (nearly) stopped (m/s)
+  initial_brake_ticks: 20      # full brake for the first ticks of a route (the history still fills)
+
+# History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
+buffer:
+  max_frames: 40               # frames in the window (training: clips of <= 40 frames)
+  frame_interval_s: 0.2        # spacing of committed frames (training: every 2nd 10 Hz frame)
+  reset_on_instruction_change: true
+
+# Inference.
+inference:
+  tick_s: 0.05                 # simulator tick when an observation carries no timestamp (CARLA: 20 Hz)
+  seed: 0                      # diffusion noise seed; the closed loop derives one seed per route and logs it
+  autocast_bf16: false         # bf16 autocast on CPU; measured slower than fp32 for the tiny model (benchmarks/agent_tick.py)
+  device: auto                 # auto | cpu | cuda
+  num_threads: 0               # torch CPU threads (0 = leave torch's default)
+
+# Closed-loop runs (lad_drive/eval/closed_loop.py).
+closed_loop:
+  suite: tiny
+  max_ticks: null              # hard cap per route (null = until the world ends the route)
+  bev_every: 2                 # with --gif: draw every n-th tick
+  bev_range_m: [-8.0, 32.0, -20.0, 20.0]   # BEV window in the ego frame: x_min, x_max, y_min, y_max (m)
+  gif_speedup: 1.0            # GIF playback speed relative to simulation time
+
+# Sensor preprocessing (lad_drive/agent/preprocess.py uses lad_drive.data.sensors, the packer's functions).
+preprocess:
+  cameras: null                # pack-time camera sizes; null = the ones recorded in the checkpoint's config
+  lidar_ego_half_extent_m: null  # null = the checkpoint's, else the packer's default (LMDrive: 1.2 m)
+
+# A checkpoint must match this agent (lad_drive/agent/compatibility.py); null = accept any.
+expect:
+  model_name: null             # e.g. lad_drive_tiny

@@ -1,0 +1,163 @@
+"""LADDriveAgent: Observation → Control, shared by the embedded world and the CARLA adapter.
+
+Per tick: preprocess the observation with the packer's functions, encode ONLY the newest frame (its vision
+tokens are cached in the frame buffer), build the window's features with the training feature builder (so the
+ego-status yaw reference is the oldest buffered frame, like the clip start in training), run ``model.predict``
+with ``vision_tokens`` and a per-route seeded generator, take the highest-confidence trajectory of the newest
+frame and turn it into a control with the LMDrive PID law.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
+from lad_drive.agent.pid import ControlDecision, WaypointController
+from lad_drive.agent.preprocess import ObservationPreprocessor
+from lad_drive.data.features import ClipFeatureBuilder
+from lad_drive.errors import ConfigError
+from lad_drive.sim.types import Control
+
+
+@dataclass
+class TickInfo:
+    """What the agent saw and decided at one tick (for logs, BEV frames and tests)."""
+
+    tick: int
+    timestamp: float
+    instruction: str
+    buffer_frames: int
+    committed: bool
+    reset: bool
+    lidar: np.ndarray | None = None  # merged sweep in ego axes
+    target_point: np.ndarray | None = None  # [2] route target point, ego frame
+    trajectory: np.ndarray | None = None  # [5, 2] selected, ego frame
+    modes: np.ndarray | None = None  # [K, 5, 2]
+    mode_scores: np.ndarray | None = None  # [K]
+    action_probs: np.ndarray | None = None  # [6]
+    decision: ControlDecision | None = None
+    control: Control | None = None
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class LADDriveAgent:
+    """A sensor-only driving agent around a LAD-Drive model (or the regression baseline, K = 1)."""
+
+    def __init__(self, model: torch.nn.Module, builder: ClipFeatureBuilder, preprocessor: ObservationPreprocessor,
+                 agent_cfg: Any):
+        self.model = model.eval()
+        self.builder = builder
+        self.preprocessor = preprocessor
+        self.cfg = agent_cfg
+        try:
+            buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
+            self.controller = WaypointController(agent_cfg["controller"])
+            self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
+            self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
+            self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
+            self.tick_s = float(inference["tick_s"])
+            self.base_seed = int(inference["seed"])
+            self.autocast_bf16 = bool(inference["autocast_bf16"])
+            self.device = _device(str(inference["device"]))
+            threads = int(inference["num_threads"])
+        except KeyError as exc:
+            raise ConfigError(f"agent config lacks {exc.args[0]!r} (see conf/agent/default.yaml)") from None
+        if self.tick_s <= 0:
+            raise ConfigError(f"agent.inference.tick_s must be > 0, got {self.tick_s}")
+        if threads > 0:
+            torch.set_num_threads(threads)
+        if self.buffer.max_frames > builder.max_frames:
+            raise ConfigError(
+                f"agent.buffer.max_frames={self.buffer.max_frames} exceeds the model's data.features.max_frames="
+                f"{builder.max_frames}: the model never saw windows that long"
+            )
+        self.model.to(self.device)
+        self.generator = torch.Generator(device=self.device)
+        self.noise_seed = self.base_seed
+        self.reset(self.base_seed)
+
+    # --- episode control ----------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new route: empty history, fresh PID state, diffusion noise reseeded (log ``noise_seed``)."""
+        self.buffer.reset()
+        self.controller.reset()
+        self.noise_seed = self.base_seed if seed is None else int(seed)
+        self.generator.manual_seed(self.noise_seed)
+        self._instruction_key: tuple | None = None
+        self._ticks = 0
+        self.last: TickInfo | None = None
+
+    # --- one tick -----------------------------------------------------------------------------------------
+
+    def _autocast(self):
+        if self.autocast_bf16 and self.device.type == "cpu":
+            return torch.autocast("cpu", dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def _to_device(self, features: dict) -> dict:
+        return {k: v.to(self.device) if isinstance(v, torch.Tensor) else v for k, v in features.items()}
+
+    @torch.inference_mode()
+    def encode(self, frame: dict, instruction: str) -> torch.Tensor:
+        """Vision tokens [N, C] of one preprocessed frame (the only encoder call of a tick)."""
+        features = self._to_device(self.builder.features_from_frames([frame], instruction))
+        with self._autocast():
+            tokens = self.model.encode_frames(features)
+        return tokens[0, 0].float()
+
+    @torch.inference_mode()
+    def predict(self, instruction: str) -> dict:
+        """``model.predict`` on the buffered window; numpy outputs of the newest frame."""
+        features = self._to_device(self.builder.features_from_frames(self.buffer.frames(), instruction))
+        with self._autocast():
+            out = self.model.predict(features, generator=self.generator)
+        result = {"trajectory": out["trajectory"][0, -1].float().cpu().numpy()}
+        for key in ("modes", "mode_scores", "action_probs"):
+            if key in out and out[key] is not None:
+                result[key] = out[key][0, -1].float().cpu().numpy()
+        return result
+
+    def step(self, obs: Any, timestamp: float | None = None) -> Control:
+        """Drive one tick. ``timestamp`` (s) defaults to ``obs.tick * inference.tick_s``."""
+        timestamp = float(obs.tick) * self.tick_s if timestamp is None else float(timestamp)
+        instruction = str(obs.instruction_text)
+        key = (int(obs.instruction_id), instruction)
+        reset = self._instruction_key is not None and key != self._instruction_key and self.reset_on_instruction_change
+        if reset:
+            self.buffer.reset()
+        self._instruction_key = key
+
+        frame = self.preprocessor.frame(obs)
+        tokens = self.encode(frame, instruction)
+        committed = self.buffer.push(
+            BufferEntry(tokens, float(frame["speed"]), float(frame["yaw"]), frame["target_point"], timestamp)
+        )
+        info = TickInfo(self._ticks, timestamp, instruction, len(self.buffer), committed, reset, frame.get("lidar"),
+                        frame["target_point"])
+        self._ticks += 1
+
+        if info.tick < self.initial_brake_ticks:
+            info.control = Control(steer=0.0, throttle=0.0, brake=1.0)
+            self.last = info
+            return info.control
+
+        prediction = self.predict(instruction)
+        info.trajectory = prediction["trajectory"]
+        info.modes = prediction.get("modes")
+        info.mode_scores = prediction.get("mode_scores")
+        info.action_probs = prediction.get("action_probs")
+        info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
+        info.control = Control(info.decision.steer, info.decision.throttle, info.decision.brake).clipped()
+        self.last = info
+        return info.control

@@ -1,0 +1,52 @@
+"""Load the agent configuration (``conf/agent``): ``default.yaml`` plus an optional delta file and overrides."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from lad_drive.config import CONF_DIR
+from lad_drive.errors import ConfigError
+
+AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_loop", "preprocess", "expect")
+
+
+def load_agent_config(name: str = "default", overrides: Sequence[str] | None = None) -> DictConfig:
+    """``conf/agent/default.yaml``, merged with ``conf/agent/<name>.yaml`` and dotlist ``overrides``."""
+    agent_dir = CONF_DIR / "agent"
+    base_path = agent_dir / "default.yaml"
+    if not base_path.is_file():
+        raise ConfigError(f"agent config {base_path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
+    cfg = OmegaConf.load(base_path)
+    if name != "default":
+        delta = agent_dir / f"{name}.yaml"
+        if not delta.is_file():
+            known = sorted(p.stem for p in agent_dir.glob("*.yaml"))
+            raise ConfigError(f"agent config {name!r} not found in {agent_dir}; known: {known}")
+        cfg = OmegaConf.merge(cfg, OmegaConf.load(delta))
+    if overrides:
+        try:
+            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+        except Exception as exc:  # OmegaConf raises several types for malformed dotlists
+            raise ConfigError(f"bad agent override in {list(overrides)}: {exc}") from exc
+    return cfg
+
+
+def as_agent_config(cfg: Any) -> DictConfig:
+    """Accept the agent tree itself, a full config with an ``agent`` key, a plain dict, or None (defaults).
+
+    The given tree is merged over ``conf/agent/default.yaml``, so callers (experiments, the pipeline) pass only
+    what they change, e.g. ``{"controller": {"turn_pid": {"k_p": 1.25}}}``.
+    """
+    if cfg is None:
+        return load_agent_config()
+    if not isinstance(cfg, DictConfig):
+        cfg = OmegaConf.create(cfg)
+    if "agent" in cfg and "controller" not in cfg:
+        cfg = cfg.agent
+    unknown = sorted(set(cfg.keys()) - set(AGENT_SECTIONS) - {"carla"})
+    if unknown:
+        raise ConfigError(f"agent config: unknown section(s) {unknown}; known: {list(AGENT_SECTIONS)}")
+    return OmegaConf.merge(load_agent_config(), cfg)

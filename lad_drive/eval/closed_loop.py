@@ -1,0 +1,171 @@
+"""Drive a route suite of the embedded world with a LAD-Drive agent and write a leaderboard-1.0 results file.
+
+``run_suite`` is both the ``lad-eval closed-loop`` backend and the closed-loop stage of ``make train``. Every
+route gets its own diffusion-noise seed derived from the run seed and the route id (logged in the record's
+``meta.noise_seed``), so a run is reproducible and routes do not share noise. The results file is rewritten
+after each route, as the leaderboard does, so an interrupted run leaves a valid (partial) file behind.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from tqdm.auto import tqdm
+
+from lad_drive.agent.config import as_agent_config
+from lad_drive.agent.loading import build_agent
+from lad_drive.errors import ConfigError
+from lad_drive.eval.leaderboard import (
+    STATUS_COMPLETED,
+    STATUS_FAILED,
+    InfractionEvent,
+    RouteOutcome,
+    results_document,
+    route_record,
+    write_results,
+)
+
+# What the embedded world's rig reports as sensors (the results file's ``sensors`` list).
+EMBEDDED_SENSORS = ("embedded.camera.front", "embedded.camera.left", "embedded.camera.right", "embedded.camera.rear",
+                    "embedded.lidar", "embedded.gnss", "embedded.imu", "embedded.speedometer")
+
+
+def route_noise_seed(seed: int, route_id: str) -> int:
+    """The per-route diffusion seed: stable across processes (``hash`` of a str is salted)."""
+    return zlib.crc32(f"{int(seed)}|{route_id}".encode()) & 0x7FFFFFFF
+
+
+def outcome_from_world_record(raw: dict, index: int, duration_system: float, extra_meta: dict | None = None
+                              ) -> RouteOutcome:
+    """The embedded world's raw ``route_record()`` → a scorable :class:`RouteOutcome`.
+
+    The world lists events (key + leaderboard message) and the outside-lanes share separately; a route that is
+    still "Running" (stopped by a tick cap) is a plain failure, as leaderboard 1.0 scores an interrupted route.
+    """
+    events = [InfractionEvent(e["key"], e["message"]) for e in raw.get("events", []) if e["key"] != "outside_route_lanes"]
+    pct = float(raw.get("outside_route_lanes_pct", 0.0) or 0.0)
+    if pct > 0:
+        messages = raw.get("infractions", {}).get("outside_route_lanes") or [f"Agent went outside its route lanes ({pct:.2f}%)"]
+        events.append(InfractionEvent("outside_route_lanes", messages[-1], percentage=pct))
+    status = str(raw.get("status", ""))
+    completed = status == STATUS_COMPLETED
+    prefix = STATUS_FAILED + " - "
+    failure = status[len(prefix):] if status.startswith(prefix) else ""
+    meta = {key: raw[key] for key in ("driven_distance", "ticks", "tick_s", "town_id", "weather_id", "family")
+            if key in raw}
+    meta.update(extra_meta or {})
+    return RouteOutcome(
+        route_id=str(raw["route_id"]),
+        index=int(index),
+        route_length=float(raw["route_length"]),
+        route_completion=float(raw.get("route_completion", 0.0)),
+        completed=completed,
+        events=events,
+        failure=failure,
+        duration_game=float(raw.get("duration_game", 0.0)),
+        duration_system=float(duration_system),
+        extra_meta=meta,
+    )
+
+
+def _sim_config(cfg: Any):
+    from lad_drive.sim.config import as_sim_config, load_sim_config
+
+    if cfg is not None:
+        node = cfg if OmegaConf.is_config(cfg) else OmegaConf.create(cfg)
+        if "sim" in node:
+            return as_sim_config(node)
+    return load_sim_config()
+
+
+def default_results_path(suite: str, seed: int, out_dir: str | Path | None = None) -> Path:
+    """``<out_dir>/<suite>_seed<S>.json`` (default ``$LAD_OUTPUT_DIR/closed_loop``): the suite name in the file name
+    lets ``lad-eval summarize`` group it by track."""
+    import os
+
+    folder = Path(out_dir) if out_dir is not None else Path(os.environ.get("LAD_OUTPUT_DIR", "outputs")) / "closed_loop"
+    return folder / f"{suite}_seed{int(seed)}.json"
+
+
+def run_suite(
+    checkpoint_path_or_model: str | Path | torch.nn.Module,
+    suite: str = "tiny",
+    seed: int = 0,
+    out_path: str | Path | None = None,
+    cfg: Any = None,
+    gif: bool = False,
+    run_cfg: Any = None,
+    max_routes: int | None = None,
+    progress: bool = True,
+    out_dir: str | Path | None = None,
+) -> dict:
+    """Drive every route of ``suite`` and return (and write) the leaderboard-1.0 results document.
+
+    ``cfg`` may hold ``agent`` and ``sim`` sections (a full run config) or be None (conf/agent + conf/sim
+    defaults). ``run_cfg`` is the training config of an in-memory model (a checkpoint carries its own).
+    The file goes to ``out_path``, else ``out_dir/<suite>_seed<S>.json`` (``out_dir`` defaults to
+    ``$LAD_OUTPUT_DIR/closed_loop``); ``max_routes`` drives only the first routes of the suite.
+    """
+    from lad_drive.sim import EmbeddedWorld, load_suite
+
+    agent_cfg = as_agent_config(cfg)
+    sim_cfg = _sim_config(cfg)
+    routes = list(load_suite(suite, seed, cfg=sim_cfg))
+    if max_routes is not None:
+        routes = routes[: int(max_routes)]
+    if not routes:
+        raise ConfigError(f"suite {suite!r} has no routes")
+    agent = build_agent(checkpoint_path_or_model, agent_cfg, run_cfg)
+    world = EmbeddedWorld(sim_cfg)
+    out_path = Path(out_path) if out_path is not None else default_results_path(suite, seed, out_dir)
+    loop_cfg = agent_cfg.closed_loop
+    bev = None
+    if gif:
+        from lad_drive.agent.bev import BevRenderer
+
+        bev = BevRenderer(loop_cfg.bev_range_m)
+    extra = {
+        "world": "embedded",
+        "suite": suite,
+        "seed": int(seed),
+        "checkpoint": str(checkpoint_path_or_model) if not isinstance(checkpoint_path_or_model, torch.nn.Module)
+        else "<in-memory model>",
+        "noise_seeds": {},
+    }
+    records: list[dict] = []
+    bar = tqdm(routes, desc=f"closed loop {suite}", unit="route", disable=not progress)
+    for index, route in enumerate(bar):
+        noise_seed = route_noise_seed(seed, route.route_id)
+        extra["noise_seeds"][route.route_id] = noise_seed
+        agent.reset(noise_seed)
+        obs = world.reset(route)
+        cap = int(loop_cfg.max_ticks) if loop_cfg.max_ticks is not None else world.max_ticks()
+        frames = []
+        started = time.perf_counter()
+        done, ticks = False, 0
+        while not done and ticks < cap:
+            control = agent.step(obs, timestamp=obs.tick * world.tick_s)
+            if bev is not None and ticks % int(loop_cfg.bev_every) == 0 and agent.last is not None:
+                frames.append(bev.draw(agent.last, title=f"{suite} {route.route_id}"))
+            obs, done = world.step(control)
+            ticks += 1
+        elapsed = time.perf_counter() - started
+        outcome = outcome_from_world_record(world.route_record(), index, elapsed, {"noise_seed": noise_seed})
+        records.append(route_record(outcome))
+        if frames:
+            from lad_drive.agent.bev import save_gif
+
+            fps = float(loop_cfg.gif_speedup) / (world.tick_s * int(loop_cfg.bev_every))
+            save_gif(frames, out_path.parent / f"{out_path.stem}_bev" / f"{route.route_id}.gif", fps)
+        document = results_document(records, len(routes), list(EMBEDDED_SENSORS), extra)
+        write_results(out_path, document)
+        scores = records[-1]["scores"]
+        bar.set_postfix(DS=f"{scores['score_composed']:.1f}", RC=f"{scores['score_route']:.0f}",
+                        status=records[-1]["status"][:24])
+    bar.close()
+    return document

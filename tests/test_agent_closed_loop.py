@@ -1,0 +1,107 @@
+"""Closed loop in the embedded world: run_suite writes a leaderboard-1.0 file that summarize reads back.
+
+A random-initialised tiny model drives one route for a few ticks (a tick cap keeps the test fast; a capped route
+is an unfinished one and scores as "Failed", as leaderboard 1.0 scores an interrupted route).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from lad_drive.agent.config import load_agent_config
+from lad_drive.config import CONF_DIR
+from lad_drive.eval.closed_loop import outcome_from_world_record, route_noise_seed, run_suite
+from lad_drive.eval.leaderboard import INFRACTION_KEYS, read_results, route_record
+from lad_drive.eval.summarize import summarize_files
+from lad_drive.models import build_model
+
+
+def test_world_record_becomes_a_scored_lb1_record():
+    raw = {
+        "route_id": "tiny_0_0003", "status": "Failed - Agent deviated from the route", "route_length": 120.0,
+        "route_completion": 40.0, "duration_game": 12.5, "outside_route_lanes_pct": 20.0, "ticks": 125,
+        "events": [{"key": "collisions_vehicle", "message": "Agent collided against object with type=vehicle"},
+                   {"key": "route_dev", "message": "Agent deviated from the route at (x=1, y=2, z=0)"}],
+        "infractions": {"outside_route_lanes": ["Agent went outside its route lanes for about 9.6 meters (20.00%)"]},
+    }
+    record = route_record(outcome_from_world_record(raw, index=3, duration_system=4.0, extra_meta={"noise_seed": 5}))
+    assert record["status"] == "Failed - Agent deviated from the route"
+    assert record["scores"]["score_route"] == 40.0
+    assert record["scores"]["score_penalty"] == pytest.approx(0.6 * 0.8)  # vehicle x (1 - 20/100)
+    assert record["scores"]["score_composed"] == pytest.approx(40.0 * 0.48)
+    assert [len(record["infractions"][k]) for k in ("collisions_vehicle", "route_dev", "outside_route_lanes")] == [1] * 3
+    assert record["meta"]["route_length"] == 120.0 and record["meta"]["noise_seed"] == 5
+    still_running = dict(raw, status="Running", events=[], outside_route_lanes_pct=0.0)
+    assert route_record(outcome_from_world_record(still_running, 0, 1.0))["status"] == "Failed"
+
+
+def test_run_suite_writes_a_results_file_that_summarize_reads(tmp_path):
+    torch.manual_seed(0)
+    model = build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))
+    cfg = load_agent_config(overrides=["closed_loop.max_ticks=8", "controller.initial_brake_ticks=2",
+                                       "inference.autocast_bf16=false", "closed_loop.bev_every=4"])
+    cfg.preprocess.cameras = OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras
+    run_cfg = {"data": {"features": {"lidar_max_points": 256}}}
+    out = tmp_path / "tiny_seed3.json"
+    document = run_suite(model, suite="tiny", seed=3, out_path=out, cfg={"agent": cfg}, run_cfg=run_cfg,
+                         max_routes=1, gif=True, progress=False)
+
+    on_disk = json.loads(out.read_text())
+    assert on_disk == json.loads(json.dumps(document))
+    assert on_disk["_checkpoint"]["progress"] == [1, 1] and len(on_disk["labels"]) == 12
+    record = on_disk["_checkpoint"]["records"][0]
+    assert set(record["infractions"]) == set(INFRACTION_KEYS)
+    assert record["meta"]["noise_seed"] == route_noise_seed(3, record["route_id"])
+    assert on_disk["lad_drive"]["noise_seeds"] == {record["route_id"]: record["meta"]["noise_seed"]}
+    assert record["meta"]["ticks"] == 8 and record["status"].startswith("Failed")
+    assert (tmp_path / "tiny_seed3_bev" / f"{record['route_id']}.gif").stat().st_size > 0
+
+    assert not read_results(out).partial
+    summary = summarize_files([str(out)])
+    assert summary["table"]["tiny"]["DS"] == pytest.approx(record["scores"]["score_composed"])
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    """A checkpoint as `lad-train` writes it (weights + hyper-parameters incl. the resolved run config)."""
+    import lightning.pytorch as pl
+
+    from lad_drive.training.system import LADDriveSystem
+
+    torch.manual_seed(0)
+    model_cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"), resolve=False)
+    model_cfg["llm"]["path"] = None
+    cameras = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras)
+    run_config = {"model": {"name": model_cfg["name"]},
+                  "data": {"max_frames": 40, "pack": {"cameras": cameras},
+                           "features": {"max_frames": 40, "lidar_max_points": 256, "seed": 0}}}
+    system = LADDriveSystem(model_cfg, {"lr": 1e-4}, run_config=run_config)
+    path = tmp_path / "tiny.ckpt"
+    torch.save({"state_dict": system.state_dict(), "hyper_parameters": dict(system.hparams),
+                "pytorch-lightning_version": pl.__version__}, path)
+    return path
+
+
+def test_cli_closed_loop_from_a_checkpoint(checkpoint, tmp_path, capsys):
+    from lad_drive.cli.evaluate import main as lad_eval
+
+    out = tmp_path / "tiny_cli.json"
+    code = lad_eval(["closed-loop", "--ckpt", str(checkpoint), "--suite", "tiny", "--out", str(out),
+                     "--max-routes", "1", "closed_loop.max_ticks=4", "inference.autocast_bf16=false"])
+    assert code == 0
+    assert "DS" in capsys.readouterr().out
+    assert read_results(out).records[0]["meta"]["ticks"] == 4
+
+
+def test_cli_refuses_a_checkpoint_that_does_not_match_the_agent(checkpoint, tmp_path, capsys):
+    from lad_drive.cli.evaluate import main as lad_eval
+
+    code = lad_eval(["closed-loop", "--ckpt", str(checkpoint), "--out", str(tmp_path / "x.json"),
+                     "buffer.max_frames=80"])
+    err = capsys.readouterr().err
+    assert code == 2 and "agent.buffer.max_frames=80 exceeds" in err and "Traceback" not in err
+    assert lad_eval(["closed-loop", "--ckpt", str(tmp_path / "missing.ckpt")]) == 2

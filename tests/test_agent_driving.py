@@ -1,0 +1,118 @@
+"""LADDriveAgent end to end on a random-initialised tiny model: Observation in, CARLA-convention Control out.
+
+What it guarantees: the first ticks brake, only the newest frame is encoded per tick (tokens are cached in the
+buffer), an instruction change empties the history, diffusion noise is seeded per route, and a checkpoint whose
+training setup does not match the agent config is refused with a clear error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from lad_drive.agent.config import load_agent_config
+from lad_drive.agent.loading import build_agent
+from lad_drive.config import CONF_DIR
+from lad_drive.errors import ConfigError
+from lad_drive.models import build_model
+from lad_drive.sim.types import Observation
+
+SMALL_CAMERAS = {"front_resize": [64, 48], "front_crop": 48, "side_resize": [48, 36], "side_crop": 32,
+                 "center_fraction": 0.25, "center_size": 32}
+RUN_CFG = {"model": {"name": "lad_drive_tiny"}, "data": {"features": {"max_frames": 40, "lidar_max_points": 256}}}
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    torch.manual_seed(0)
+    return build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))
+
+
+def _agent_cfg(**overrides):
+    dotlist = [f"{k}={v}" for k, v in overrides.items()]
+    cfg = load_agent_config(overrides=dotlist)
+    cfg.preprocess.cameras = SMALL_CAMERAS
+    cfg.inference.autocast_bf16 = False
+    return cfg
+
+
+def _observation(tick: int, instruction_id: int = 4, text: str = "turn left at the intersection") -> Observation:
+    rng = np.random.default_rng(tick)
+    cameras = {v: rng.integers(0, 255, (60, 80, 3), dtype=np.uint8) for v in ("front", "left", "right", "rear")}
+    lidar = rng.normal(0, 10, (300, 4)).astype(np.float32)
+    return Observation(cameras=cameras, lidar=lidar, lidar_odd=lidar[:100], speed=2.0, compass=0.1 * tick / 40,
+                       gps=(0.2 * tick, 0.0), target_point=(30.0, 0.0), instruction_id=instruction_id,
+                       instruction_args=[], instruction_text=text, tick=tick)
+
+
+def test_agent_brakes_first_then_drives_from_its_trajectory(tiny_model):
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 3}), RUN_CFG)
+    controls = [agent.step(_observation(t)) for t in range(6)]
+    assert all(c.brake == 1.0 and c.throttle == 0.0 for c in controls[:3])
+    last = agent.last
+    assert last.trajectory.shape == (5, 2) and last.modes.shape[1:] == (5, 2)
+    assert last.action_probs.shape == (6,) and last.action_probs.sum() == pytest.approx(1.0, abs=1e-4)
+    # The control is the PID law applied to the selected trajectory (CARLA steer sign, within limits).
+    assert -1.0 <= controls[-1].steer <= 1.0 and 0.0 <= controls[-1].throttle <= 0.75
+    assert controls[-1].brake == last.decision.brake
+
+
+def test_only_the_newest_frame_is_encoded_each_tick(tiny_model, monkeypatch):
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0}), RUN_CFG)
+    encoded, predicted = [], []
+    original_encode, original_predict = tiny_model.encode_frames, tiny_model.predict
+    monkeypatch.setattr(tiny_model, "encode_frames", lambda f: encoded.append(
+        f["rgb_front"].shape[1] if "vision_tokens" not in f else "cached") or original_encode(f))
+    monkeypatch.setattr(tiny_model, "predict", lambda f, generator=None: predicted.append(
+        (f["vision_tokens"].shape[1], "rgb_front" in f)) or original_predict(f, generator=generator))
+    for t in range(8):  # 20 Hz ticks: frames committed every 4th tick (0.2 s) + the newest tick
+        agent.step(_observation(t))
+    assert [n for n in encoded if n != "cached"] == [1] * 8  # one camera frame per tick, never the history
+    assert [n for n, _ in predicted] == [1, 2, 2, 2, 2, 3, 3, 3]
+    assert not any(has_images for _, has_images in predicted)
+
+
+def test_instruction_change_resets_the_history(tiny_model):
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0, "inference.tick_s": 0.1}),
+                        RUN_CFG)
+    for t in range(6):  # 10 Hz ticks: committed at ticks 0, 2, 4 + the provisional tick 5
+        agent.step(_observation(t))
+    assert len(agent.buffer) == 4
+    agent.step(_observation(6, instruction_id=5, text="turn right at the intersection"))
+    assert agent.last.reset and len(agent.buffer) == 1
+
+
+def test_diffusion_noise_is_seeded_per_route(tiny_model):
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0}), RUN_CFG)
+
+    def drive(seed):
+        agent.reset(seed)
+        return [agent.step(_observation(t)) and agent.last.trajectory.copy() for t in range(3)]
+
+    first, again, other = drive(7), drive(7), drive(8)
+    assert agent.noise_seed == 8
+    assert all(np.array_equal(a, b) for a, b in zip(first, again))
+    assert not all(np.array_equal(a, b) for a, b in zip(first, other))
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ({"buffer.max_frames": 60}, "exceeds the checkpoint's data.max_frames=40"),
+        ({"buffer.frame_interval_s": 0.1}, "frame_interval_s=0.1 differs"),
+        ({"expect.model_name": "lad_drive_paper"}, "checkpoint holds 'lad_drive_tiny'"),
+        ({"controller.waypoint_dt_s": 0.25}, "waypoint_dt_s=0.25"),
+    ],
+)
+def test_a_checkpoint_that_does_not_match_the_agent_config_is_refused(tiny_model, override, message):
+    with pytest.raises(ConfigError, match=message):
+        build_agent(tiny_model, _agent_cfg(**override), RUN_CFG)
+
+
+def test_missing_camera_sizes_name_the_config_key(tiny_model):
+    cfg = _agent_cfg()
+    cfg.preprocess.cameras = None
+    with pytest.raises(ConfigError, match="agent.preprocess.cameras"):
+        build_agent(tiny_model, cfg, RUN_CFG)
