@@ -177,3 +177,22 @@ def test_checkpoint_round_trip_restores_predictions(model, batch):
     restored.train(model.training)
     torch.testing.assert_close(restored.predict(batch[0])["modes"], model.predict(batch[0])["modes"])
     assert restored.tokenizer.vocab == model.tokenizer.vocab
+
+
+def test_last_frame_only_decodes_the_newest_valid_frame(model, batch):
+    """The agent's fast path: same readout (causal LLM), heads run on each clip's newest valid frame only."""
+    features, _ = batch
+    valid = features["frame_mask"]
+    last_index = torch.where(valid, torch.arange(valid.shape[1]), -1).amax(dim=1)
+    full = model.predict(features, generator=torch.Generator().manual_seed(3))
+    fast = model.predict(features, generator=torch.Generator().manual_seed(3), last_frame_only=True)
+    assert fast["trajectory"].shape == (valid.shape[0], 1, 5, 2)
+    rows = torch.arange(valid.shape[0])
+    torch.testing.assert_close(fast["action_probs"][:, 0], full["action_probs"][rows, last_index])
+    # Deterministic-noise comparison: modes differ only through the noise draw, so compare with zero noise.
+    model.deterministic, saved = True, model.deterministic
+    try:
+        torch.testing.assert_close(model.predict(features, last_frame_only=True)["modes"][:, 0],
+                                   model.predict(features)["modes"][rows, last_index])
+    finally:
+        model.deterministic = saved

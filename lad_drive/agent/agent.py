@@ -121,7 +121,7 @@ class LADDriveAgent:
         """``model.predict`` on the buffered window; numpy outputs of the newest frame."""
         features = self._to_device(self.builder.features_from_frames(self.buffer.frames(), instruction))
         with self._autocast():
-            out = self.model.predict(features, generator=self.generator)
+            out = self.model.predict(features, generator=self.generator, last_frame_only=True)
         result = {"trajectory": out["trajectory"][0, -1].float().cpu().numpy()}
         for key in ("modes", "mode_scores", "action_probs"):
             if key in out and out[key] is not None:

@@ -214,22 +214,31 @@ class LADDriveModel(nn.Module):
         return out
 
     @torch.no_grad()
-    def predict(self, features: dict, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    def predict(self, features: dict, generator: torch.Generator | None = None,
+                last_frame_only: bool = False) -> dict[str, torch.Tensor]:
         """Trajectory (highest-confidence mode), all modes, mode probabilities and p̂ for every frame.
 
+        ``last_frame_only`` decodes only each clip's newest valid frame (outputs [B, 1, ...]): the closed-loop
+        agent drives on that frame alone, and the LLM pass is causal, so its readout is the same either way.
         Runs in eval mode (no dropout) whatever the module's mode, and restores that mode afterwards.
         """
         was_training = self.training
         self.eval()
         try:
-            return self._predict(features, generator)
+            return self._predict(features, generator, last_frame_only)
         finally:
             self.train(was_training)
 
-    def _predict(self, features: dict, generator: torch.Generator | None) -> dict[str, torch.Tensor]:
+    def _predict(self, features: dict, generator: torch.Generator | None,
+                 last_frame_only: bool = False) -> dict[str, torch.Tensor]:
         readout, context, ego = self._rows(features)
+        valid = features["frame_mask"]
+        if last_frame_only:
+            pick = _last_valid(valid)[valid]  # one row per clip among the valid-frame rows
+            rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator)
+            return {k: v[:, None] for k, v in rows.items()}
         rows = self.heads_from_rows(readout, context, ego, generator)
-        return {k: _scatter_rows(v, features["frame_mask"]) for k, v in rows.items()}
+        return {k: _scatter_rows(v, valid) for k, v in rows.items()}
 
     def heads_from_rows(self, readout: torch.Tensor, context: torch.Tensor, ego: torch.Tensor,
                         generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
@@ -280,6 +289,15 @@ class LADDriveModel(nn.Module):
 
 def _is_frozen(module: nn.Module) -> bool:
     return not any(p.requires_grad for p in module.parameters())
+
+
+def _last_valid(valid: torch.Tensor) -> torch.Tensor:
+    """Bool [B, T]: True at each clip's newest valid frame (every clip must have one)."""
+    if not bool(valid.any(dim=1).all()):
+        raise ValueError("last_frame_only needs at least one valid frame per clip")
+    index = torch.arange(valid.shape[1], device=valid.device).expand_as(valid)
+    last = torch.where(valid, index, -1).amax(dim=1, keepdim=True)
+    return index == last
 
 
 def _scatter_rows(rows: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
