@@ -65,8 +65,8 @@ def test_only_the_newest_frame_is_encoded_each_tick(tiny_model, monkeypatch):
     original_encode, original_predict = tiny_model.encode_frames, tiny_model.predict
     monkeypatch.setattr(tiny_model, "encode_frames", lambda f: encoded.append(
         f["rgb_front"].shape[1] if "vision_tokens" not in f else "cached") or original_encode(f))
-    monkeypatch.setattr(tiny_model, "predict", lambda f, generator=None: predicted.append(
-        (f["vision_tokens"].shape[1], "rgb_front" in f)) or original_predict(f, generator=generator))
+    monkeypatch.setattr(tiny_model, "predict", lambda f, generator=None, last_frame_only=False: predicted.append(
+        (f["vision_tokens"].shape[1], "rgb_front" in f)) or original_predict(f, generator=generator, last_frame_only=last_frame_only))
     for t in range(8):  # 20 Hz ticks: frames committed every 4th tick (0.2 s) + the newest tick
         agent.step(_observation(t))
     assert [n for n in encoded if n != "cached"] == [1] * 8  # one camera frame per tick, never the history
