@@ -1,0 +1,71 @@
+"""Load the embedded-world configuration (``conf/sim``) outside a Hydra app: same tree as ``sim=default``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from omegaconf import DictConfig, OmegaConf
+
+from lad_drive.config import CONF_DIR
+from lad_drive.errors import ConfigError
+
+SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder")
+
+
+def load_sim_config(overrides: Sequence[str] | None = None) -> DictConfig:
+    """``{world, sensors, expert, suites, recorder}`` from ``conf/sim/*.yaml`` with dotlist overrides (``sensors.cameras.width=96``)."""
+    sim_dir = CONF_DIR / "sim"
+    parts = {}
+    for name in SIM_PARTS:
+        path = sim_dir / f"{name}.yaml"
+        if not path.is_file():
+            raise ConfigError(f"embedded world config {path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
+        parts[name] = OmegaConf.load(path)
+    cfg = OmegaConf.create(parts)
+    if overrides:
+        try:
+            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+        except Exception as exc:  # OmegaConf raises several types for malformed dotlists
+            raise ConfigError(f"bad embedded world override in {list(overrides)}: {exc}") from exc
+    return cfg
+
+
+class AttrDict(dict):
+    """A plain dict with attribute access: the world reads its config thousands of times per second, and
+    OmegaConf node access costs ~20 us each (a tenth of the world's time)."""
+
+    def __getattr__(self, name: str):
+        try:
+            return self[name]
+        except KeyError as exc:
+            raise AttributeError(name) from exc
+
+
+def plain_config(cfg) -> AttrDict:
+    """Resolved, read-only-by-convention copy of a config tree with attribute access."""
+
+    def convert(value):
+        if isinstance(value, dict):
+            return AttrDict({k: convert(v) for k, v in value.items()})
+        if isinstance(value, list):
+            return [convert(v) for v in value]
+        return value
+
+    container = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
+    return convert(container)
+
+
+def as_sim_config(cfg: DictConfig | dict | None) -> DictConfig:
+    """Accept the sim tree itself, a full config with a ``sim`` key, or None (the defaults)."""
+    if cfg is None:
+        return load_sim_config()
+    if isinstance(cfg, AttrDict):
+        return cfg
+    if not isinstance(cfg, DictConfig):
+        cfg = OmegaConf.create(cfg)
+    if "sim" in cfg and "world" not in cfg:
+        cfg = cfg.sim
+    missing = [p for p in SIM_PARTS if p not in cfg]
+    if missing:
+        raise ConfigError(f"embedded world config lacks sim.{missing[0]} (compose with sim=default)")
+    return cfg
