@@ -41,6 +41,18 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
         return hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
 
 
+def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
+    """``cfg`` with dotlist overrides (``a.b=1``) merged in; a malformed override is a ConfigError naming ``what``."""
+    from lad_drive.errors import ConfigError
+
+    if not overrides:
+        return cfg
+    try:
+        return OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    except Exception as exc:  # OmegaConf raises several types for malformed dotlists
+        raise ConfigError(f"bad {what} override in {list(overrides)}: {exc}") from exc
+
+
 def experiment_names() -> list[str]:
     """Every experiment defined in ``conf/experiment/`` (one YAML per experiment)."""
     return sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))

@@ -49,3 +49,17 @@ CAMERA_VIEWS: tuple[str, ...] = ("front", "left", "right", "rear", "center")
 # ImageNet normalisation used by the LMDrive encoder.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+
+# Infraction lists of a CARLA leaderboard-1.0 route record, in the order of the results file's values/labels.
+# The embedded world emits exactly these keys, and the scoring reads them.
+LB1_INFRACTION_KEYS: tuple[str, ...] = (
+    "collisions_pedestrian",
+    "collisions_vehicle",
+    "collisions_layout",
+    "red_light",
+    "stop_infraction",
+    "outside_route_lanes",
+    "route_dev",
+    "route_timeout",
+    "vehicle_blocked",
+)

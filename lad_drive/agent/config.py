@@ -7,7 +7,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import CONF_DIR
+from lad_drive.config import CONF_DIR, merge_dotlist
 from lad_drive.errors import ConfigError
 
 AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_loop", "preprocess", "expect")
@@ -26,11 +26,7 @@ def load_agent_config(name: str = "default", overrides: Sequence[str] | None = N
             known = sorted(p.stem for p in agent_dir.glob("*.yaml"))
             raise ConfigError(f"agent config {name!r} not found in {agent_dir}; known: {known}")
         cfg = OmegaConf.merge(cfg, OmegaConf.load(delta))
-    if overrides:
-        try:
-            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-        except Exception as exc:  # OmegaConf raises several types for malformed dotlists
-            raise ConfigError(f"bad agent override in {list(overrides)}: {exc}") from exc
+    cfg = merge_dotlist(cfg, overrides, "agent")
     return cfg
 
 

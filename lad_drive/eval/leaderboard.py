@@ -16,20 +16,10 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lad_drive.constants import LB1_INFRACTION_KEYS
 from lad_drive.errors import CommandError
 
-# Infraction lists of a leaderboard-1.0 record, in the order of the results file's ``values``/``labels``.
-INFRACTION_KEYS: tuple[str, ...] = (
-    "collisions_pedestrian",
-    "collisions_vehicle",
-    "collisions_layout",
-    "red_light",
-    "stop_infraction",
-    "outside_route_lanes",
-    "route_dev",
-    "route_timeout",
-    "vehicle_blocked",
-)
+INFRACTION_KEYS = LB1_INFRACTION_KEYS  # the leaderboard-1.0 record keys (lad_drive/constants.py)
 # Paper Table 2 column names for the keys above.
 INFRACTION_SHORT: dict[str, str] = {
     "collisions_pedestrian": "CP",

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import CONF_DIR
+from lad_drive.config import CONF_DIR, merge_dotlist
 from lad_drive.errors import ConfigError
 
 SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder")
@@ -22,11 +22,7 @@ def load_sim_config(overrides: Sequence[str] | None = None) -> DictConfig:
             raise ConfigError(f"embedded world config {path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
         parts[name] = OmegaConf.load(path)
     cfg = OmegaConf.create(parts)
-    if overrides:
-        try:
-            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-        except Exception as exc:  # OmegaConf raises several types for malformed dotlists
-            raise ConfigError(f"bad embedded world override in {list(overrides)}: {exc}") from exc
+    cfg = merge_dotlist(cfg, overrides, "embedded world")
     return cfg
 
 

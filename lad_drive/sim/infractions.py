@@ -12,20 +12,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from highway_env import utils as hw_utils
 
+from lad_drive.constants import LB1_INFRACTION_KEYS
 from lad_drive.sim.raster import MapRaster
 from lad_drive.sim.scene import RoutePath
 
-INFRACTION_KEYS: tuple[str, ...] = (
-    "collisions_pedestrian",
-    "collisions_vehicle",
-    "collisions_layout",
-    "red_light",
-    "stop_infraction",
-    "outside_route_lanes",
-    "route_dev",
-    "route_timeout",
-    "vehicle_blocked",
-)
+INFRACTION_KEYS = LB1_INFRACTION_KEYS  # the leaderboard-1.0 record keys (lad_drive/constants.py)
 STATUS_COMPLETED = "Completed"
 STATUS_DEVIATED = "Failed - Agent deviated from the route"
 STATUS_TIMEOUT = "Failed - Agent timed out"
