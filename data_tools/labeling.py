@@ -1,17 +1,29 @@
 """Meta-action labels from the expert trajectory (not from the route planner's ``gt_command``).
 
-Lateral (per frame t, looking ahead along the driven path):
+Lateral (per frame t, along the driven path; distances are arc lengths of the path):
 
-1. Window end e = first frame whose travelled distance from t reaches the horizon (capped at
+1. Turn window end e = first frame whose travelled distance from t reaches ``turn_horizon_m`` (capped at
    ``max_horizon_frames`` and at the route end). Less than ``min_distance_m`` travelled -> -1 (standing; the
    future says nothing about the intended manoeuvre).
-2. TURN: heading change over the ``turn_horizon_m`` window |Δψ| >= ``turn_heading_deg`` *and* the window
-   touches a junction (``is_junction``) -> LEFT (Δψ > 0) / RIGHT. Heading changes without a junction are road
-   curvature -> LANEFOLLOW.
-3. LANE CHANGE: over the ``lane_change_horizon_m`` window the heading returns (|Δψ| <= ``lane_change_max_heading_deg``)
-   while the end point is displaced sideways by at least ``lane_change_offset_m``, to the same side both
-   relative to the direction of travel at t and at e -> CHANGELANELEFT (left +) / CHANGELANERIGHT. (A curve
-   entry or exit also ends with a small Δψ, but its two offsets have opposite signs.)
+2. TURN: heading change over the turn window |Δψ| >= ``turn_heading_deg`` *and* the window touches a junction
+   (``is_junction``) -> LEFT (Δψ > 0) / RIGHT. Heading changes without a junction are road curvature -> LANEFOLLOW.
+3. LANE CHANGE, over the window from a (``lane_change_behind_m`` back) to b (``lane_change_ahead_m`` ahead):
+   * the headings at a and b agree within ``lane_change_max_heading_deg`` (a lane change ends parallel to where
+     it started; a turn does not), and each end is settled: its heading differs by at most
+     ``lane_change_settle_deg`` from the heading ``lane_change_settle_m`` further out (an end inside another
+     lane change is tilted; between two changes to the same side the tilted ends are parallel too);
+   * b is displaced sideways from a by D >= the lane-change offset (``lane_change_offset_fraction`` x
+     ``lane_width_m``, or ``lane_change_offset_m`` when set) across the mean heading of a and b, to the same
+     side seen along the heading at a and along the heading at b (a curve entry or exit, which also ends with
+     a small net heading change, gives opposite signs);
+   * the *remaining* displacement R from t to b, on that side, is still >= ``lane_change_remaining_fraction``
+     x ``lane_width_m`` (the manoeuvre is not over yet);
+   -> CHANGELANELEFT (left +) / CHANGELANERIGHT. Looking back lets a frame late in a change see the whole
+   change although only a little of it lies ahead; looking ahead labels the frames just before it (CARLA's
+   route planner switches its current node to the lane-change node ~7.5 m early; the embedded world marks the
+   change itself). With ``lane_change_outside_junctions`` a window touching a junction is never a lane change
+   (planners do not change lanes inside one; roundabout curves can end parallel to where they started). A slow
+   S-curve moves the path by much less than half a lane within the window, so it stays LANEFOLLOW.
 4. STRAIGHT when the turn window touches a junction, else LANEFOLLOW.
 
 Longitudinal (ablation head), from the speed ``longitudinal_horizon_frames`` ahead (v_h) vs now (v_0):
@@ -23,6 +35,7 @@ All thresholds live in ``conf/labeling/default.yaml``.
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
@@ -39,12 +52,19 @@ UNKNOWN = -1
 @dataclass(frozen=True)
 class LabelingConfig:
     turn_horizon_m: float = 20.0
-    lane_change_horizon_m: float = 40.0
     max_horizon_frames: int = 100
     min_distance_m: float = 2.0
     turn_heading_deg: float = 30.0
-    lane_change_offset_m: float = 1.5
+    lane_width_m: float = 3.5
+    lane_change_ahead_m: float = 25.0
+    lane_change_behind_m: float = 25.0
+    lane_change_offset_fraction: float = 0.5
+    lane_change_offset_m: float | None = None
+    lane_change_remaining_fraction: float = 0.03
     lane_change_max_heading_deg: float = 8.0
+    lane_change_settle_m: float = 5.0
+    lane_change_settle_deg: float = 3.0
+    lane_change_outside_junctions: bool = True
     longitudinal_horizon_frames: int = 25
     stop_speed_mps: float = 0.5
     accelerate_delta_mps: float = 1.0
@@ -58,7 +78,28 @@ class LabelingConfig:
         unknown = sorted(set(cfg) - known)
         if unknown:
             raise ValueError(f"labeling: unknown key(s) {unknown}; known: {sorted(known)}")
-        return cls(**{k: type(getattr(cls(), k))(cfg[k]) for k in cfg})
+        hints = typing.get_type_hints(cls)
+        values = {}
+        for key, value in cfg.items():
+            optional = type(None) in typing.get_args(hints[key])
+            kind = float if optional else hints[key]
+            if value is None and optional:
+                values[key] = None
+                continue
+            if kind is bool and not isinstance(value, bool):
+                raise ValueError(f"labeling: {key} must be true or false, got {value!r}")
+            try:
+                values[key] = kind(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"labeling: {key} must be a {kind.__name__}, got {value!r}") from None
+        return cls(**values)
+
+    @property
+    def lane_change_threshold_m(self) -> float:
+        """Sideways displacement (m) that makes a lane change: the explicit metres, else a share of a lane."""
+        if self.lane_change_offset_m is not None:
+            return float(self.lane_change_offset_m)
+        return self.lane_change_offset_fraction * self.lane_width_m
 
 
 def _window_end(s: np.ndarray, t: int, horizon_m: float, max_frames: int) -> int:
@@ -67,8 +108,45 @@ def _window_end(s: np.ndarray, t: int, horizon_m: float, max_frames: int) -> int
     return int(min(t + reached, last))
 
 
+def _window_start(s: np.ndarray, t: int, horizon_m: float, max_frames: int, first_allowed: int) -> int:
+    """Latest frame at least ``horizon_m`` behind t (not before ``first_allowed`` nor ``max_frames`` back)."""
+    first = max(first_allowed, t - max_frames)
+    reached = np.searchsorted(s[first : t + 1], s[t] - horizon_m, side="right")
+    return int(max(first + reached - 1, first))
+
+
+def _lane_change(gps: np.ndarray, theta: np.ndarray, ends: tuple[int, int, int, int], t: int,
+                 cfg: LabelingConfig) -> int | None:
+    """CHANGELANELEFT / CHANGELANERIGHT when the path a -> b is a lane change still under way at t, else None.
+
+    ``ends`` = (a_out, a, b, b_out): the window's ends and the frames ``lane_change_settle_m`` beyond them.
+    """
+    a_out, a, b, b_out = ends
+    net_heading = float(relative_yaw(theta[b], theta[a]))
+    if abs(net_heading) > math.radians(cfg.lane_change_max_heading_deg):
+        return None
+    settle = math.radians(cfg.lane_change_settle_deg)
+    if abs(relative_yaw(theta[a], theta[a_out])) > settle or abs(relative_yaw(theta[b_out], theta[b])) > settle:
+        return None
+    lanes_theta = float(theta[a]) - 0.5 * net_heading  # compass of the mean heading (relative_yaw flips the sign)
+    across = float(gps_to_ego(gps[b], gps[a], lanes_theta)[1])
+    side_at_a = float(gps_to_ego(gps[b], gps[a], theta[a])[1])
+    side_at_b = float(gps_to_ego(gps[b], gps[a], theta[b])[1])
+    remaining = float(gps_to_ego(gps[b], gps[t], lanes_theta)[1])
+    if min(across * side_at_a, across * side_at_b, across * remaining) <= 0.0:
+        return None
+    if abs(across) < cfg.lane_change_threshold_m:
+        return None
+    if abs(remaining) < cfg.lane_change_remaining_fraction * cfg.lane_width_m:
+        return None
+    return CHANGELANELEFT if across > 0 else CHANGELANERIGHT
+
+
 def lateral_labels(gps: np.ndarray, theta: np.ndarray, is_junction: np.ndarray, cfg: LabelingConfig) -> np.ndarray:
-    """Lateral meta-action per frame (int64, -1 unknown); frames whose window contains NaN poses are -1."""
+    """Lateral meta-action per frame (int64, -1 unknown); frames whose look-ahead contains NaN poses are -1.
+
+    A NaN pose behind t only shortens the lane-change look-back (it starts after the broken frame).
+    """
     gps = np.asarray(gps, dtype=np.float64).reshape(-1, 2)
     theta = np.asarray(theta, dtype=np.float64).reshape(-1)
     junction = np.asarray(is_junction, dtype=bool).reshape(-1)
@@ -80,12 +158,13 @@ def lateral_labels(gps: np.ndarray, theta: np.ndarray, is_junction: np.ndarray, 
     step = np.linalg.norm(np.diff(gps, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(step), step, 0.0))])
     bad_prefix = np.concatenate([[0], np.cumsum(~valid)])
+    # first_valid[t]: the earliest frame of the run of valid frames that ends at t.
+    first_valid = np.maximum.accumulate(np.where(valid, 0, np.arange(n) + 1))
     junction_prefix = np.concatenate([[0], np.cumsum(junction)])
     turn_thr = math.radians(cfg.turn_heading_deg)
-    lc_thr = math.radians(cfg.lane_change_max_heading_deg)
     for t in range(n):
         e_turn = _window_end(s, t, cfg.turn_horizon_m, cfg.max_horizon_frames)
-        e_lc = _window_end(s, t, cfg.lane_change_horizon_m, cfg.max_horizon_frames)
+        e_lc = _window_end(s, t, cfg.lane_change_ahead_m, cfg.max_horizon_frames)
         if bad_prefix[max(e_turn, e_lc) + 1] - bad_prefix[t] > 0:
             continue
         if s[e_turn] - s[t] < cfg.min_distance_m:
@@ -95,15 +174,17 @@ def lateral_labels(gps: np.ndarray, theta: np.ndarray, is_junction: np.ndarray, 
         if abs(d_turn) >= turn_thr and touches_junction:
             labels[t] = LEFT if d_turn > 0 else RIGHT
             continue
-        d_lc = float(relative_yaw(theta[e_lc], theta[t]))
-        # Sideways displacement seen along the heading at t and along the heading at e: a lane change shows
-        # the same offset in both (parallel start and end); curve entries/exits show opposite signs.
-        lateral_start = float(gps_to_ego(gps[e_lc], gps[t], theta[t])[1])
-        lateral_end = float(gps_to_ego(gps[e_lc], gps[t], theta[e_lc])[1])
-        offset = min(abs(lateral_start), abs(lateral_end))
-        same_side = lateral_start * lateral_end > 0
-        if abs(d_lc) <= lc_thr and same_side and offset >= cfg.lane_change_offset_m:
-            labels[t] = CHANGELANELEFT if lateral_start > 0 else CHANGELANERIGHT
+        a = _window_start(s, t, cfg.lane_change_behind_m, cfg.max_horizon_frames, int(first_valid[t]))
+        in_junction = cfg.lane_change_outside_junctions and junction_prefix[e_lc + 1] - junction_prefix[a] > 0
+        change = None
+        if not in_junction:
+            a_out = _window_start(s, a, cfg.lane_change_settle_m, cfg.max_horizon_frames, int(first_valid[a]))
+            b_out = _window_end(s, e_lc, cfg.lane_change_settle_m, cfg.max_horizon_frames)
+            if bad_prefix[b_out + 1] - bad_prefix[e_lc] > 0:
+                b_out = e_lc
+            change = _lane_change(gps, theta, (a_out, a, e_lc, b_out), t, cfg)
+        if change is not None:
+            labels[t] = change
             continue
         labels[t] = STRAIGHT if touches_junction else LANEFOLLOW
     return labels
