@@ -19,9 +19,57 @@ experiment_name: default
 run_name: ${oc.env:LAD_RUN_NAME,${experiment_name}}
 seed: 42
 
-# Which stages `lad-train` runs, in order. `make train` runs the whole embedded pipeline.
+# Which stages `lad-train` runs, in order (registry: lad_drive/pipeline.py STAGES). `make data` runs [data].
 pipeline:
   stages: [train]
+  # Skip a stage whose outputs exist and are newer than its inputs (a re-run of `make train` is cheap).
+  skip_up_to_date: true
+  # Closed-loop suite run by the `closed_loop` stage (lad_drive.eval.closed_loop.run_suite).
+  closed_loop_suite: tiny
+  closed_loop_max_routes: null
+  openloop_max_batches: null      # null: every validation clip
+
+# Training behaviour (lad_drive/training/system.py); model sizes live in conf/model/.
+training:
+  freeze: []                      # extra dotted parameter prefixes to freeze (the model config freezes encoder/LLM)
+  unfreeze: []                    # dotted prefixes forced trainable
+  gradient_checkpointing: false   # activation checkpointing inside the LLM
+  lambda_action: 1.0              # λ_action when no curriculum callback runs
+  eval_seed: 0                    # seed of the diffusion noise in validation / open-loop evaluation
+  calibration_bins: 10            # reliability-diagram bins for the ECE of p̂
+  # Paper: 6 epochs split equally; stage 1 spatial grounding (λ_action 0), stage 2 semantic alignment (λ_action 1).
+  curriculum:
+    stages:
+      - {name: spatial_grounding, start_epoch: 0, lambda_action: 0.0}
+      - {name: semantic_alignment, start_epoch: 3, lambda_action: 1.0}
+  figures:
+    every_n_epochs: 1             # validation figures (Fig.-4 panels, confusion, reliability)
+    num_panels: 2
+
+# Perception pretraining of the vision encoder (lad_drive/training/pretrain_encoder.py, `pretrain_encoder` stage).
+pretrain:
+  output: ${paths.run_dir}/encoder/encoder.pt   # loaded by later stages as model.vision_encoder.checkpoint
+  epochs: 2
+  batch_size: 4
+  train_batches_per_epoch: null   # null: one pass over the train clips
+  frames_per_clip: 4              # evenly spaced frames per clip per step (bounds the encoder cost)
+  occupancy_pos_weight: 4.0       # occupied cells are rare
+  bev: {range_lo: [-8.0, -16.0], range_hi: [24.0, 16.0], cells: 8}   # ego frame x forward, y left (m)
+  head: {num_heads: 4, ffn_dim: 128, init_std: 0.02}
+  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1}
+  optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
+          warmup_steps: 0, warmup_fraction: 0.1}
+
+# AdamW + per-step linear warmup then cosine (paper: 5e-7 -> 2e-5 -> 1e-6, weight decay 0.1).
+optim:
+  lr: 2.0e-5
+  init_lr: 5.0e-7
+  min_lr: 1.0e-6
+  weight_decay: 0.1
+  betas: [0.9, 0.999]
+  eps: 1.0e-8
+  warmup_steps: 0                 # > 0: fixed warmup length; 0: warmup_fraction of all steps
+  warmup_fraction: 0.05
 
 train: true
 evaluate: true

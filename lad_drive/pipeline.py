@@ -1,20 +1,47 @@
 """The `lad-train` pipeline: an ordered list of named stages, each a function of the resolved config.
 
-`make train` runs the embedded default end to end; each stage says what it did. Stages are looked up in
-``STAGES`` so an experiment can run a subset (``pipeline.stages=[train,evaluate]``).
+`make train` runs the embedded default end to end (``conf/experiment/tiny.yaml``)::
+
+    data → pretrain_encoder → stage1 → stage2 → openloop → closed_loop → summary
+
+Each stage says what it did and returns a dict merged into the shared context. Stages are looked up in
+``STAGES`` so an experiment can run a subset (``pipeline.stages=[train,openloop]``; `make data` runs ``[data]``).
+With ``pipeline.skip_up_to_date`` a stage whose outputs exist and are newer than its inputs is skipped, so a
+re-run of `make train` only redoes what changed.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from lad_drive.errors import ConfigError
+from lad_drive.errors import CommandError, ConfigError
 
 StageFn = Callable[[DictConfig, dict], dict | None]
+# Training metrics shown per stage and in the summary (all of them are in the CSV / wandb run).
+SUMMARY_METRICS = ("train/loss_epoch", "val/loss", "val/ade", "val/fde", "val/min_ade", "val/action_accuracy", "val/ece")
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(stderr=False, highlight=False)
+
+
+def _up_to_date(outputs: list[Path], inputs: list[Path]) -> bool:
+    """All outputs exist and none is older than the newest existing input."""
+    if not outputs or not all(p.exists() for p in outputs):
+        return False
+    newest_input = max((p.stat().st_mtime for p in inputs if p.exists()), default=0.0)
+    return min(p.stat().st_mtime for p in outputs) >= newest_input
+
+
+def _skip(cfg: DictConfig) -> bool:
+    return bool(cfg.pipeline.get("skip_up_to_date", True))
 
 
 def _write_config(cfg: DictConfig, context: dict) -> dict:
@@ -23,11 +50,247 @@ def _write_config(cfg: DictConfig, context: dict) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "resolved_config.yaml"
     path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    return {"resolved_config": str(path)}
+    return {"resolved_config": str(path), "run_dir": str(run_dir)}
+
+
+# --- data ------------------------------------------------------------------------------------------------
+
+
+def _lad_data(argv: list[str]) -> None:
+    """Run a `lad-data` subcommand in-process; a non-zero exit becomes a one-line CommandError."""
+    from data_tools.cli import main as lad_data
+
+    code = lad_data([str(a) for a in argv])
+    if code != 0:
+        raise CommandError(f"`lad-data {' '.join(map(str, argv))}` failed with exit code {code}")
+
+
+def _has_routes(folder: Path) -> bool:
+    return folder.is_dir() and any(p.name.startswith("routes_") for p in folder.iterdir())
+
+
+def _generate_routes(cfg: DictConfig) -> str:
+    data = cfg.data
+    source_dir = Path(str(data.source_dir))
+    if data.source == "lmdrive":
+        if not _has_routes(source_dir) and not any(source_dir.glob("*.tar.zst")):
+            raise ConfigError(f"data.source_dir {source_dir} holds no LMDrive routes: set LAD_DATASET_ROOT")
+        return "user dataset"
+    if _skip(cfg) and _has_routes(source_dir):
+        return "routes up to date"
+    gen = data.generate
+    if data.source == "synth":
+        argv = ["synth", source_dir, "--routes", gen.num_routes, "--seed", gen.seed, "--workers", gen.workers,
+                "--force"]
+        if gen.get("synth_suite"):
+            argv += ["--suite", gen.synth_suite]
+        for key, value in (gen.get("synth_set") or {}).items():
+            argv += ["--set", f"{key}={value}"]
+        _lad_data(argv)
+    elif data.source == "testgen":
+        w, h = gen.testgen_image_size
+        _lad_data(["testgen", source_dir, "--routes", gen.num_routes, "--seed", gen.seed,
+                   "--image-size", f"{w}x{h}", "--lidar-points", gen.testgen_lidar_points])
+    else:
+        raise ConfigError(f"data.source must be synth, testgen or lmdrive, got {data.source!r}")
+    return f"{gen.num_routes} routes ({data.source})"
+
+
+def _stage_data(cfg: DictConfig, context: dict) -> dict:
+    """Generate (synth / testgen) → pack into clip shards → fit k-means anchors."""
+    from lad_drive.training.fit import anchor_paths
+
+    data = cfg.data
+    shards_dir = Path(str(data.shards_dir))
+    manifest = shards_dir / "manifest.json"
+    anchors_npy, anchor_stats = anchor_paths(data)
+    routes = _generate_routes(cfg)
+    source_dir = Path(str(data.source_dir))
+    if _skip(cfg) and _up_to_date([manifest], [source_dir]):
+        packed = "shards up to date"
+    else:
+        pack = data.pack
+        _lad_data(["pack", source_dir, shards_dir, "--config", pack.config, "--workers", pack.workers,
+                   "--seed", pack.seed, "--overwrite"])
+        packed = "packed"
+    if _skip(cfg) and _up_to_date([anchors_npy, anchor_stats], [manifest]):
+        anchors = "anchors up to date"
+    else:
+        _lad_data(["anchors", shards_dir, "--out", anchors_npy.parent, "--k", data.anchors.k,
+                   "--seed", data.anchors.seed])
+        anchors = f"k={data.anchors.k}"
+    return {"data": f"{routes}; {packed}; {anchors}", "shards_dir": str(shards_dir)}
+
+
+# --- encoder pretraining and training ----------------------------------------------------------------------
+
+
+def _stage_pretrain_encoder(cfg: DictConfig, context: dict) -> dict:
+    """Perception pretraining of the small vision encoder; later stages load (and freeze) it."""
+    from lad_drive.training.pretrain_encoder import pretrain_encoder, pretrained_encoder_path
+
+    out = pretrained_encoder_path(cfg)
+    manifest = Path(str(cfg.data.shards_dir)) / "manifest.json"
+    if _skip(cfg) and _up_to_date([out], [manifest]):
+        return {"encoder_checkpoint": str(out), "pretrain": "up to date"}
+    result = pretrain_encoder(cfg)
+    return {"encoder_checkpoint": result["checkpoint"], "pretrain": result["metrics"]}
+
+
+def _with_encoder(cfg: DictConfig, context: dict) -> DictConfig:
+    """The config with ``model.vision_encoder.checkpoint`` pointing at this run's pretrained encoder, if any."""
+    ckpt = context.get("encoder_checkpoint")
+    if not ckpt:
+        return cfg
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.model.vision_encoder.checkpoint = ckpt
+    return cfg
+
+
+def _checkpoint_epochs(path: Path) -> int:
+    """Completed epochs recorded in a Lightning checkpoint (0 when absent)."""
+    import torch
+
+    if not path.is_file():
+        return 0
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    return int(blob.get("epoch", -1)) + 1
+
+
+def _train_until(cfg: DictConfig, context: dict, end_epoch: int, label: str) -> dict:
+    from lad_drive.training.fit import fit
+
+    last = Path(str(cfg.paths.run_dir)) / "checkpoints" / "last.ckpt"
+    done = _checkpoint_epochs(last)
+    if _skip(cfg) and done >= end_epoch:
+        return {"last_ckpt": str(last), label: f"up to date ({done} epochs)"}
+    # An explicit ckpt_path (e.g. a copied checkpoint) wins; otherwise continue this run's last.ckpt.
+    resume = cfg.get("ckpt_path") or (str(last) if done > 0 else None)
+    result = fit(_with_encoder(cfg, context), max_epochs=end_epoch, ckpt_path=resume)
+    metrics = {k: round(v, 4) for k, v in result["metrics"].items() if k in SUMMARY_METRICS}
+    return {"last_ckpt": result["last_ckpt"], "dashboard": result["dashboard"], label: metrics,
+            "val_metrics": metrics}
+
+
+def _curriculum_bounds(cfg: DictConfig) -> list[tuple[str, int, int]]:
+    from lad_drive.training.curriculum import stage_epochs
+
+    return stage_epochs(OmegaConf.to_container(cfg.training.curriculum.stages), int(cfg.trainer.max_epochs))
+
+
+def _stage_1(cfg: DictConfig, context: dict) -> dict:
+    """Curriculum stage 1 (spatial grounding, λ_action = 0) up to the stage boundary."""
+    bounds = _curriculum_bounds(cfg)
+    return _train_until(cfg, context, bounds[0][2], "stage1")
+
+
+def _stage_2(cfg: DictConfig, context: dict) -> dict:
+    """Curriculum stage 2 (semantic alignment): resumes from last.ckpt, so the callback picks stage 2 itself."""
+    return _train_until(cfg, context, int(cfg.trainer.max_epochs), "stage2")
+
+
+def _stage_train(cfg: DictConfig, context: dict) -> dict:
+    """Both curriculum stages in one fit (the callback switches λ_action at the boundary)."""
+    return _train_until(cfg, context, int(cfg.trainer.max_epochs), "train")
+
+
+# --- evaluation and summary --------------------------------------------------------------------------------
+
+
+def _stage_openloop(cfg: DictConfig, context: dict) -> dict:
+    """Open-loop metrics of the last checkpoint on the validation shards (JSON + Markdown + figures)."""
+    from lad_drive.eval.openloop import evaluate_checkpoint
+
+    ckpt = Path(context.get("last_ckpt") or Path(str(cfg.paths.run_dir)) / "checkpoints" / "last.ckpt")
+    out_dir = Path(str(cfg.paths.run_dir)) / "eval" / "openloop"
+    if _skip(cfg) and _up_to_date([out_dir / "openloop.json"], [ckpt]):
+        report = json.loads((out_dir / "openloop.json").read_text())
+    else:
+        report = evaluate_checkpoint(ckpt, out_dir=out_dir, max_batches=cfg.pipeline.get("openloop_max_batches"))
+    m = report["metrics"]
+    return {"openloop": {"ADE": m["ade"], "FDE": m["fde"], "minADE": m["min_ade"], "L2@avg": m["l2_avg"],
+                         "action_acc": m["action_accuracy"], "ECE": m["ece"]},
+            "openloop_report": report["paths"]["markdown"]}
+
+
+def _stage_closed_loop(cfg: DictConfig, context: dict) -> dict:
+    """The embedded world's closed-loop suite with the trained checkpoint (skipped if the world is unavailable)."""
+    try:
+        from lad_drive.eval.closed_loop import run_suite
+    except ImportError as exc:
+        return {"closed_loop": f"skipped (embedded world unavailable: {exc})"}
+    ckpt = context.get("last_ckpt") or str(Path(str(cfg.paths.run_dir)) / "checkpoints" / "last.ckpt")
+    out_dir = Path(str(cfg.paths.run_dir)) / "eval" / "closed_loop"
+    results_file = out_dir / f"{cfg.pipeline.closed_loop_suite}_seed{int(cfg.seed)}.json"
+    if _skip(cfg) and _up_to_date([results_file], [Path(ckpt)]):
+        return {"closed_loop": _closed_loop_summary(json.loads(results_file.read_text())),
+                "closed_loop_results": str(results_file)}
+    # The agent's history matches the clips the model was trained on; an experiment may change more of the agent
+    # (Table 3 row 1 uses LMDrive's controller gains). Everything else comes from conf/agent.
+    agent = OmegaConf.merge({"buffer": {"max_frames": int(cfg.data.max_frames)}}, cfg.get("agent") or {})
+    agent_cfg = {"agent": OmegaConf.to_container(agent, resolve=True)}
+    results = run_suite(str(ckpt), suite=str(cfg.pipeline.closed_loop_suite), seed=int(cfg.seed), cfg=agent_cfg,
+                        out_dir=str(out_dir), max_routes=cfg.pipeline.get("closed_loop_max_routes"))
+    return {"closed_loop": _closed_loop_summary(results), "closed_loop_results": str(results_file)}
+
+
+def _closed_loop_summary(results) -> dict | str:
+    if isinstance(results, dict):
+        record = results.get("_checkpoint", {}).get("global_record", {})
+        scores = record.get("scores", {}) if isinstance(record, dict) else {}
+        if scores:
+            return {"DS": scores.get("score_composed"), "RC": scores.get("score_route"),
+                    "IS": scores.get("score_penalty")}
+        return {k: v for k, v in results.items() if isinstance(v, (int, float, str))}
+    return str(results)
+
+
+def _existing_dashboard(run_dir: Path) -> str | None:
+    """The offline wandb run folder (sync with `wandb sync`) or the CSV metrics of an earlier training run."""
+    offline = sorted((run_dir / "wandb").glob("offline-run-*")) if (run_dir / "wandb").is_dir() else []
+    if offline:
+        return f"{offline[-1]} (wandb offline; `wandb sync` to upload)"
+    csv = run_dir / "csv" / "metrics.csv"
+    return str(csv) if csv.is_file() else None
+
+
+def _stage_summary(cfg: DictConfig, context: dict) -> dict:
+    """A printed table of what every stage produced, plus where to look (run folder, dashboard)."""
+    from rich.table import Table
+
+    table = Table(title=f"LAD-Drive run '{cfg.run_name}'", show_lines=False)
+    table.add_column("stage")
+    table.add_column("result", overflow="fold")
+    for name in ("data", "pretrain", "stage1", "stage2", "train", "openloop", "closed_loop"):
+        if name not in context:
+            continue
+        value = context[name]
+        if isinstance(value, dict):
+            value = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in value.items())
+        table.add_row(name, str(value))
+    table.add_row("run folder", str(cfg.paths.run_dir))
+    dashboard = context.get("dashboard") or _existing_dashboard(Path(str(cfg.paths.run_dir)))
+    if dashboard:
+        table.add_row("dashboard", str(dashboard))
+    if context.get("closed_loop_results"):
+        table.add_row("closed-loop results", str(context["closed_loop_results"]))
+    if context.get("openloop_report"):
+        table.add_row("open-loop report", str(context["openloop_report"]))
+    _console().print(table)
+    return {"summary": "printed"}
 
 
 STAGES: dict[str, StageFn] = {
     "config": _write_config,
+    "data": _stage_data,
+    "pretrain_encoder": _stage_pretrain_encoder,
+    "stage1": _stage_1,
+    "stage2": _stage_2,
+    "train": _stage_train,
+    "openloop": _stage_openloop,
+    "closed_loop": _stage_closed_loop,
+    "summary": _stage_summary,
 }
 
 
@@ -36,10 +299,16 @@ def run_pipeline(cfg: DictConfig) -> float | None:
     unknown = [s for s in names if s not in STAGES]
     if unknown:
         raise ConfigError(f"pipeline.stages: unknown stage(s) {unknown}; available: {sorted(STAGES)}")
+    console = _console()
     context: dict = {}
-    for name in names:
+    t_start = time.perf_counter()
+    for i, name in enumerate(names):
+        console.rule(f"[bold]lad-train[/] stage {i + 1}/{len(names)}: {name}")
         t0 = time.perf_counter()
         result = STAGES[name](cfg, context) or {}
         context.update(result)
-        print(f"[lad-train] stage {name!r} done in {time.perf_counter() - t0:.1f}s: {result}")
-    return context.get("objective")
+        shown = {k: v for k, v in result.items() if k not in ("val_metrics",)}
+        console.print(f"[lad-train] stage {name!r} done in {time.perf_counter() - t0:.1f}s: {shown}")
+    console.print(f"[lad-train] pipeline finished in {time.perf_counter() - t_start:.1f}s; run folder {cfg.paths.run_dir}")
+    objective = context.get("val_metrics", {}).get("val/loss")
+    return float(objective) if objective is not None else None

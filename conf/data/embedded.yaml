@@ -1,10 +1,46 @@
 # The embedded default dataset: routes collected in the highway-env world, packed into clip shards.
 name: embedded
-source_dir: ${paths.data_dir}/embedded/routes        # LMDrive-layout route folders written by `lad-data synth`
-shards_dir: ${paths.data_dir}/embedded/shards        # webdataset shards written by `lad-data pack`
-anchors_path: ${paths.data_dir}/embedded/anchors/anchors.npz
+# Where the routes come from: `synth` = the embedded world (`lad-data synth`), `testgen` = the data tools' generator
+# of routes with known trajectories (no simulator needed).
+source: synth
+source_dir: ${paths.data_dir}/embedded/routes        # LMDrive-layout route folders
+shards_dir: ${paths.data_dir}/embedded/shards        # webdataset shards + manifest.json written by `lad-data pack`
+anchors_dir: ${paths.data_dir}/embedded/anchors      # anchors.npy + anchor_stats.json written by `lad-data anchors`
 train_urls: ${.shards_dir}/train-{000000..000003}.tar
 val_urls: ${.shards_dir}/val-{000000..000001}.tar
+features_dir: null          # feature-cache shards (`lad-data cache-features`); when set, training skips the encoder
 batch_size: 4
 num_workers: 0
+shuffle_buffer: 50          # encoded clips held for shuffling (before decode)
+train_batches_per_epoch: null   # null: one pass over the manifest's train clips per epoch
 max_frames: 40
+
+# How the pipeline's `data` stage builds the dataset.
+generate:
+  num_routes: 24
+  seed: ${seed}
+  workers: 1               # `lad-data synth --workers`
+  synth_suite: null         # null: the `synth` default suite (conf/sim)
+  synth_set: {}             # extra conf/sim overrides for `lad-data synth --set KEY=VALUE`
+  testgen_image_size: [200, 150]
+  testgen_lidar_points: 1500
+pack:
+  config: embedded          # conf/pack/embedded.yaml: 64 px crops, 4 train + 2 val shards (matches the URLs above)
+  workers: 1                # one process: packing is I/O-light and a pool only adds start-up on 2 cores
+  seed: ${seed}
+anchors:
+  k: 20
+  seed: ${seed}
+
+# Model inputs (lad_drive.data.features.ClipFeatureBuilder, shared with the closed-loop agent).
+features:
+  cameras: [front, left, right, rear, center]
+  image_sizes: null         # null: the pack-time sizes; {view: [H, W]} resizes in the workers
+  use_lidar: true
+  lidar_max_points: 4096    # points per frame after shuffling (paper: 40000)
+  max_instruction_tokens: 64
+  max_frames: ${..max_frames}
+  seed: ${seed}
+  augment:
+    enabled: false          # LMDrive configured RandomResize [0.95, 1.05] but never applied it
+    scale_jitter: [0.95, 1.05]

@@ -1,10 +1,35 @@
 # The LMDrive / GraphPilot dataset packed with `lad-data pack $LAD_DATASET_ROOT ${paths.data_dir}/lmdrive/shards`.
 name: lmdrive
+source: lmdrive
 source_dir: ${paths.dataset_root}
 shards_dir: ${paths.data_dir}/lmdrive/shards
-anchors_path: ${paths.data_dir}/lmdrive/anchors/anchors.npz
+anchors_dir: ${paths.data_dir}/lmdrive/anchors
 train_urls: ${.shards_dir}/train-{000000..000255}.tar
 val_urls: ${.shards_dir}/val-{000000..000031}.tar
+features_dir: null
 batch_size: 2          # per GPU; 8 GPUs -> global batch 16 (paper)
 num_workers: 6
+shuffle_buffer: 200
+train_batches_per_epoch: null
 max_frames: 40
+
+generate: null
+pack:
+  config: default           # conf/pack/default.yaml (paper sizes); set shards.num_shards to match the URLs above
+  workers: 16
+  seed: ${seed}
+anchors:
+  k: 20
+  seed: ${seed}
+
+features:
+  cameras: [front, left, right, rear, center]
+  image_sizes: {front: [224, 224], left: [128, 128], right: [128, 128], rear: [128, 128], center: [128, 128]}
+  use_lidar: true
+  lidar_max_points: 40000
+  max_instruction_tokens: 64
+  max_frames: ${..max_frames}
+  seed: ${seed}
+  augment:
+    enabled: true
+    scale_jitter: [0.95, 1.05]

@@ -15,3 +15,8 @@ check_val_every_n_epoch: 1
 num_sanity_val_steps: 0
 deterministic: false
 enable_progress_bar: true
+enable_model_summary: true
+# The data module rebuilds its loaders every epoch with (seed, epoch)-derived shard sampling, so a run resumed
+# from last.ckpt sees exactly the batches of an uninterrupted one.
+reload_dataloaders_every_n_epochs: 1
+use_distributed_sampler: false   # webdataset splits shards by rank/worker itself

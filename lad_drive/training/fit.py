@@ -1,0 +1,111 @@
+"""Build system, data module, callbacks, loggers and trainer from a composed config, and fit.
+
+Instantiation order follows lightning-hydra-template: data → model → callbacks → loggers → trainer. The pipeline
+stages (stage 1, stage 2, the combined ``train``) and the tests call :func:`fit` with different epoch limits.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from lad_drive.errors import ConfigError
+
+
+def file_sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def anchor_paths(data_cfg: DictConfig) -> tuple[Path, Path]:
+    folder = Path(str(data_cfg.anchors_dir))
+    return folder / "anchors.npy", folder / "anchor_stats.json"
+
+
+def load_anchors(data_cfg: DictConfig) -> tuple[list, dict]:
+    """Anchors (nested list [K,5,2]) and stats written by `lad-data anchors` (contract C3)."""
+    from lad_drive.models.anchors import load_anchor_files
+
+    anchors, stats = load_anchor_files(*anchor_paths(data_cfg))
+    return anchors.tolist(), stats
+
+
+def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
+    """Refuse feature shards made with other encoder weights than the ones this config loads.
+
+    The cache manifest records the sha256 of the encoder's weights (``model.vision_encoder.checkpoint`` as loaded
+    by the model); a different checkpoint, or none, gives a different hash.
+    """
+    from lad_drive.training.feature_cache import encoder_weights_sha256, read_cache_manifest
+
+    features_dir = cfg.data.get("features_dir")
+    if not features_dir:
+        return
+    manifest = read_cache_manifest(features_dir)
+    expected = encoder_weights_sha256(encoder)
+    if manifest.get("encoder_sha256") != expected:
+        raise ConfigError(
+            f"data.features_dir {features_dir} was cached with encoder weights sha256 "
+            f"{str(manifest.get('encoder_sha256'))[:12]}…, but model.vision_encoder.checkpoint="
+            f"{cfg.model.vision_encoder.get('checkpoint')} gives {expected[:12]}…: re-run `lad-data cache-features`"
+        )
+
+
+def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dict | None = None):
+    from lad_drive.training.system import LADDriveSystem
+
+    if anchors is None:
+        anchors, anchor_stats = load_anchors(cfg.data)
+    system = LADDriveSystem(
+        model_cfg=OmegaConf.to_container(cfg.model, resolve=True),
+        optim_cfg=OmegaConf.to_container(cfg.optim, resolve=True),
+        training_cfg=OmegaConf.to_container(cfg.training, resolve=True),
+        anchors=anchors,
+        anchor_stats=anchor_stats,
+        run_config=OmegaConf.to_container(cfg, resolve=True),
+    )
+    return system
+
+
+def build_trainer(cfg: DictConfig, **overrides: Any) -> tuple[pl.Trainer, list]:
+    from lad_drive.training.tracking import build_loggers
+
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
+    loggers = build_loggers(cfg)
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **overrides)
+    return trainer, loggers
+
+
+def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = None) -> dict[str, Any]:
+    """Train (or continue from ``ckpt_path``) up to ``max_epochs``; returns checkpoint paths and final metrics."""
+    from lad_drive.data.datamodule import ClipDataModule
+    from lad_drive.training.tracking import dashboard_location, log_metadata, run_metadata
+
+    pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    system = build_system(cfg)
+    system.schedule_max_epochs = int(cfg.trainer.max_epochs)
+    check_feature_cache(cfg, system.model.vision_encoder)
+    datamodule = ClipDataModule(cfg.data, system.tokenizer, seed=int(cfg.seed))
+    overrides = {} if max_epochs is None else {"max_epochs": int(max_epochs)}
+    trainer, loggers = build_trainer(cfg, **overrides)
+    if trainer.is_global_zero:
+        log_metadata(loggers, run_metadata(cfg, Path(str(cfg.data.shards_dir)) / "manifest.json"))
+    trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
+    ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1}
+    return {
+        "last_ckpt": str(ckpt_dir / "last.ckpt"),
+        "epochs": int(trainer.current_epoch),
+        "global_step": int(trainer.global_step),
+        "metrics": metrics,
+        "dashboard": dashboard_location(loggers),
+    }

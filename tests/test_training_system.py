@@ -1,0 +1,195 @@
+"""The Lightning system end to end at micro size: a fit writes checkpoints that load with nothing else, a resume
+from last.ckpt reproduces the uninterrupted run, the curriculum switches λ_action at its boundary, and the
+feature cache trains without the encoder but refuses a cache made with other encoder weights."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf, open_dict
+from test_training_datamodule import write_split
+
+from lad_drive.config import compose
+from lad_drive.errors import ConfigError
+
+
+def write_anchors(folder: Path) -> None:
+    """Nine constant-speed arcs and a normalisation box containing them (contract C3 files)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    t = np.arange(1, 6) * 0.5
+    anchors = np.stack([np.stack([v * t, c * (v * t) ** 2], -1) for v in (1, 2, 4) for c in (-0.05, 0, 0.05)])
+    np.save(folder / "anchors.npy", anchors.astype(np.float32))
+    (folder / "anchor_stats.json").write_text(json.dumps({"normalisation": {"low": [-2, -6], "high": [14, 6]}, "k": 9}))
+
+
+def micro_config(root: Path, extra: list[str] | None = None, experiment: str = "tiny"):
+    """The tiny experiment shrunk to seconds: 2 train batches per epoch, micro images, CSV logging only."""
+    shards = root / "data" / "embedded" / "shards"
+    if not (shards / "manifest.json").exists():
+        write_split(shards, "train", 4, 2)
+        write_split(shards, "val", 2, 1)
+        write_anchors(root / "data" / "embedded" / "anchors")
+    cfg = compose([
+        f"experiment={experiment}", "logger=csv", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false",
+        "trainer.max_epochs=2", "data.batch_size=2", "data.train_batches_per_epoch=2", "data.features.lidar_max_points=256",
+        "trainer.precision=32-true", "trainer.log_every_n_steps=1", "training.figures.num_panels=1",
+        "training.curriculum.stages=[{name: s1, start_epoch: 0, lambda_action: 0.0},"
+        "{name: s2, start_epoch: 1, lambda_action: 1.0}]",
+        *(extra or []),
+    ])
+    OmegaConf.resolve(cfg)  # pin the env-derived paths now (the fixture restores the environment afterwards)
+    return cfg
+
+
+def _fit(cfg, **kw):
+    from lad_drive.training.fit import fit
+
+    return fit(cfg, **kw)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One 2-epoch micro run shared by the checkpoint tests (module scope keeps the suite fast)."""
+    import os
+
+    root = tmp_path_factory.mktemp("run")
+    env = {"LAD_ROOT": str(root), "LAD_DATA_DIR": str(root / "data"), "LAD_OUTPUT_DIR": str(root / "outputs")}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        cfg = micro_config(root)
+        result = _fit(cfg)
+    finally:
+        for k, v in old.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+    return root, cfg, result
+
+
+def test_fit_logs_losses_stage_lr_and_metrics(trained):
+    root, cfg, result = trained
+    assert result["epochs"] == 2 and result["global_step"] == 4
+    rows = list(csv.DictReader(open(Path(cfg.paths.run_dir) / "csv" / "metrics.csv")))
+    columns = set(rows[0])
+    for name in ("train/loss_step", "train/loss_epoch", "train/loss_wp_step", "train/loss_cls_step",
+                 "train/loss_action_step", "curriculum/stage",
+                 "curriculum/lambda_action", "val/loss", "val/ade", "val/fde", "val/min_ade", "val/action_accuracy",
+                 "val/recall_LEFT", "val/l2_2.5s", "val/ece"):
+        assert name in columns, name
+    assert any(c.startswith("lr-AdamW") for c in columns)
+    lambdas = [(int(r["epoch"]), float(r["curriculum/lambda_action"])) for r in rows if r.get("curriculum/lambda_action")]
+    assert sorted(set(lambdas)) == [(0, 0.0), (1, 1.0)], "stage 1 (λ 0) in epoch 0, stage 2 (λ 1) from epoch 1"
+    action = [float(r["train/loss_action_step"]) for r in rows if r.get("train/loss_action_step")]
+    assert action[0] == 0.0 and action[-1] > 0.0
+    plots = {p.name.split("_step")[0] for p in (Path(cfg.paths.run_dir) / "plots").glob("*.png")}
+    assert {"anchors", "val_confusion_matrix", "val_reliability", "val_qualitative_0"} <= plots
+
+
+def test_checkpoint_carries_everything_needed(trained):
+    from lad_drive.training.checkpoint import load_model_from_checkpoint
+
+    root, cfg, result = trained
+    blob = torch.load(result["last_ckpt"], map_location="cpu", weights_only=True)  # no pickled code
+    hp = blob["hyper_parameters"]
+    assert np.asarray(hp["anchors"]).shape == (9, 5, 2) and hp["anchor_stats"]["normalisation"]["low"] == [-2, -6]
+    assert hp["tokenizer"]["kind"] == "word" and hp["run_config"]["experiment_name"] == "tiny"
+    model, hparams = load_model_from_checkpoint(result["last_ckpt"])
+    assert not model.training and hparams["run_config"]["data"]["batch_size"] == 2
+    assert torch.equal(model.anchors, torch.tensor(hp["anchors"]))
+
+
+def test_checkpoint_predicts_like_the_trained_system(trained, monkeypatch):
+    from lad_drive.data.datamodule import ClipDataModule
+    from lad_drive.training.checkpoint import load_system
+
+    root, cfg, result = trained
+    system = load_system(result["last_ckpt"])
+    dm = ClipDataModule(cfg.data, system.tokenizer, seed=0)
+    dm.setup("validate")
+    batch = next(iter(dm.val_dataloader()))
+    a = system.model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
+    b = load_system(result["last_ckpt"]).model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
+    assert a["trajectory"].shape == (2, batch["features"]["frame_mask"].shape[1], 5, 2)
+    assert torch.equal(a["trajectory"], b["trajectory"]) and torch.equal(a["action_probs"], b["action_probs"])
+
+
+def test_openloop_report_from_the_checkpoint_alone(trained, tmp_path):
+    from lad_drive.eval.openloop import evaluate_checkpoint
+
+    root, cfg, result = trained
+    report = evaluate_checkpoint(result["last_ckpt"], out_dir=tmp_path, progress=False, num_panels=1)
+    m = report["metrics"]
+    assert m["num_frames"] > 0 and set(m["l2"]) == {"0.5s", "1.0s", "1.5s", "2.0s", "2.5s"}
+    assert m["min_ade"] <= m["ade"] + 1e-9 and 0.0 <= m["ece"] <= 1.0
+    assert np.asarray(m["confusion"]).sum() == m["num_frames"]
+    saved = json.loads((tmp_path / "openloop.json").read_text())
+    assert saved["metrics"]["ade"] == pytest.approx(m["ade"])
+    assert "| L2 0.5s |" in (tmp_path / "openloop.md").read_text()
+    assert (tmp_path / "reliability.png").stat().st_size > 0 and (tmp_path / "panel_0.png").exists()
+
+
+def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_path, monkeypatch):
+    """Epoch 0, then resume for epoch 1 == the 2-epoch run: same weights (same batches, RNG, LR and stage)."""
+    root, cfg_full, full = trained
+    monkeypatch.setenv("LAD_ROOT", str(root))
+    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    monkeypatch.setenv("LAD_OUTPUT_DIR", str(tmp_path / "outputs"))
+    cfg = micro_config(root)
+    first = _fit(cfg, max_epochs=1)
+    assert first["epochs"] == 1
+    resumed = _fit(cfg, max_epochs=2, ckpt_path=first["last_ckpt"])
+    assert resumed["global_step"] == full["global_step"]
+    a = torch.load(full["last_ckpt"], map_location="cpu", weights_only=True)["state_dict"]
+    b = torch.load(resumed["last_ckpt"], map_location="cpu", weights_only=True)["state_dict"]
+    assert a.keys() == b.keys()
+    worst = max(float((a[k].float() - b[k].float()).abs().max()) for k in a if a[k].is_floating_point())
+    assert worst < 1e-5, f"resumed weights differ by up to {worst}"
+
+
+def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, tmp_path, monkeypatch):
+    from lad_drive.training.feature_cache import build_feature_cache, read_cache_manifest
+    from lad_drive.training.pretrain_encoder import save_encoder
+
+    root, _, _ = trained
+    monkeypatch.setenv("LAD_ROOT", str(root))
+    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    monkeypatch.setenv("LAD_OUTPUT_DIR", str(tmp_path / "outputs"))
+    from lad_drive.models.vision import build_vision_encoder
+
+    cfg = micro_config(root)
+    torch.manual_seed(0)
+    encoder_path = save_encoder(build_vision_encoder(cfg.model.vision_encoder), tmp_path / "enc.pt", {})
+    cfg = micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1"])
+    cache = tmp_path / "features"
+    build_feature_cache(cfg, cache, progress=False)
+    manifest = read_cache_manifest(cache)
+    assert sum(s["count"] for s in manifest["shards"]) == 8 + 2
+    with open_dict(cfg):
+        cfg.data.features_dir = str(cache)
+    result = _fit(cfg)
+    assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])
+    saved = torch.load(result["last_ckpt"], map_location="cpu", weights_only=True)["hyper_parameters"]
+    assert saved["model_cfg"]["vision_encoder"]["checkpoint"] is None, "encoder weights travel in the state dict"
+    # Another encoder (here: a freshly initialised one, no checkpoint) must be refused.
+    with open_dict(cfg):
+        cfg.model.vision_encoder.checkpoint = None
+    torch.manual_seed(123)
+    with pytest.raises(ConfigError, match="re-run `lad-data cache-features`"):
+        _fit(cfg)
+
+
+def test_clis_turn_bad_input_into_one_line_errors(lad_env, capsys):
+    """`lad-eval openloop` and `lad-data cache-features` exit 2 with a one-line message, no traceback."""
+    from data_tools.cli import main as lad_data
+    from lad_drive.cli.evaluate import main as lad_eval
+
+    assert lad_eval(["openloop", "--ckpt", str(lad_env / "missing.ckpt")]) == 2
+    err = capsys.readouterr().err
+    assert "missing.ckpt" in err and "not found" in err and "Traceback" not in err
+    assert lad_data(["cache-features", str(lad_env / "features"), "experiment=tiny"]) == 2
+    err = capsys.readouterr().err
+    assert "data.train_urls" in err and "Traceback" not in err
