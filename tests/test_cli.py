@@ -46,3 +46,11 @@ def test_unknown_subcommand_fails_cleanly():
     out = _run(str(BIN / "lad-data"), "no-such-command")
     assert out.returncode != 0
     assert "Traceback" not in out.stderr
+
+
+def test_lad_train_user_error_is_one_line_and_exit_2(lad_env):
+    # The paper experiment without its anchors: a clear message naming what to run / set, no traceback.
+    out = _run(str(BIN / "lad-train"), "experiment=paper", "pipeline.stages=[train]")
+    assert out.returncode == 2, out.stderr
+    assert "Traceback" not in out.stderr
+    assert "lad-train: error:" in out.stderr and "anchors" in out.stderr

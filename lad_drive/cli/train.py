@@ -23,15 +23,17 @@ from lad_drive.errors import CommandError, ConfigError
 def _hydra_main(cfg: DictConfig) -> float | None:
     from lad_drive.pipeline import run_pipeline
 
-    return run_pipeline(cfg)
-
-
-def main() -> None:
+    # Hydra reports exceptions of the task function itself with a traceback and exit 1; a user error
+    # (a missing file, a bad key) is one line and exit 2, as in lad-data and lad-eval.
     try:
-        _hydra_main()
+        return run_pipeline(cfg)
     except (ConfigError, CommandError) as exc:
         print(f"lad-train: error: {exc}", file=sys.stderr)
         sys.exit(2)
+
+
+def main() -> None:
+    _hydra_main()
 
 
 if __name__ == "__main__":  # pragma: no cover
