@@ -25,6 +25,7 @@ help: ## show this help
 	@echo "  TRAINER=        trainer in conf/trainer/ (cpu, gpu, ddp, fsdp, slurm); default: the experiment's"
 	@echo "  ARGS=           extra Hydra overrides, e.g. ARGS=\"trainer.max_epochs=2 seed=3\""
 	@echo "  PYTEST_ARGS=    extra pytest arguments for test / test-all"
+	@echo "  QUICK=1         make reproduce: the ~15-minute smoke variant (conf/reproduce/quick.yaml)"
 
 # The stamp depends on pyproject.toml: re-running any target is cheap until the dependencies change.
 $(STAMP): pyproject.toml
@@ -57,6 +58,9 @@ lint: $(STAMP) ## ruff check
 format: $(STAMP) ## ruff format + autofix
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
+
+reproduce: $(STAMP) ## the reproduction study on the embedded benchmark -> docs/results.md (QUICK=1: smoke variant)
+	SDL_VIDEODRIVER=offscreen WANDB_MODE=offline WANDB_SILENT=true $(BIN)/python -m lad_drive.reproduce --config $(if $(QUICK),quick,default) $(ARGS)
 
 clean: ## remove run outputs and caches (keeps .venv)
 	rm -rf outputs .pytest_cache .ruff_cache

@@ -1,0 +1,63 @@
+# The reproduction study of issue 7 on the EMBEDDED benchmark (highway-env world), not LangAuto.
+# `make reproduce` runs this file; `make reproduce QUICK=1` merges quick.yaml over it.
+# Every (experiment, seed) is trained with `lad-train experiment=<row> seed=<seed>` on ONE shared dataset,
+# then evaluated open loop (`lad-eval openloop`) and closed loop (`lad-eval closed-loop`) on each suite.
+name: default
+tables:
+  table3:
+    title: "Table 3 — ablation of the decoder and its conditioning (embedded benchmark)"
+    rows:   # [experiment name (conf/experiment/), row label]; a list, so a variant replaces it whole
+      - [table3_baseline, "Baseline (regression heads, LMDrive recipe)"]
+      - [table3_diffusion, "+ Diffusion decoder"]
+      - [table3_lat, "+ Diffusion + lateral action p̂"]
+      - [table3_ego, "+ Diffusion + ego status"]
+      - [table3_lat_ego, "+ Diffusion + lateral + ego (LAD-Drive)"]
+      - [table3_lat_long_ego, "+ Diffusion + lateral + longitudinal + ego"]
+  table4:
+    title: "Table 4 — latent dimension d of the diffusion decoder (embedded benchmark, tiny LLM)"
+    rows:
+      - [table4_d128, "d = 128"]
+      - [table4_d256, "d = 256"]
+      - [table4_d512, "d = 512"]
+      - [table4_d1024, "d = 1024"]
+      - [table4_d4096_bypass, "bypass (raw LLM state; 4096-d at paper size, the tiny LLM's width here)"]
+seeds: [1, 2, 3]
+suites: [tiny, short, long]          # closed-loop suites of conf/sim/suites.yaml
+# Routes driven per suite (null: the whole suite). Closed loop is the main cost of the study: on 2 busy cores the
+# world runs ~15-20 ticks/s, and a route that times out costs up to 1.5 x (0.8 s/m x length) of game time.
+closed_loop_routes: {tiny: 2, short: 1, long: 1}
+openloop_max_batches: null           # null: every validation clip
+
+# One dataset for the whole study: built once by the data experiment, then reused by every run.
+data:
+  experiment: tiny                   # whose `data` + `pretrain_encoder` stages build the shards, anchors, encoder
+  seed: 0                            # generation / packing / anchor seed, fixed across runs and seeds
+  overrides: []                      # extra Hydra overrides of the data build (e.g. data.generate.num_routes=24)
+
+# Hydra overrides added to every `lad-train` call, then per-experiment ones (these win).
+train_overrides: []
+row_overrides: {}
+
+# Multimodal scenario family: crossroads triplets (same scene, instructed left / straight / right).
+multimodal:
+  enabled: true
+  suite: crossroads
+  num_routes: 9                      # multiple of 3 (one triplet per scene)
+  far_m: 2.0                         # endpoint farther than this from a mode = not on that mode
+  hull_tolerance_m: 1.0              # endpoint within this of the modes' convex hull = between the modes
+  min_mode_separation_m: 4.0         # score only moments whose mode endpoints are pairwise at least this far apart
+  frame_tolerance: 1                 # source frames (0.1 s) between matched frames of the turns of a scene
+  route_id_pattern: "^crossroads_(?P<seed>\\d+)_(?P<scene>\\d+)_(?P<turn>[LSR])$"
+  max_scenes: null                   # null: every crossroads scene (triplet)
+
+# Counterfactual-intent panel: this row's first-seed checkpoint on the first crossroads clip.
+counterfactual:
+  experiment: table3_lat_ego
+  frame: 0                           # clip frame decoded
+
+# Where things go (relative paths are under the output root, $LAD_OUTPUT_DIR or ./outputs).
+output_subdir: reproduce
+results_doc: docs/results.md         # relative to the repository root (or absolute)
+figures_subdir: docs/results         # figures written next to results.md (relative to the repo root, or absolute)
+calibration_bins: 10
+command: "make reproduce"            # what the report prints as the command that produced it

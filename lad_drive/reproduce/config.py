@@ -1,0 +1,58 @@
+"""Load a study config from ``conf/reproduce/`` (``quick`` is a delta merged over ``default``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from lad_drive.config import CONF_DIR
+from lad_drive.errors import ConfigError
+
+STUDY_DIR = CONF_DIR / "reproduce"
+BASE_NAME = "default"
+
+
+def _load(name_or_path: str | Path) -> DictConfig:
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = STUDY_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in STUDY_DIR.glob("*.yaml"))
+        raise ConfigError(f"study config {name_or_path!r} not found (conf/reproduce/ holds {known})")
+    return OmegaConf.load(path)
+
+
+def load_study_config(name_or_path: str | Path = BASE_NAME, overrides: Sequence[str] | None = None) -> DictConfig:
+    """``conf/reproduce/default.yaml``, merged with ``<name>.yaml`` (unless it is the default) and dotlist overrides.
+
+    Lists (table rows, seeds, suites, overrides) are replaced, not concatenated, so a variant states them whole.
+    """
+    cfg = _load(BASE_NAME)
+    if str(name_or_path) != BASE_NAME:
+        cfg = OmegaConf.merge(cfg, _load(name_or_path))
+    if overrides:
+        try:
+            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+        except Exception as exc:  # OmegaConf raises several types for malformed dotlists
+            raise ConfigError(f"bad study override in {list(overrides)}: {exc}") from exc
+    validate_study_config(cfg)
+    return cfg
+
+
+def validate_study_config(cfg: DictConfig) -> None:
+    """One-line errors for the mistakes a user can make in a study file."""
+    known = {p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")}
+    for table, spec in cfg.tables.items():
+        if not isinstance(spec.rows, ListConfig) or not spec.rows:
+            raise ConfigError(f"tables.{table}.rows must be a non-empty list of [experiment, label]")
+        for row in spec.rows:
+            if len(row) != 2:
+                raise ConfigError(f"tables.{table}.rows: {list(row)} is not [experiment, label]")
+            if row[0] not in known:
+                raise ConfigError(f"tables.{table}.rows: experiment {row[0]!r} is not in conf/experiment/")
+    if not cfg.seeds:
+        raise ConfigError("seeds must list at least one seed")
+    if cfg.multimodal.enabled and int(cfg.multimodal.num_routes) % 3:
+        raise ConfigError(f"multimodal.num_routes must be a multiple of 3 (triplets), got {cfg.multimodal.num_routes}")

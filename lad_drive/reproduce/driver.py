@@ -1,0 +1,245 @@
+"""Run the study: shared data once, then train → open loop → closed loop → crossroads per (experiment, seed).
+
+Every step is a subprocess of the public CLIs (``lad-train``, ``lad-eval``, ``lad-data``) with its log in
+``<run>/logs/``; an evaluation whose output exists is skipped and ``lad-train`` skips its finished stages, so an
+interrupted study resumes where it stopped. A failed step is recorded and the study goes on (its cells stay empty
+and the report lists it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+from rich.progress import Progress
+
+from lad_drive.agent.config import load_agent_config
+from lad_drive.reproduce import plan as P
+from lad_drive.reproduce.aggregate import aggregate, run_metrics
+from lad_drive.reproduce.report import git_commit, machine_info, now_utc, render_block, write_results_doc
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+MODULES = {"lad-train": "lad_drive.cli.train", "lad-eval": "lad_drive.cli.evaluate", "lad-data": "data_tools.cli"}
+
+
+def _python_argv(argv: list[str]) -> list[str]:
+    """``lad-train …`` → ``<this python> -m lad_drive.cli.train …`` (works without the venv's bin on PATH)."""
+    return [sys.executable, "-m", MODULES[argv[0]], *argv[1:]]
+
+
+def run_step(argv: list[str], log: Path) -> bool:
+    """Run one CLI step, output to ``log``; True on exit code 0."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, SDL_VIDEODRIVER=os.environ.get("SDL_VIDEODRIVER", "offscreen"),
+               WANDB_MODE=os.environ.get("WANDB_MODE", "offline"), WANDB_SILENT="true")
+    with log.open("w") as fh:
+        fh.write(f"$ {P.shell_line(argv)}\n")
+        fh.flush()
+        code = subprocess.run(_python_argv(argv), stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO_ROOT).returncode
+    return code == 0
+
+
+def study_dir_for(cfg: DictConfig) -> Path:
+    root = Path(os.environ.get("LAD_OUTPUT_DIR", REPO_ROOT / "outputs"))
+    return root / str(cfg.output_subdir)
+
+
+def _agent_section(study_dir: Path, run: P.StudyRun) -> dict | None:
+    """What the run's experiment sets in ``agent`` (e.g. the baseline's PID gains), with the frame window capped
+    at the clip length the model was trained on (the agent refuses longer windows)."""
+    resolved = P.run_dir(study_dir, run) / "resolved_config.yaml"
+    if not resolved.is_file():
+        return None
+    cfg = OmegaConf.load(resolved)
+    section = OmegaConf.to_container(cfg.agent, resolve=False) if "agent" in cfg else {}
+    trained = OmegaConf.select(cfg, "data.max_frames")
+    if trained is not None:
+        default = OmegaConf.select(load_agent_config(), "buffer.max_frames")
+        section.setdefault("buffer", {})["max_frames"] = min(int(default), int(trained))
+    return section or None
+
+
+def _crossroads_steps(cfg: DictConfig, study_dir: Path) -> tuple[list[tuple[list[str], Path, Path]], Path, Path]:
+    data = P.study_paths(study_dir)["data"] / "crossroads"
+    routes, shards = data / "routes", data / "shards"
+    mm = cfg.multimodal
+    steps = [
+        (["lad-data", "synth", str(routes), "--suite", str(mm.suite), "--routes", str(int(mm.num_routes)),
+          "--seed", str(int(cfg.data.seed)), "--force", "--no-progress"], routes / "embedded_routes.json", data),
+        (["lad-data", "pack", str(routes), str(shards), "--config", "embedded", "--overwrite"],
+         shards / "manifest.json", data),
+    ]
+    return steps, routes, shards
+
+
+def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = False,
+              console: Console | None = None) -> dict:
+    """Execute (or, with ``dry_run``, only print) the whole study; returns the summary it writes."""
+    console = console or Console()
+    study_dir = Path(study_dir or study_dir_for(cfg))
+    runs = P.plan_runs(cfg)
+    suites = [str(s) for s in cfg.suites]
+    paths = P.study_paths(study_dir)
+    mm_steps, mm_routes, mm_shards = _crossroads_steps(cfg, study_dir)
+    if dry_run:
+        commands = [P.data_command(cfg, study_dir)]
+        commands += [argv for argv, _, _ in mm_steps] if cfg.multimodal.enabled else []
+        for run in runs:
+            commands += [P.train_command(cfg, study_dir, run), P.openloop_command(cfg, study_dir, run)]
+            commands += [P.closed_loop_command(cfg, study_dir, run, suite) for suite in suites]
+        lines = [P.shell_line(c) for c in commands]
+        print("\n".join(lines))
+        return {"runs": [r.name for r in runs], "dry_run": True, "commands": lines}
+
+    t0 = time.perf_counter()
+    failures: list[str] = []
+    per_run: dict[str, dict] = {}
+    total = 1 + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
+    with Progress(console=console) as progress:
+        task = progress.add_task("reproduction study", total=total)
+
+        def step(argv: list[str], output: Path | None, log: Path, what: str) -> bool:
+            progress.update(task, description=what)
+            ok = True
+            if output is None or not output.exists():
+                ok = run_step(argv, log)
+                if not ok:
+                    failures.append(f"{what} (log: `{log}`)")
+            progress.advance(task)
+            return ok
+
+        step(P.data_command(cfg, study_dir), None, paths["root"] / "logs" / "data.log", "shared data")
+        mm_ready = False
+        if cfg.multimodal.enabled:
+            mm_ready = all(step(argv, out, where / "logs" / f"crossroads_{argv[1]}.log", f"crossroads {argv[1]}")
+                           for argv, out, where in mm_steps)
+        for run in runs:
+            logs = P.run_dir(study_dir, run) / "logs"
+            # Always called: lad-train itself skips finished stages and resumes a run interrupted mid-training.
+            trained = step(P.train_command(cfg, study_dir, run), None, logs / "train.log", f"train {run.name}")
+            if trained:
+                step(P.openloop_command(cfg, study_dir, run), P.openloop_path(study_dir, run), logs / "openloop.log",
+                     f"open loop {run.name}")
+                for suite in suites:
+                    step(P.closed_loop_command(cfg, study_dir, run, suite, _agent_section(study_dir, run)),
+                         P.closed_loop_path(study_dir, run, suite), logs / f"closed_loop_{suite}.log",
+                         f"closed loop {suite} {run.name}")
+            else:
+                progress.advance(task, 1 + len(suites))
+            progress.update(task, description=f"crossroads {run.name}")
+            if trained and mm_ready and not P.multimodal_path(study_dir, run).exists():
+                _crossroads(cfg, study_dir, run, mm_shards, mm_routes, failures)
+            progress.advance(task)
+            per_run[run.name] = run_metrics(study_dir, run, suites)
+    tables = aggregate(cfg, runs, per_run)
+    figures: dict[str, str] = {}
+    for name, make in (("study figures", lambda: study_figures(cfg, study_dir, runs, per_run)),
+                       ("counterfactual panel", lambda: _counterfactual_figure(
+                           cfg, study_dir, runs, mm_shards if cfg.multimodal.enabled else None))):
+        try:
+            figures.update(make())
+        except Exception as exc:  # a figure must not cost the tables; the report lists it
+            failures.append(f"{name}: {type(exc).__name__}: {exc}")
+    meta = {"study": str(cfg.name), "seeds": list(cfg.seeds), "suites": suites, "command": str(cfg.command),
+            "commit": git_commit(REPO_ROOT), "machine": machine_info(), "finished": now_utc(),
+            "wall_minutes": (time.perf_counter() - t0) / 60.0}
+    summary = {"meta": meta, "tables": tables, "per_run": per_run, "failures": failures, "figures": figures}
+    paths["summary"].parent.mkdir(parents=True, exist_ok=True)
+    paths["summary"].write_text(json.dumps(summary, indent=1, allow_nan=True))
+    doc = REPO_ROOT / str(cfg.results_doc)
+    doc_figures = {name: os.path.relpath(path, doc.parent) for name, path in figures.items()}
+    write_results_doc(doc, render_block(tables, meta, doc_figures, failures))
+    console.print(f"[reproduce] {len(runs)} runs, {len(failures)} failed step(s); tables in {doc}; "
+                  f"summary {paths['summary']}")
+    return summary
+
+
+def shard_files(shards_dir: Path) -> list[str]:
+    """Every clip shard (train and val) of a packed folder: the crossroads analysis reads all of them."""
+    return sorted(str(p) for p in Path(shards_dir).glob("*.tar"))
+
+
+def _crossroads(cfg: DictConfig, study_dir: Path, run: P.StudyRun, shards: Path, routes: Path,
+                failures: list) -> None:
+    from lad_drive.reproduce.multimodal import evaluate_crossroads
+
+    try:
+        evaluate_crossroads(P.checkpoint_path(study_dir, run), shard_files(shards), routes, cfg.multimodal,
+                            P.multimodal_path(study_dir, run), seed=run.seed)
+    except Exception as exc:  # one bad run must not stop the study; the report lists it
+        failures.append(f"crossroads {run.name}: {type(exc).__name__}: {exc}")
+
+
+def study_figures(cfg: DictConfig, study_dir: Path, runs: list[P.StudyRun], per_run: dict) -> dict[str, str]:
+    """Write the study figures into ``figures_subdir`` (next to results.md); ``{name: path}`` of those made."""
+    from lad_drive.reproduce.figures import plot_calibration_grid, plot_mode_outcomes
+    from lad_drive.training.plots import save_figure
+
+    out = REPO_ROOT / str(cfg.figures_subdir)
+    made: dict[str, str] = {}
+    anchors_png = P.study_paths(study_dir)["data"] / "embedded" / "anchors" / "anchors.png"
+    if anchors_png.is_file():
+        out.mkdir(parents=True, exist_ok=True)
+        made["anchors (paper Fig. 3 style)"] = str(shutil.copy(anchors_png, out / "anchors.png"))
+    first = {}
+    for run in runs:
+        first.setdefault((run.table, run.experiment), run)
+    reliabilities, outcomes = {}, {}
+    for (_, experiment), run in first.items():
+        ol = P.openloop_path(study_dir, run)
+        if ol.is_file():
+            m = json.loads(ol.read_text())["metrics"]
+            reliabilities[experiment] = (m["reliability"], m["ece"])
+            panel = ol.parent / "panel_0.png"
+            if panel.is_file() and experiment == "table3_lat_ego":
+                out.mkdir(parents=True, exist_ok=True)
+                made["qualitative panel (paper Fig. 4 style)"] = str(shutil.copy(panel, out / "qualitative.png"))
+        mm = P.multimodal_path(study_dir, run)
+        if mm.is_file():
+            outcomes[experiment] = json.loads(mm.read_text())["rates"]
+    if reliabilities:
+        made["calibration of p̂ (first seed per row)"] = str(save_figure(plot_calibration_grid(reliabilities),
+                                                                         out / "calibration.png"))
+    if outcomes:
+        made["crossroads outcomes (mode averaging)"] = str(save_figure(plot_mode_outcomes(outcomes),
+                                                                        out / "mode_averaging.png"))
+    return made
+
+
+def _counterfactual_figure(cfg: DictConfig, study_dir: Path, runs: list[P.StudyRun], shards: Path | None
+                           ) -> dict[str, str]:
+    """The LAD-Drive row's first checkpoint on the first crossroads clip, p̂ forced to each one-hot action."""
+    from lad_drive.data.collate import collate_clips
+    from lad_drive.data.features import ClipFeatureBuilder
+    from lad_drive.data.reader import read_clips
+    from lad_drive.reproduce.counterfactual import counterfactual_predictions, endpoint_spread
+    from lad_drive.reproduce.figures import plot_counterfactual_panel
+    from lad_drive.training.checkpoint import load_system
+    from lad_drive.training.plots import save_figure
+
+    run = next((r for r in runs if r.experiment == str(cfg.counterfactual.experiment)), None)
+    if run is None or shards is None or not P.checkpoint_path(study_dir, run).is_file():
+        return {}
+    system = load_system(P.checkpoint_path(study_dir, run))
+    builder = ClipFeatureBuilder(system.hparams["run_config"]["data"]["features"], system.tokenizer)
+    clip = next(iter(read_clips(shard_files(shards))), None) if shard_files(shards) else None
+    if clip is None:
+        return {}
+    batch = collate_clips([builder.sample(clip)], builder.pad_token_id)
+    frame = int(cfg.counterfactual.frame)
+    own = system.model.predict(batch["features"], generator=None)["action_probs"][0, frame].numpy()
+    forced = counterfactual_predictions(system.model, batch["features"], seed=run.seed)
+    trajectories = {a: p["trajectory"][0, frame].numpy() for a, p in forced.items()}
+    spread = endpoint_spread(trajectories)
+    fig = plot_counterfactual_panel(trajectories, own, batch["targets"]["waypoints"][0, frame].numpy(),
+                                    clip["instruction"],
+                                    title=f"counterfactual intent ({run.name}; endpoint spread {spread:.2f} m)")
+    path = save_figure(fig, REPO_ROOT / str(cfg.figures_subdir) / "counterfactual.png")
+    return {"counterfactual intent (p̂ := one-hot)": str(path)}

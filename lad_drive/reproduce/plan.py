@@ -1,0 +1,153 @@
+"""What the study runs: the (table, experiment, seed) list and the exact command line of every step.
+
+Pure functions of the study config and folder, so the plan can be printed (``--dry-run``), tested and copied into
+``docs/results.md`` without running anything.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+TRAIN_STAGES = "[pretrain_encoder,stage1,stage2]"  # pretrain_encoder is up to date: it only hands over the encoder
+DATA_STAGES = "[data,pretrain_encoder]"
+DATA_RUN_NAME = "shared_data"
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One trained model of the study."""
+
+    table: str
+    experiment: str
+    label: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.experiment}_s{self.seed}"
+
+
+def plan_runs(cfg: DictConfig) -> list[StudyRun]:
+    """Every (table row, seed), table by table, row order kept; an experiment listed in two tables runs once each."""
+    return [StudyRun(str(table), str(row[0]), str(row[1]), int(seed))
+            for table, spec in cfg.tables.items() for row in spec.rows for seed in cfg.seeds]
+
+
+def study_paths(study_dir: str | Path) -> dict[str, Path]:
+    root = Path(study_dir)
+    return {"root": root, "runs": root / "runs", "data": root / "data", "figures": root / "figures",
+            "summary": root / "summary.json"}
+
+
+def run_dir(study_dir: str | Path, run: StudyRun) -> Path:
+    return study_paths(study_dir)["runs"] / run.name
+
+
+def _shared_overrides(cfg: DictConfig, study_dir: Path) -> list[str]:
+    """Pin every data seed so all runs (any seed) read the same shards, anchors and pretrained encoder."""
+    p = study_paths(study_dir)
+    d = int(cfg.data.seed)
+    return [f"paths.output_dir={p['runs']}", f"paths.data_dir={p['data']}", f"data.generate.seed={d}",
+            f"data.pack.seed={d}", f"data.anchors.seed={d}"]
+
+
+def data_command(cfg: DictConfig, study_dir: str | Path) -> list[str]:
+    """``lad-train`` argv that builds the shared dataset (routes, shards, anchors) and pretrains the encoder."""
+    study_dir = Path(study_dir)
+    return ["lad-train", f"experiment={cfg.data.experiment}", f"seed={int(cfg.data.seed)}",
+            f"run_name={DATA_RUN_NAME}", f"pipeline.stages={DATA_STAGES}", *_shared_overrides(cfg, study_dir),
+            *[str(o) for o in cfg.data.overrides]]
+
+
+def train_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun) -> list[str]:
+    """``lad-train`` argv of one (experiment, seed): the study-wide overrides, then the row's own."""
+    study_dir = Path(study_dir)
+    rows = cfg.get("row_overrides") or {}
+    return ["lad-train", *merge_overrides([
+        f"experiment={run.experiment}", f"seed={run.seed}", f"run_name={run.name}",
+        f"pipeline.stages={TRAIN_STAGES}", *_shared_overrides(cfg, study_dir),
+        *[str(o) for o in cfg.data.overrides], *[str(o) for o in cfg.train_overrides],
+        *[str(o) for o in rows.get(run.experiment, [])]])]
+
+
+def merge_overrides(overrides: list[str]) -> list[str]:
+    """Keep one ``key=value`` per key, the last one winning (Hydra refuses a key given twice)."""
+    merged: dict[str, str] = {}
+    for item in overrides:
+        key = item.split("=", 1)[0]
+        merged.pop(key, None)
+        merged[key] = item
+    return list(merged.values())
+
+
+def checkpoint_path(study_dir: str | Path, run: StudyRun) -> Path:
+    return run_dir(study_dir, run) / "checkpoints" / "last.ckpt"
+
+
+def openloop_path(study_dir: str | Path, run: StudyRun) -> Path:
+    return run_dir(study_dir, run) / "eval" / "openloop" / "openloop.json"
+
+
+def closed_loop_path(study_dir: str | Path, run: StudyRun, suite: str) -> Path:
+    return run_dir(study_dir, run) / "eval" / "closed_loop" / f"{suite}_seed{run.seed}.json"
+
+
+def multimodal_path(study_dir: str | Path, run: StudyRun) -> Path:
+    return run_dir(study_dir, run) / "eval" / "multimodal.json"
+
+
+def openloop_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun) -> list[str]:
+    argv = ["lad-eval", "openloop", "--ckpt", str(checkpoint_path(study_dir, run)),
+            "--out", str(openloop_path(study_dir, run).parent), "--no-progress"]
+    if cfg.openloop_max_batches is not None:
+        argv += ["--max-batches", str(int(cfg.openloop_max_batches))]
+    return argv
+
+
+def agent_overrides(agent_section: Mapping | None) -> list[str]:
+    """A run's ``agent`` config (what its experiment changed) as ``KEY=VALUE`` overrides for lad-eval closed-loop."""
+    if not agent_section:
+        return []
+    flat: list[str] = []
+
+    def walk(prefix: str, node) -> None:
+        if isinstance(node, Mapping):
+            for key, value in node.items():
+                walk(f"{prefix}.{key}" if prefix else str(key), value)
+        else:
+            value = json.dumps(list(node)) if isinstance(node, (list, tuple)) else \
+                ("null" if node is None else str(node))
+            flat.append(f"{prefix}={value}")
+
+    walk("", agent_section)
+    return flat
+
+
+def closed_loop_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun, suite: str,
+                        agent_section: Mapping | None = None) -> list[str]:
+    argv = ["lad-eval", "closed-loop", "--ckpt", str(checkpoint_path(study_dir, run)), "--suite", suite,
+            "--seed", str(run.seed), "--out", str(closed_loop_path(study_dir, run, suite))]
+    max_routes = (cfg.get("closed_loop_routes") or {}).get(suite)
+    if max_routes is not None:
+        argv += ["--max-routes", str(int(max_routes))]
+    return argv + agent_overrides(agent_section)
+
+
+def shell_line(argv: list[str]) -> str:
+    return " ".join(shlex.quote(a) for a in argv)
+
+
+def multirun_command(cfg: DictConfig) -> str:
+    """The equivalent Hydra multirun of the training part (one sweep over every row and seed)."""
+    experiments = ",".join(dict.fromkeys(str(row[0]) for spec in cfg.tables.values() for row in spec.rows))
+    seeds = ",".join(str(int(s)) for s in cfg.seeds)
+    d = int(cfg.data.seed)
+    return (f"lad-train -m experiment={experiments} seed={seeds} 'run_name=${{experiment_name}}_s${{seed}}' "
+            f"'pipeline.stages=[data,pretrain_encoder,stage1,stage2,openloop,closed_loop,summary]' "
+            f"data.generate.seed={d} data.pack.seed={d} data.anchors.seed={d}")

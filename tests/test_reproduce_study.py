@@ -1,0 +1,149 @@
+"""The study driver's contracts: which runs, which exact commands, how results become mean ± std tables."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from lad_drive.errors import ConfigError
+from lad_drive.reproduce import plan as P
+from lad_drive.reproduce.__main__ import main as reproduce_main
+from lad_drive.reproduce.aggregate import aggregate, markdown_table, mean_std, run_metrics
+from lad_drive.reproduce.config import load_study_config
+from lad_drive.reproduce.report import BEGIN, END, render_block, write_results_doc
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_default_study_is_tables_3_and_4_over_three_seeds():
+    cfg = load_study_config()
+    runs = P.plan_runs(cfg)
+    assert [r[0] for r in cfg.tables.table3.rows] == ["table3_baseline", "table3_diffusion", "table3_lat",
+                                                      "table3_ego", "table3_lat_ego", "table3_lat_long_ego"]
+    assert [r[0] for r in cfg.tables.table4.rows][-1] == "table4_d4096_bypass"
+    assert len(runs) == 11 * 3 and {r.seed for r in runs} == {1, 2, 3}
+    assert list(cfg.suites) == ["tiny", "short", "long"]
+
+
+def test_quick_variant_replaces_rows_and_seeds_instead_of_adding_to_them():
+    cfg = load_study_config("quick")
+    assert len(P.plan_runs(cfg)) == 5 and list(cfg.seeds) == [1]
+
+
+def test_bad_study_input_is_a_one_line_config_error():
+    with pytest.raises(ConfigError, match="not found"):
+        load_study_config("no_such_study")
+    with pytest.raises(ConfigError, match="not in conf/experiment"):
+        load_study_config("default", ["tables.table3.rows=[[table3_nope,x]]"])
+    with pytest.raises(ConfigError, match="multiple of 3"):
+        load_study_config("default", ["multimodal.num_routes=4"])
+
+
+def test_every_run_shares_one_dataset_and_row_overrides_win(tmp_path):
+    cfg = load_study_config("quick")
+    baseline = next(r for r in P.plan_runs(cfg) if r.experiment == "table3_baseline")
+    argv = P.train_command(cfg, tmp_path, baseline)
+    assert argv[:4] == ["lad-train", "experiment=table3_baseline", "seed=1", "run_name=table3_baseline_s1"]
+    # Data seeds are pinned (not the run seed) and the data folder is the study's: one dataset for all runs.
+    assert {"data.generate.seed=0", "data.pack.seed=0", "data.anchors.seed=0"} <= set(argv)
+    assert f"paths.data_dir={tmp_path / 'data'}" in argv
+    curriculum = [a for a in argv if a.startswith("training.curriculum.stages=")]
+    assert curriculum == ["training.curriculum.stages=[{name:regression,start_epoch:0,lambda_action:0.0}]"]
+    data_argv = P.data_command(cfg, tmp_path)
+    assert "pipeline.stages=[data,pretrain_encoder]" in data_argv and "data.generate.num_routes=8" in data_argv
+
+
+def test_closed_loop_command_carries_the_rows_agent_settings(tmp_path):
+    cfg = load_study_config()
+    run = P.StudyRun("table3", "table3_baseline", "Baseline", 2)
+    argv = P.closed_loop_command(cfg, tmp_path, run, "short",
+                                 {"controller": {"turn_pid": {"k_p": 1.25, "window": 40}}})
+    assert argv[:2] == ["lad-eval", "closed-loop"]
+    assert argv[argv.index("--seed") + 1] == "2" and argv[argv.index("--suite") + 1] == "short"
+    assert argv[argv.index("--max-routes") + 1] == "1"  # closed_loop_routes.short
+    assert argv[-2:] == ["controller.turn_pid.k_p=1.25", "controller.turn_pid.window=40"]
+    assert P.agent_overrides({"sensors": {"order": [1, 2]}}) == ["sensors.order=[1, 2]"]
+
+
+def test_multirun_equivalent_sweeps_every_row_and_seed():
+    line = P.multirun_command(load_study_config())
+    assert line.startswith("lad-train -m experiment=table3_baseline,table3_diffusion,")
+    assert "seed=1,2,3" in line and "table4_d4096_bypass" in line
+
+
+def _fake_results(study_dir: Path, run: P.StudyRun, ade: float, ds: float | None) -> None:
+    ol = P.openloop_path(study_dir, run)
+    ol.parent.mkdir(parents=True, exist_ok=True)
+    ol.write_text(json.dumps({"metrics": {"ade": ade, "fde": 2 * ade, "l2_avg": ade, "min_ade": ade / 2,
+                                          "action_accuracy": 0.5, "ece": float("nan")}}))
+    if ds is not None:
+        cl = P.closed_loop_path(study_dir, run, "tiny")
+        cl.parent.mkdir(parents=True, exist_ok=True)
+        cl.write_text(json.dumps({"labels": ["Avg. driving score", "Avg. route completion",
+                                             "Avg. infraction penalty"], "values": [ds, 80.0, 0.5]}))
+
+
+def test_results_aggregate_to_mean_and_sample_std_per_row(tmp_path):
+    cfg = load_study_config("quick", ["seeds=[1,2]", "suites=[tiny]"])
+    runs = P.plan_runs(cfg)
+    for run in runs:
+        _fake_results(tmp_path, run, ade=1.0 + run.seed, ds=None if run.seed == 2 else 40.0)
+    per_run = {r.name: run_metrics(tmp_path, r, ["tiny"]) for r in runs}
+    tables = aggregate(cfg, runs, per_run)
+    row = tables["table3"]["rows"][0]
+    assert row["cells"]["ADE (m)"] == pytest.approx([2.5, 0.7071, 2], abs=1e-4)  # seeds 1, 2 -> ADE 2, 3
+    assert row["cells"]["tiny DS"] == [40.0, 0.0, 1]  # seed 2 has no closed-loop file: n = 1
+    assert row["cells"]["ECE"] == [None, None, 0]     # NaN counts as missing
+    text = markdown_table(tables["table3"])
+    assert "| 2.500 ± 0.707 |" in text and "| – |" in text
+    assert mean_std([None, None]) == (None, None, 0)
+
+
+def test_report_replaces_only_the_marked_block(tmp_path):
+    doc = tmp_path / "results.md"
+    doc.write_text(f"# intro\n\n{BEGIN}\nold\n{END}\n\n## prose kept\n")
+    meta = {"study": "quick", "seeds": [1], "suites": ["tiny"], "command": "make reproduce QUICK=1",
+            "commit": "abc123", "machine": {"platform": "Linux", "cpu_count": "2", "python": "3.11",
+                                             "torch": "2"}, "finished": "now", "wall_minutes": 3.0}
+    table = {"title": "Table 3", "columns": ["ADE (m)"],
+             "rows": [{"experiment": "e", "label": "row", "seeds": [1], "cells": {"ADE (m)": [1.0, 0.0, 1]}}]}
+    write_results_doc(doc, render_block({"table3": table}, meta, {"anchors": "results/anchors.png"}, ["x failed"]))
+    text = doc.read_text()
+    assert "old" not in text and "## prose kept" in text and "not LangAuto" in text
+    assert "`make reproduce QUICK=1`" in text and "`abc123`" in text and "2 CPUs" in text
+    assert "![anchors](results/anchors.png)" in text and "* x failed" in text
+    with pytest.raises(ConfigError, match="markers"):
+        (tmp_path / "plain.md").write_text("no markers")
+        write_results_doc(tmp_path / "plain.md", "block")
+
+
+def test_the_shipped_results_page_is_a_fillable_template():
+    text = (REPO / "docs" / "results.md").read_text()
+    assert BEGIN in text and END in text and "not LangAuto" in text and "lad-train -m" in text
+
+
+def test_cli_dry_run_prints_every_step_and_bad_input_exits_2(tmp_path, capsys):
+    assert reproduce_main(["--config", "quick", "--dry-run", "--study-dir", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    # data + crossroads synth + pack, then per run: train, open loop, one closed-loop suite.
+    assert len(lines) == 3 + 5 * 3
+    assert lines[0].startswith("lad-train experiment=tiny") and lines[1].startswith("lad-data synth")
+    assert reproduce_main(["--config", "nope"]) == 2
+    assert "reproduce: error: study config 'nope' not found" in capsys.readouterr().err
+
+
+def test_the_quick_training_commands_compose_with_hydra(lad_env):
+    """The overrides the driver passes to lad-train are valid Hydra (checked by composing, not by training)."""
+    from lad_drive.config import compose
+
+    cfg = load_study_config("quick")
+    for run in P.plan_runs(cfg):
+        composed = compose(P.train_command(cfg, lad_env, run)[1:])
+        assert composed.run_name == run.name and composed.data.anchors.seed == 0
+        assert str(composed.paths.data_dir) == str(lad_env / "data") and composed.trainer.max_epochs == 2
+        stages = [s.name for s in composed.training.curriculum.stages]
+        assert stages == (["regression"] if run.experiment == "table3_baseline"
+                          else ["spatial_grounding", "semantic_alignment"])
+    assert compose(P.data_command(cfg, lad_env)[1:]).pipeline.stages == ["data", "pretrain_encoder"]
