@@ -116,3 +116,13 @@ def test_missing_camera_sizes_name_the_config_key(tiny_model):
     cfg.preprocess.cameras = None
     with pytest.raises(ConfigError, match="agent.preprocess.cameras"):
         build_agent(tiny_model, cfg, RUN_CFG)
+
+
+def test_default_history_is_the_checkpoints_training_window(tiny_model):
+    # conf/agent/default.yaml leaves buffer.max_frames null: the agent keeps as many frames as training clips had.
+    assert load_agent_config().buffer.max_frames is None
+    run_cfg = {"model": {"name": "lad_drive_tiny"}, "data": {"features": {"max_frames": 12, "lidar_max_points": 256}}}
+    assert build_agent(tiny_model, _agent_cfg(), run_cfg).buffer.max_frames == 12
+    assert build_agent(tiny_model, _agent_cfg(), RUN_CFG).buffer.max_frames == 40
+    with pytest.raises(ConfigError, match="max_frames"):
+        build_agent(tiny_model, _agent_cfg(**{"buffer.max_frames": 20}), run_cfg)

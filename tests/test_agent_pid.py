@@ -90,6 +90,6 @@ def test_partial_agent_configs_complete_from_the_defaults():
     # An experiment (Table 3 row 1) only states what it changes: LMDrive's original turn gains.
     cfg = as_agent_config({"agent": {"controller": {"turn_pid": {"k_p": 1.25, "k_i": 0.75, "k_d": 0.3}}}})
     assert dict(cfg.controller.turn_pid) == {"k_p": 1.25, "k_i": 0.75, "k_d": 0.3, "window": 40}
-    assert cfg.buffer.max_frames == 40 and cfg.controller.steer_scale == 0.8
+    assert cfg.buffer.max_frames is None and cfg.controller.steer_scale == 0.8  # null: the trained window
     with pytest.raises(ConfigError, match="unknown section"):
         as_agent_config({"controler": {}})

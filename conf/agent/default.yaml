@@ -21,7 +21,7 @@ controller:
 
 # History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
 buffer:
-  max_frames: 40               # frames in the window (training: clips of <= 40 frames)
+  max_frames: null             # frames in the window; null = the checkpoint's training window (data.max_frames, 40 = 8 s at paper scale)
   frame_interval_s: 0.2        # spacing of committed frames (training: every 2nd 10 Hz frame)
   reset_on_instruction_change: true
 

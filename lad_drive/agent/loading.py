@@ -23,7 +23,13 @@ from lad_drive.agent.preprocess import (
     resolve_ego_half_extent,
     select_key,
 )
-from lad_drive.constants import CLIP_FRAME_INTERVAL, NUM_WAYPOINTS, SOURCE_FRAME_RATE_HZ, WAYPOINT_DT_S
+from lad_drive.constants import (
+    CLIP_FRAME_INTERVAL,
+    MAX_CLIP_FRAMES,
+    NUM_WAYPOINTS,
+    SOURCE_FRAME_RATE_HZ,
+    WAYPOINT_DT_S,
+)
 from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
 
@@ -56,10 +62,16 @@ def _pack_config_from_manifest(run_cfg: Any) -> dict | None:
     return config if isinstance(config, dict) else None
 
 
+def trained_window(run_cfg: Any) -> int | None:
+    """Clip length (frames) the checkpoint was trained on, if its config records it."""
+    features = select_key(run_cfg, "data.features") or {}
+    frames = select_key(features, "max_frames") or select_key(run_cfg, "data.max_frames")
+    return None if frames is None else int(frames)
+
+
 def check_compatibility(agent_cfg: Any, run_cfg: Any, model: torch.nn.Module | None = None) -> None:
     """Raise :class:`ConfigError` when the agent config does not fit the checkpoint's training setup."""
-    features = select_key(run_cfg, "data.features") or {}
-    trained_frames = select_key(features, "max_frames") or select_key(run_cfg, "data.max_frames")
+    trained_frames = trained_window(run_cfg)
     if trained_frames is not None and int(agent_cfg.buffer.max_frames) > int(trained_frames):
         raise ConfigError(
             f"agent.buffer.max_frames={agent_cfg.buffer.max_frames} exceeds the checkpoint's data.max_frames="
@@ -90,6 +102,8 @@ def build_agent(source: str | Path | torch.nn.Module, agent_cfg: Any = None, run
         run_cfg = OmegaConf.create(run_cfg or {}) if not OmegaConf.is_config(run_cfg) else run_cfg
     else:
         model, run_cfg = load_checkpoint(source)
+    if agent_cfg.buffer.max_frames is None:  # null: the history the model was trained on
+        agent_cfg.buffer.max_frames = trained_window(run_cfg) or MAX_CLIP_FRAMES
     check_compatibility(agent_cfg, run_cfg, model)
     if select_key(agent_cfg, "preprocess.cameras") is None and not any(select_key(run_cfg, k) for k in CAMERA_SIZE_KEYS):
         pack = _pack_config_from_manifest(run_cfg)
