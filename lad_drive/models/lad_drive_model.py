@@ -22,7 +22,7 @@ from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
 from lad_drive.models.qformer import InstructionQFormer
 from lad_drive.models.truncated_diffusion import TrajectoryNormaliser, TruncatedDDIM
-from lad_drive.models.vision import build_vision_encoder
+from lad_drive.models.vision import build_vision_encoder, encode_valid_frames
 
 KINDS = ("diffusion", "regression")
 
@@ -117,24 +117,8 @@ class LADDriveModel(nn.Module):
         """Vision tokens [B, T, N, C]; precomputed ``vision_tokens`` pass through; chunked over valid frames."""
         if "vision_tokens" in features:
             return features["vision_tokens"]
-        frame_mask = features["frame_mask"]
-        batch, frames = frame_mask.shape
-        valid = frame_mask.reshape(-1)
-        inputs = {f"rgb_{v}": features[f"rgb_{v}"].flatten(0, 1)[valid] for v in self.vision_encoder.views}
-        inputs["lidar"] = features["lidar"].flatten(0, 1)[valid]
-        inputs["lidar_num_points"] = features["lidar_num_points"].flatten(0, 1)[valid]
-        inputs["speed"] = features["ego_status"][..., 0].flatten(0, 1)[valid]
-        n_valid = int(valid.sum())
-        chunks = []
         with torch.set_grad_enabled(torch.is_grad_enabled() and not _is_frozen(self.vision_encoder)):
-            for start in range(0, n_valid, self.chunk_size):
-                chunks.append(self.vision_encoder({k: v[start : start + self.chunk_size] for k, v in inputs.items()}))
-        n_tok, dim = self.vision_encoder.num_tokens, self.vision_encoder.embed_dim
-        dtype = chunks[0].dtype if chunks else torch.float32
-        out = frame_mask.new_zeros((batch * frames, n_tok, dim), dtype=dtype)
-        if chunks:
-            out[valid] = torch.cat(chunks)
-        return out.view(batch, frames, n_tok, dim)
+            return encode_valid_frames(self.vision_encoder, features, self.chunk_size)
 
     def forward(self, features: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> dict:
         return self.predict(features, generator)

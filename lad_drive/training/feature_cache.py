@@ -154,20 +154,9 @@ class EncoderOnly(nn.Module):
 
     @torch.no_grad()
     def encode_frames(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
-        frame_mask = features["frame_mask"]
-        batch, frames = frame_mask.shape
-        valid = frame_mask.reshape(-1)
-        inputs = {f"rgb_{v}": features[f"rgb_{v}"].flatten(0, 1)[valid] for v in self.encoder.views}
-        inputs["lidar"] = features["lidar"].flatten(0, 1)[valid]
-        inputs["lidar_num_points"] = features["lidar_num_points"].flatten(0, 1)[valid]
-        inputs["speed"] = features["ego_status"][..., 0].flatten(0, 1)[valid]
-        n = int(valid.sum())
-        chunks = [self.encoder({k: v[i : i + self.chunk_size] for k, v in inputs.items()})
-                  for i in range(0, n, self.chunk_size)]
-        tokens = torch.cat(chunks)
-        out = tokens.new_zeros((batch * frames, *tokens.shape[1:]))
-        out[valid] = tokens
-        return out.view(batch, frames, *tokens.shape[1:])
+        from lad_drive.models.vision import encode_valid_frames
+
+        return encode_valid_frames(self.encoder, features, self.chunk_size)
 
 
 def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[str] = ("train", "val"),
