@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from data_tools.lmdrive_source import NavigationEntry
+from lad_drive.config import dataclass_from_mapping
 from lad_drive.data.instructions import InstructionError, InstructionTable
 
 _KEY_SAFE = re.compile(r"[^A-Za-z0-9_-]+")
@@ -34,13 +35,7 @@ class ClipConfig:
 
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> ClipConfig:
-        if not cfg:
-            return cls()
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"clips: unknown key(s) {unknown}; known: {sorted(known)}")
-        return cls(**{k: type(getattr(cls(), k))(cfg[k]) for k in cfg})
+        return dataclass_from_mapping(cls, cfg, "clips")
 
 
 @dataclass

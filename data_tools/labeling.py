@@ -35,12 +35,12 @@ All thresholds live in ``conf/labeling/default.yaml``.
 from __future__ import annotations
 
 import math
-import typing
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
+from lad_drive.config import dataclass_from_mapping
 from lad_drive.constants import LATERAL_ACTION_INDEX, LATERAL_ACTIONS, road_option_to_lateral_action
 from lad_drive.data.frames import gps_to_ego, relative_yaw
 
@@ -72,27 +72,7 @@ class LabelingConfig:
 
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> LabelingConfig:
-        if not cfg:
-            return cls()
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"labeling: unknown key(s) {unknown}; known: {sorted(known)}")
-        hints = typing.get_type_hints(cls)
-        values = {}
-        for key, value in cfg.items():
-            optional = type(None) in typing.get_args(hints[key])
-            kind = float if optional else hints[key]
-            if value is None and optional:
-                values[key] = None
-                continue
-            if kind is bool and not isinstance(value, bool):
-                raise ValueError(f"labeling: {key} must be true or false, got {value!r}")
-            try:
-                values[key] = kind(value)
-            except (TypeError, ValueError):
-                raise ValueError(f"labeling: {key} must be a {kind.__name__}, got {value!r}") from None
-        return cls(**values)
+        return dataclass_from_mapping(cls, cfg, "labeling")
 
     @property
     def lane_change_threshold_m(self) -> float:

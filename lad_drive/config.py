@@ -53,6 +53,45 @@ def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
         raise ConfigError(f"bad {what} override in {list(overrides)}: {exc}") from exc
 
 
+def dataclass_from_mapping(cls, cfg, section: str):
+    """Build the dataclass ``cls`` from a config mapping: missing keys keep their defaults, unknown keys and values
+    of the wrong type are a ``ValueError`` naming ``section`` (the YAML block), values are coerced to the field type
+    (``int``, ``float``, ``str``, ``bool`` — which must really be a boolean —, ``X | None`` and ``tuple[...]``)."""
+    import dataclasses
+    import typing
+
+    if not cfg:
+        return cls()
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise ValueError(f"{section}: unknown key(s) {unknown}; known: {sorted(known)}")
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for key, value in cfg.items():
+        kind = hints[key]
+        args = [a for a in typing.get_args(kind) if a is not type(None)]
+        if type(None) in typing.get_args(kind):
+            if value is None:
+                values[key] = None
+                continue
+            kind = args[0]
+        if typing.get_origin(kind) is tuple:
+            item = typing.get_args(kind)[0]
+            try:
+                values[key] = tuple(item(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{section}: {key} must be a list of {item.__name__}, got {value!r}") from None
+            continue
+        if kind is bool and not isinstance(value, bool):
+            raise ValueError(f"{section}: {key} must be true or false, got {value!r}")
+        try:
+            values[key] = kind(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{section}: {key} must be a {kind.__name__}, got {value!r}") from None
+    return cls(**values)
+
+
 def experiment_names() -> list[str]:
     """Every experiment defined in ``conf/experiment/`` (one YAML per experiment)."""
     return sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))

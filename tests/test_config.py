@@ -66,3 +66,26 @@ def test_wandb_offline_without_api_key(lad_env, monkeypatch):
     assert cfg.logger.wandb.offline is True
     monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
     assert compose(["experiment=tiny"]).logger.wandb.offline is False
+
+
+def test_dataclass_from_mapping_coerces_and_names_the_section():
+    from dataclasses import dataclass
+
+    from lad_drive.config import dataclass_from_mapping
+
+    @dataclass
+    class Knobs:
+        size: tuple[int, int] = (4, 3)
+        rate: float = 1.0
+        limit: int | None = None
+        strict: bool = True
+
+    assert dataclass_from_mapping(Knobs, None, "knobs") == Knobs()
+    got = dataclass_from_mapping(Knobs, {"size": ["8", 6], "rate": 2, "limit": None}, "knobs")
+    assert got == Knobs(size=(8, 6), rate=2.0, limit=None) and isinstance(got.rate, float)
+    with pytest.raises(ValueError, match="knobs: unknown key"):
+        dataclass_from_mapping(Knobs, {"sise": [1, 2]}, "knobs")
+    with pytest.raises(ValueError, match="knobs: strict must be true or false"):
+        dataclass_from_mapping(Knobs, {"strict": "maybe"}, "knobs")
+    with pytest.raises(ValueError, match="knobs: rate must be a float"):
+        dataclass_from_mapping(Knobs, {"rate": "fast"}, "knobs")

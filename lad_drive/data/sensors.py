@@ -8,11 +8,12 @@ config); the defaults are the paper's (LMDrive's) sizes for 800x600 cameras, and
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from lad_drive.config import dataclass_from_mapping
 from lad_drive.data.frames import lmdrive_lidar_to_ego
 
 # Order of the four views stacked top to bottom in LMDrive's rgb_full image.
@@ -37,17 +38,7 @@ class CameraSizes:
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> CameraSizes:
         """Build from a config mapping (e.g. ``conf/pack/*.yaml: cameras``); missing keys keep the defaults."""
-        if not cfg:
-            return cls()
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ValueError(f"cameras: unknown key(s) {unknown}; known: {sorted(known)}")
-        values = {}
-        for key in known & set(cfg):
-            v = cfg[key]
-            values[key] = tuple(int(x) for x in v) if key.endswith("_resize") else v
-        sizes = cls(**values)
+        sizes = dataclass_from_mapping(cls, cfg, "cameras")
         sizes.validate()
         return sizes
 
