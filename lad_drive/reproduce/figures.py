@@ -18,7 +18,11 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from lad_drive.constants import LATERAL_ACTION_SHORT  # noqa: E402
 from lad_drive.reproduce.mode_averaging import MODE_OUTCOMES  # noqa: E402
-from lad_drive.training.plots import plot_reliability_diagram  # noqa: E402
+from lad_drive.training.plots import (  # noqa: E402
+    action_probability_inset,
+    plot_reliability_diagram,
+    style_bev_axes,
+)
 
 OUTCOME_COLOURS = {"instructed": "tab:green", "other_mode": "tab:orange", "averaged": "tab:red",
                    "off_mode": "tab:grey"}
@@ -78,20 +82,10 @@ def plot_counterfactual_panel(trajectories: Mapping[int, np.ndarray], predicted_
     if ground_truth is not None:
         gt = np.concatenate([np.zeros((1, 2)), np.asarray(ground_truth, dtype=np.float64).reshape(-1, 2)])
         ax.plot(-gt[:, 1], gt[:, 0], "--s", ms=3, lw=1.5, color="black", label="expert")
-    ax.plot([0], [0], marker="^", color="black", ms=9)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("← left   lateral (m)   right →")
-    ax.set_ylabel("forward (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7)
+    style_bev_axes(ax)
     if predicted_probs is not None:
         probs = np.asarray(predicted_probs, dtype=np.float64).reshape(-1)
-        inset = ax.inset_axes([0.02, 0.64, 0.38, 0.32])
-        inset.bar(range(len(probs)), probs, color=colours[: len(probs)])
-        inset.set_xticks(range(len(probs)), LATERAL_ACTION_SHORT[: len(probs)], fontsize=6)
-        inset.set_ylim(0, 1)
-        inset.tick_params(axis="y", labelsize=6)
-        inset.set_title("model's own p̂", fontsize=7)
+        action_probability_inset(ax, probs, colours[: len(probs)], [0.02, 0.64, 0.38, 0.32], "model's own p̂")
     heading = title or "counterfactual intent"
     fig.suptitle(f"{heading}\n{instruction}" if instruction else heading, fontsize=9)
     fig.tight_layout()

@@ -28,6 +28,27 @@ def _with_origin(traj: np.ndarray) -> np.ndarray:
     return np.concatenate([np.zeros((1, 2)), np.asarray(traj, dtype=np.float64).reshape(-1, 2)], axis=0)
 
 
+def style_bev_axes(ax) -> None:
+    """Bird's-eye axes of the ego frame: the car at the origin (▲), left on the left, forward up, equal scale."""
+    ax.plot([0], [0], marker="^", color="black", ms=9)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("← left   lateral (m)   right →")
+    ax.set_ylabel("forward (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=7)
+
+
+def action_probability_inset(ax, probs: np.ndarray, colours: Sequence, rect: Sequence[float], title: str):
+    """The p̂ bar inset of the paper's Fig. 4 (one bar per lateral action, in index order)."""
+    inset = ax.inset_axes(list(rect))
+    inset.bar(range(len(probs)), probs, color=list(colours))
+    inset.set_xticks(range(len(probs)), LATERAL_ACTION_SHORT[: len(probs)], fontsize=6)
+    inset.set_ylim(0, 1)
+    inset.tick_params(axis="y", labelsize=6)
+    inset.set_title(title, fontsize=7)
+    return inset
+
+
 def plot_anchors(anchors: np.ndarray, normalisation: Mapping | None = None, title: str = "trajectory anchors") -> Figure:
     """Every anchor as a polyline from the ego origin, plus the normalisation box the diffusion decoder uses."""
     anchors = np.asarray(anchors, dtype=np.float64)
@@ -87,24 +108,14 @@ def plot_qualitative_panel(
     if ground_truth is not None:
         u, v = _bev(_with_origin(ground_truth))
         ax.plot(u, v, "--s", color="tab:green", lw=1.8, ms=3, label="expert")
-    ax.plot([0], [0], marker="^", color="black", ms=9)
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
     fig.colorbar(sm, ax=ax, fraction=0.04, pad=0.02, label="mode confidence")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("← left   lateral (m)   right →")
-    ax.set_ylabel("forward (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7)
+    style_bev_axes(ax)
     if action_probs is not None:
         probs = np.asarray(action_probs, dtype=np.float64).reshape(-1)
-        inset = ax.inset_axes([0.02, 0.62, 0.42, 0.34])
         colours = ["tab:green" if i == gt_action else "tab:grey" for i in range(len(probs))]
-        inset.bar(range(len(probs)), probs, color=colours)
-        inset.set_xticks(range(len(probs)), LATERAL_ACTION_SHORT[: len(probs)], fontsize=6)
-        inset.set_ylim(0, 1)
+        inset = action_probability_inset(ax, probs, colours, [0.02, 0.62, 0.42, 0.34], "p̂ (green = expert)")
         inset.yaxis.tick_right()
-        inset.tick_params(axis="y", labelsize=6)
-        inset.set_title("p̂ (green = expert)", fontsize=7)
     heading = title or "qualitative result"
     fig.suptitle(f"{heading}\n{instruction}" if instruction else heading, fontsize=9)
     fig.tight_layout()
