@@ -19,7 +19,7 @@ max_frames: 40
 generate:
   num_routes: 24
   seed: ${seed}
-  workers: 1               # `lad-data synth --workers`
+  workers: 2               # `lad-data synth --workers`
   synth_suite: null         # null: the `synth` default suite (conf/sim)
   synth_set: {}             # extra conf/sim overrides for `lad-data synth --set KEY=VALUE`
   testgen_image_size: [200, 150]
