@@ -21,6 +21,7 @@ from omegaconf import OmegaConf
 from lad_drive.agent.config import load_agent_config
 from lad_drive.agent.loading import build_agent
 from lad_drive.config import CONF_DIR
+from lad_drive.constants import MAX_CLIP_FRAMES
 from lad_drive.sim.types import Observation
 
 TARGET_HZ = 20.0
@@ -52,7 +53,8 @@ def _fill_window(agent, observations: list[Observation], warmup: int) -> None:
     """Bring the buffer to its steady state (full window) quickly: a few real ticks, then cached-token copies."""
     from lad_drive.agent.frame_buffer import BufferEntry
 
-    for obs in observations[:4]:
+    for tick, obs in enumerate(observations[:4]):
+        obs.tick = tick  # a previous timing loop may have renumbered these observations
         agent.step(obs)
     template = agent.buffer.entries[-1]
     for tick in range(4, warmup):
@@ -113,8 +115,9 @@ def main() -> None:
         cameras = OmegaConf.to_container(OmegaConf.merge(OmegaConf.load(CONF_DIR / "pack" / "default.yaml").cameras,
                                                          OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras))
     agent_cfg = load_agent_config()
-    # 40 committed frames need 40 * frame_interval / tick seconds of warm-up ticks.
-    warmup = int(np.ceil(agent_cfg.buffer.max_frames * agent_cfg.buffer.frame_interval_s / agent_cfg.inference.tick_s))
+    # A full window (null = the checkpoint's, at most 40 frames) needs frames * frame_interval / tick s of warm-up.
+    window = agent_cfg.buffer.max_frames or MAX_CLIP_FRAMES
+    warmup = int(np.ceil(window * agent_cfg.buffer.frame_interval_s / agent_cfg.inference.tick_s))
     observations = _observations(warmup + 64, height, width, lidar_points)
 
     rows = []
