@@ -27,6 +27,30 @@ def test_default_study_is_tables_3_and_4_over_three_seeds():
     assert list(cfg.suites) == ["tiny", "short", "long"]
 
 
+def test_a_row_that_is_the_same_model_as_another_shares_its_run():
+    """table4_d128 is table3_lat_ego (the tiny default decoder): 33 table cells, 30 trained models."""
+    cfg = load_study_config()
+    rows = P.plan_runs(cfg)
+    d128 = next(r for r in rows if r.experiment == "table4_d128")
+    assert d128.name == "table3_lat_ego_s1" and d128.source == "table3_lat_ego"
+    assert len(P.unique_runs(rows)) == 10 * 3
+    assert "experiment=table3_lat_ego" in P.train_command(cfg, Path("/study"), d128)
+
+
+def test_rows_whose_action_head_never_trains_report_no_action_metrics(tmp_path):
+    """λ_action = 0 in every stage (the regression baseline): accuracy/ECE of an untrained head would mislead."""
+    run = P.StudyRun("table3", "table3_baseline", "Baseline", 1)
+    out = P.openloop_path(tmp_path, run)
+    out.parent.mkdir(parents=True)
+    out.write_text(json.dumps({"metrics": {"ade": 1.0, "action_accuracy": 0.0, "ece": 0.2}}))
+    resolved = P.run_dir(tmp_path, run) / "resolved_config.yaml"
+    resolved.write_text("training:\n  curriculum:\n    stages:\n    - {name: regression, lambda_action: 0.0}\n")
+    metrics = run_metrics(tmp_path, run, [])
+    assert metrics["ADE (m)"] == 1.0 and metrics["action acc"] is None and metrics["ECE"] is None
+    resolved.write_text("training:\n  curriculum:\n    stages:\n    - {name: s2, lambda_action: 1.0}\n")
+    assert run_metrics(tmp_path, run, [])["action acc"] == 0.0
+
+
 def test_quick_variant_replaces_rows_and_seeds_instead_of_adding_to_them():
     cfg = load_study_config("quick")
     assert len(P.plan_runs(cfg)) == 5 and list(cfg.seeds) == [1]
@@ -98,6 +122,7 @@ def test_results_aggregate_to_mean_and_sample_std_per_row(tmp_path):
     assert row["cells"]["ECE"] == [None, None, 0]     # NaN counts as missing
     text = markdown_table(tables["table3"])
     assert "| 2.500 ± 0.707 |" in text and "| – |" in text
+    assert "| 40.000 |" in text  # one seed has no spread to show
     assert mean_std([None, None]) == (None, None, 0)
 
 
@@ -127,8 +152,9 @@ def test_the_shipped_results_page_is_a_fillable_template():
 def test_cli_dry_run_prints_every_step_and_bad_input_exits_2(tmp_path, capsys):
     assert reproduce_main(["--config", "quick", "--dry-run", "--study-dir", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    # data + crossroads synth + pack, then per run: train, open loop, one closed-loop suite.
-    assert len(lines) == 3 + 5 * 3
+    # data + crossroads synth + pack, then per trained model (5 rows, table4_d128 shares table3_lat_ego's):
+    # train, open loop, one closed-loop suite.
+    assert len(lines) == 3 + 4 * 3
     assert lines[0].startswith("lad-train experiment=tiny") and lines[1].startswith("lad-data synth")
     assert reproduce_main(["--config", "nope"]) == 2
     assert "reproduce: error: study config 'nope' not found" in capsys.readouterr().err

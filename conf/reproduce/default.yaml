@@ -21,6 +21,10 @@ tables:
       - [table4_d512, "d = 512"]
       - [table4_d1024, "d = 1024"]
       - [table4_d4096_bypass, "bypass (raw LLM state; 4096-d at paper size, the tiny LLM's width here)"]
+# Rows that are the same model as another row's experiment (identical resolved configs): trained and evaluated once,
+# shown in both tables. The tiny model's default decoder is d = 128 with the MLP bottleneck, i.e. table3_lat_ego.
+same_as:
+  table4_d128: table3_lat_ego
 seeds: [1, 2, 3]
 suites: [tiny, short, long]          # closed-loop suites of conf/sim/suites.yaml
 # Routes driven per suite (null: the whole suite). Closed loop is the main cost of the study: on 2 busy cores the
@@ -50,10 +54,12 @@ multimodal:
   route_id_pattern: "^crossroads_(?P<seed>\\d+)_(?P<scene>\\d+)_(?P<turn>[LSR])$"
   max_scenes: null                   # null: every crossroads scene (triplet)
 
-# Counterfactual-intent panel: this row's first-seed checkpoint on the first crossroads clip.
+# Counterfactual-intent panel: this row's first-seed checkpoint on the first crossroads frame whose expert action
+# is one of prefer_actions (a turn: on the shared approach every instruction looks the same).
 counterfactual:
   experiment: table3_lat_ego
-  frame: 0                           # clip frame decoded
+  prefer_actions: [LEFT, RIGHT]
+  frame: 0                           # clip frame decoded when no clip has a preferred action (then the first clip)
 
 # Where things go (relative paths are under the output root, $LAD_OUTPUT_DIR or ./outputs).
 output_subdir: reproduce

@@ -10,6 +10,7 @@ denoising step. ``upstream_parity`` reproduces the released FFN without residual
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -119,14 +120,35 @@ class OffsetHead(nn.Module):
         return self.net(f).view(*f.shape[:-1], NUM_WAYPOINTS, 2)
 
 
-def cross_attend(attention: nn.MultiheadAttention, query: torch.Tensor, kv: torch.Tensor) -> torch.Tensor:
-    """MHCA(query, kv, kv). With a single key the softmax weight is 1, so at inference the result is exactly
-    out_proj(v_proj(kv)) for every query (the q/k projections cannot matter); that fast path skips them."""
-    if kv.shape[1] == 1 and not attention.training:
-        d = attention.embed_dim
-        value = F.linear(kv, attention.in_proj_weight[2 * d :], attention.in_proj_bias[2 * d :])
-        return attention.out_proj(value).expand(-1, query.shape[1], -1)
+def single_key_value(attention: nn.MultiheadAttention, kv: torch.Tensor) -> torch.Tensor | None:
+    """MHCA(query, kv, kv) when ``kv`` holds one key, at inference: the softmax weight is 1, so the result is
+    out_proj(v_proj(kv)) for every query (the q/k projections cannot matter) — one [N, 1, d] vector per row,
+    independent of the queries and of the denoising step. ``None`` where that shortcut does not apply."""
+    if kv.shape[1] != 1 or attention.training:
+        return None
+    d = attention.embed_dim
+    return attention.out_proj(F.linear(kv, attention.in_proj_weight[2 * d :], attention.in_proj_bias[2 * d :]))
+
+
+def cross_attend(attention: nn.MultiheadAttention, query: torch.Tensor, kv: torch.Tensor,
+                 value: torch.Tensor | None = None) -> torch.Tensor:
+    """MHCA(query, kv, kv); ``value`` is :func:`single_key_value`'s precomputed result where it applies."""
+    if value is None:
+        value = single_key_value(attention, kv)
+    if value is not None:
+        return value.expand(-1, query.shape[1], -1)
     return attention(query, kv, kv, need_weights=False)[0]
+
+
+@dataclass
+class DecoderConditioning:
+    """What a decoder call needs from the frame, computed once per frame and reused by every denoising step:
+    h′ (bottleneck output), z_si, and per layer the single-key attention outputs (``None`` when attention must
+    run, i.e. in training or with a multi-token context)."""
+
+    h: torch.Tensor
+    z_si: torch.Tensor | None
+    values: list[tuple[torch.Tensor | None, torch.Tensor | None]]
 
 
 class RefinementLayer(nn.Module):
@@ -148,10 +170,18 @@ class RefinementLayer(nn.Module):
         self.confidence_head = ConfidenceHead(d, float(cfg.confidence_prior))
         self.offset_head = OffsetHead(d)
 
-    def forward(self, z_a, context, z_si, t_emb, points, with_confidence: bool = True):
-        f = self.norm1(z_a + self.dropout(cross_attend(self.context_attention, z_a, context)))
+    def attention_values(self, context: torch.Tensor, z_si: torch.Tensor | None):
+        """The step-independent attention outputs (see :func:`single_key_value`) for this layer."""
+        state_value = None
         if self.state_intent_attention is not None:
-            f = self.norm2(f + self.dropout(cross_attend(self.state_intent_attention, f, z_si)))
+            state_value = single_key_value(self.state_intent_attention, z_si)
+        return single_key_value(self.context_attention, context), state_value
+
+    def forward(self, z_a, context, z_si, t_emb, points, with_confidence: bool = True, values=(None, None)):
+        context_value, state_value = values
+        f = self.norm1(z_a + self.dropout(cross_attend(self.context_attention, z_a, context, context_value)))
+        if self.state_intent_attention is not None:
+            f = self.norm2(f + self.dropout(cross_attend(self.state_intent_attention, f, z_si, state_value)))
         f = self.norm3(f + self.ffn(f) if self.ffn_residual else self.ffn(f))
         f = self.time_film(f, t_emb)
         return points + self.offset_head(f), self.confidence_head(f) if with_confidence else None
@@ -172,23 +202,30 @@ class DiffusionDecoder(nn.Module):
             [RefinementLayer(cfg, d, self.state_intent is not None, upstream_parity) for _ in range(int(cfg.num_layers))]
         )
 
-    def forward(self, points: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
-                state_intent: torch.Tensor | None, confidence: str = "all") -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N], ``context`` [N, M, H_llm],
-        ``state_intent`` [N, c] → per layer (refined points [N, K, T, 2], confidence logits [N, K]).
-
-        ``confidence`` = "all" | "last" | "none": which layers evaluate the confidence head (inference only needs
-        the last layer of the last step); skipped layers return ``None`` logits."""
+    def condition(self, context: torch.Tensor, state_intent: torch.Tensor | None) -> DecoderConditioning:
+        """The per-frame part of a decoder call (``context`` [N, M, H_llm], ``state_intent`` [N, c]); sampling
+        computes it once and reuses it at both denoising steps."""
         dtype = self.anchor_encoder.mlp[0].weight.dtype
         h = self.bottleneck(context.to(dtype))
         z_si = self.state_intent(state_intent.to(dtype))[:, None] if self.state_intent is not None else None
-        t_emb = self.time_embedding(t).to(dtype)
+        return DecoderConditioning(h, z_si, [layer.attention_values(h, z_si) for layer in self.layers])
+
+    def forward(self, points: torch.Tensor, t: torch.Tensor, context: torch.Tensor | DecoderConditioning,
+                state_intent: torch.Tensor | None = None,
+                confidence: str = "all") -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N], ``context`` [N, M, H_llm] (or its
+        :meth:`condition`), ``state_intent`` [N, c] → per layer (refined points [N, K, T, 2], logits [N, K]).
+
+        ``confidence`` = "all" | "last" | "none": which layers evaluate the confidence head (inference only needs
+        the last layer of the last step); skipped layers return ``None`` logits."""
+        cond = context if isinstance(context, DecoderConditioning) else self.condition(context, state_intent)
+        t_emb = self.time_embedding(t).to(cond.h.dtype)
         z_a = self.anchor_encoder(points)
         outputs = []
         last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):
+        for i, (layer, values) in enumerate(zip(self.layers, cond.values, strict=True)):
             wanted = confidence == "all" or (confidence == "last" and i == last)
-            refined, logits = layer(z_a, h, z_si, t_emb, points, with_confidence=wanted)
+            refined, logits = layer(z_a, cond.h, cond.z_si, t_emb, points, with_confidence=wanted, values=values)
             outputs.append((refined, logits))
             points = refined.detach()
         return outputs

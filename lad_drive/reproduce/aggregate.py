@@ -7,9 +7,9 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.reproduce.plan import StudyRun, closed_loop_path, multimodal_path, openloop_path
+from lad_drive.reproduce.plan import StudyRun, closed_loop_path, multimodal_path, openloop_path, run_dir
 
 # (column name, key in openloop.json "metrics", lower is better)
 OPENLOOP_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -20,6 +20,18 @@ CLOSED_LOOP_LABELS: tuple[tuple[str, str], ...] = (
     ("DS", "Avg. driving score"), ("RC", "Avg. route completion"), ("IS", "Avg. infraction penalty"),
 )
 MULTIMODAL_COLUMN = "mode-averaging rate"
+# Metrics of p̂: meaningless for a row whose action decoder never trains (every stage has λ_action = 0, e.g. the
+# regression baseline, which has no action head in LMDrive), so such rows show "–".
+ACTION_KEYS = frozenset({"action_accuracy", "ece"})
+
+
+def action_head_trained(study_dir: str | Path, run: StudyRun) -> bool:
+    """Whether any curriculum stage of the run's resolved config gives the action loss a weight (True if unknown)."""
+    resolved = run_dir(study_dir, run) / "resolved_config.yaml"
+    if not resolved.is_file():
+        return True
+    stages = OmegaConf.select(OmegaConf.load(resolved), "training.curriculum.stages") or []
+    return not stages or any(float(stage.get("lambda_action", 0.0)) > 0 for stage in stages)
 
 
 def _read_json(path: Path) -> dict | None:
@@ -42,8 +54,9 @@ def run_metrics(study_dir: str | Path, run: StudyRun, suites: Sequence[str]) -> 
     out: dict[str, float | None] = {}
     openloop = _read_json(openloop_path(study_dir, run)) or {}
     metrics = openloop.get("metrics", {})
+    untrained_action_head = not action_head_trained(study_dir, run)
     for column, key in OPENLOOP_COLUMNS:
-        out[column] = _number(metrics.get(key))
+        out[column] = None if untrained_action_head and key in ACTION_KEYS else _number(metrics.get(key))
     for suite in suites:
         document = _read_json(closed_loop_path(study_dir, run, suite)) or {}
         values = dict(zip(document.get("labels", []), document.get("values", [])))
@@ -66,8 +79,11 @@ def mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None
     return mean, math.sqrt(var), len(present)
 
 
-def format_cell(mean: float | None, std: float | None, digits: int = 3) -> str:
-    return "–" if mean is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
+def format_cell(mean: float | None, std: float | None, digits: int = 3, n: int = 2) -> str:
+    """``mean ± std``; a single seed has no spread, so it prints the value alone."""
+    if mean is None:
+        return "–"
+    return f"{mean:.{digits}f}" if n < 2 else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
 def aggregate(cfg: DictConfig, runs: Sequence[StudyRun], per_run: Mapping[str, Mapping[str, float | None]]) -> dict:
@@ -94,6 +110,6 @@ def markdown_table(table: Mapping, columns: Sequence[str] | None = None) -> str:
     lines = ["| row | experiment | n | " + " | ".join(columns) + " |", "|---|---|---|" + "---|" * len(columns)]
     for row in table["rows"]:
         n = max((cell[2] for cell in row["cells"].values()), default=0)
-        cells = [format_cell(*row["cells"][c][:2]) for c in columns]
+        cells = [format_cell(*row["cells"][c][:2], n=row["cells"][c][2]) for c in columns]
         lines.append(f"| {row['label']} | `{row['experiment']}` | {n} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -16,11 +16,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.progress import Progress
 
-from lad_drive.agent.config import load_agent_config
+from lad_drive.constants import LATERAL_ACTION_INDEX
 from lad_drive.reproduce import plan as P
 from lad_drive.reproduce.aggregate import aggregate, run_metrics
 from lad_drive.reproduce.report import git_commit, machine_info, now_utc, render_block, write_results_doc
@@ -52,17 +53,13 @@ def study_dir_for(cfg: DictConfig) -> Path:
 
 
 def _agent_section(study_dir: Path, run: P.StudyRun) -> dict | None:
-    """What the run's experiment sets in ``agent`` (e.g. the baseline's PID gains), with the frame window capped
-    at the clip length the model was trained on (the agent refuses longer windows)."""
+    """What the run's experiment sets in ``agent`` (e.g. the baseline's PID gains). The frame window needs no
+    override: the agent defaults to the checkpoint's training window (``buffer.max_frames: null``)."""
     resolved = P.run_dir(study_dir, run) / "resolved_config.yaml"
     if not resolved.is_file():
         return None
     cfg = OmegaConf.load(resolved)
     section = OmegaConf.to_container(cfg.agent, resolve=False) if "agent" in cfg else {}
-    trained = OmegaConf.select(cfg, "data.max_frames")
-    if trained is not None:
-        default = OmegaConf.select(load_agent_config(), "buffer.max_frames")
-        section.setdefault("buffer", {})["max_frames"] = min(int(default), int(trained))
     return section or None
 
 
@@ -84,7 +81,8 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     """Execute (or, with ``dry_run``, only print) the whole study; returns the summary it writes."""
     console = console or Console()
     study_dir = Path(study_dir or study_dir_for(cfg))
-    runs = P.plan_runs(cfg)
+    rows = P.plan_runs(cfg)
+    runs = P.unique_runs(rows)  # what is trained; `rows` is what the tables show
     suites = [str(s) for s in cfg.suites]
     paths = P.study_paths(study_dir)
     mm_steps, mm_routes, mm_shards = _crossroads_steps(cfg, study_dir)
@@ -138,7 +136,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
                 _crossroads(cfg, study_dir, run, mm_shards, mm_routes, failures)
             progress.advance(task)
             per_run[run.name] = run_metrics(study_dir, run, suites)
-    tables = aggregate(cfg, runs, per_run)
+    tables = aggregate(cfg, rows, per_run)
     figures: dict[str, str] = {}
     for name, make in (("study figures", lambda: study_figures(cfg, study_dir, runs, per_run)),
                        ("counterfactual panel", lambda: _counterfactual_figure(
@@ -213,9 +211,24 @@ def study_figures(cfg: DictConfig, study_dir: Path, runs: list[P.StudyRun], per_
     return made
 
 
+def _counterfactual_scene(clips, cf_cfg) -> tuple[dict, int] | None:
+    """The first (clip, frame) whose expert lateral action is one of ``prefer_actions`` (a turn, where intent
+    matters: on the shared approach of a crossroads scene every instruction looks the same); else the first clip
+    at ``frame``."""
+    wanted = {LATERAL_ACTION_INDEX[str(a)] for a in cf_cfg.prefer_actions}
+    first = None
+    for clip in clips:
+        first = first or clip
+        labels = np.asarray(clip.get("lateral_action", []))
+        hits = np.flatnonzero(np.isin(labels, list(wanted)))
+        if hits.size:
+            return clip, int(hits[0])
+    return (first, int(cf_cfg.frame)) if first is not None else None
+
+
 def _counterfactual_figure(cfg: DictConfig, study_dir: Path, runs: list[P.StudyRun], shards: Path | None
                            ) -> dict[str, str]:
-    """The LAD-Drive row's first checkpoint on the first crossroads clip, p̂ forced to each one-hot action."""
+    """The LAD-Drive row's first checkpoint on a crossroads turn, p̂ forced to each one-hot action."""
     from lad_drive.data.collate import collate_clips
     from lad_drive.data.features import ClipFeatureBuilder
     from lad_drive.data.reader import read_clips
@@ -229,11 +242,12 @@ def _counterfactual_figure(cfg: DictConfig, study_dir: Path, runs: list[P.StudyR
         return {}
     system = load_system(P.checkpoint_path(study_dir, run))
     builder = ClipFeatureBuilder(system.hparams["run_config"]["data"]["features"], system.tokenizer)
-    clip = next(iter(read_clips(shard_files(shards))), None) if shard_files(shards) else None
-    if clip is None:
+    picked = _counterfactual_scene(read_clips(shard_files(shards)), cfg.counterfactual) if shard_files(shards) \
+        else None
+    if picked is None:
         return {}
+    clip, frame = picked
     batch = collate_clips([builder.sample(clip)], builder.pad_token_id)
-    frame = int(cfg.counterfactual.frame)
     own = system.model.predict(batch["features"], generator=None)["action_probs"][0, frame].numpy()
     forced = counterfactual_predictions(system.model, batch["features"], seed=run.seed)
     trajectories = {a: p["trajectory"][0, frame].numpy() for a, p in forced.items()}

@@ -27,16 +27,28 @@ class StudyRun:
     experiment: str
     label: str
     seed: int
+    trained_as: str = ""  # the experiment actually trained, when the row is the same model as another row
+
+    @property
+    def source(self) -> str:
+        return self.trained_as or self.experiment
 
     @property
     def name(self) -> str:
-        return f"{self.experiment}_s{self.seed}"
+        return f"{self.source}_s{self.seed}"
 
 
 def plan_runs(cfg: DictConfig) -> list[StudyRun]:
-    """Every (table row, seed), table by table, row order kept; an experiment listed in two tables runs once each."""
-    return [StudyRun(str(table), str(row[0]), str(row[1]), int(seed))
+    """Every (table row, seed), table by table, row order kept. A row named in ``same_as`` is the same model as
+    another row's experiment: it shares that run (trained and evaluated once) instead of training a copy."""
+    same_as = cfg.get("same_as") or {}
+    return [StudyRun(str(table), str(row[0]), str(row[1]), int(seed), str(same_as.get(str(row[0]), "")))
             for table, spec in cfg.tables.items() for row in spec.rows for seed in cfg.seeds]
+
+
+def unique_runs(runs: list[StudyRun]) -> list[StudyRun]:
+    """One run per trained model (rows that share a model via ``same_as`` appear once), order kept."""
+    return list({run.name: run for run in reversed(runs)}.values())[::-1]
 
 
 def study_paths(study_dir: str | Path) -> dict[str, Path]:
@@ -70,10 +82,10 @@ def train_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun) -> list
     study_dir = Path(study_dir)
     rows = cfg.get("row_overrides") or {}
     return ["lad-train", *merge_overrides([
-        f"experiment={run.experiment}", f"seed={run.seed}", f"run_name={run.name}",
+        f"experiment={run.source}", f"seed={run.seed}", f"run_name={run.name}",
         f"pipeline.stages={TRAIN_STAGES}", *_shared_overrides(cfg, study_dir),
         *[str(o) for o in cfg.data.overrides], *[str(o) for o in cfg.train_overrides],
-        *[str(o) for o in rows.get(run.experiment, [])]])]
+        *[str(o) for o in rows.get(run.source, [])]])]
 
 
 def merge_overrides(overrides: list[str]) -> list[str]:
