@@ -1,10 +1,20 @@
-"""Finetuning step time on feature shards (`lad-data cache-features`) vs the live frozen encoder, same config.
+"""Finetuning step time on feature shards (`lad-data cache-features`) vs the live frozen encoder, per encoder config.
 
-Builds a small embedded dataset in a temporary folder (data tools' route generator → pack → anchors), caches the
-encoder tokens, then times the same training step (load batch → features → loss → backward → AdamW step) with
-each data source, side by side in one run. Run from the repository root::
+Builds a small dataset in a temporary folder (data tools' route generator → pack → anchors), then, for each
+encoder config, saves the encoder's (random) weights as its checkpoint, caches the encoder tokens, and times the
+same training step (load batch → features → loss → backward → AdamW step) with each data source, side by side in
+one run. Two encoder configs:
 
-    .venv/bin/python benchmarks/feature_cache.py [--steps 12] [--routes 6] [--batch-size 4]
+* ``tiny``: the tiny experiment as it is (small CPU encoder, 25 × 64 tokens per frame);
+* ``lmdrive``: the tiny experiment with the paper's LMDrive encoder (``model.vision_encoder`` of
+  ``experiment=paper``: ResNet-50d cameras + PointPillars LiDAR + transformer, 106 × 256 tokens per frame) and
+  the paper's camera input sizes (``data.features.image_sizes`` of ``experiment=paper``); Q-Former, Llama and
+  decoder stay tiny. This is the case the cache exists for; the last line reports its ratio.
+
+The encoder's share of the live step is measured with forward hooks on the model's vision encoder. Run from the
+repository root::
+
+    .venv/bin/python benchmarks/feature_cache.py [--encoders tiny lmdrive] [--steps N] [--batch-size B] ...
 """
 
 from __future__ import annotations
@@ -14,11 +24,66 @@ import os
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 os.environ.setdefault("WANDB_MODE", "disabled")
 
+NAME = "feature_cache"
 TARGET = 5.0
+ENCODERS = ("tiny", "lmdrive")
+
+
+@dataclass(frozen=True)
+class EncoderSetup:
+    """Default sizes of one benchmarked config (command-line flags override them for every config)."""
+
+    steps: int
+    warmup: int
+    batch_size: int
+    max_frames: int | None  # None: the tiny experiment's data.max_frames
+    shards_per_split: int | None  # None: every packed shard; a few keep the LMDrive cache build short
+
+
+# The LMDrive encoder takes seconds per frame on 2 CPU cores: one clip of 4 frames per step, one shard per split.
+SETUPS = {
+    "tiny": EncoderSetup(steps=12, warmup=2, batch_size=4, max_frames=None, shards_per_split=None),
+    "lmdrive": EncoderSetup(steps=3, warmup=1, batch_size=1, max_frames=4, shards_per_split=1),
+}
+
+
+@dataclass
+class StepTimes:
+    step: list[float] = field(default_factory=list)
+    encoder: list[float] = field(default_factory=list)
+
+
+@dataclass
+class Row:
+    name: str
+    batch_size: int
+    frames: int
+    steps: int
+    encoder_params_m: float
+    cache_s: float
+    live: StepTimes
+    cached: StepTimes
+
+    @property
+    def live_ms(self) -> float:
+        return 1000 * statistics.median(self.live.step)
+
+    @property
+    def cached_ms(self) -> float:
+        return 1000 * statistics.median(self.cached.step)
+
+    @property
+    def ratio(self) -> float:
+        return self.live_ms / self.cached_ms
+
+    @property
+    def encoder_share(self) -> float:
+        return sum(self.live.encoder) / sum(self.live.step)
 
 
 def build_dataset(root: Path, routes: int) -> None:
@@ -30,24 +95,49 @@ def build_dataset(root: Path, routes: int) -> None:
     _lad_data(["anchors", shards, "--out", root / "data" / "embedded" / "anchors", "--k", 8])
 
 
-def time_steps(cfg, steps: int, warmup: int) -> list[float]:
-    """Seconds per training step (data loading included) after ``warmup`` untimed steps."""
+class EncoderTimer:
+    """Wall time spent inside a module's forward calls (pre/post forward hooks), summed until ``pop``."""
+
+    def __init__(self, module):
+        self._start = 0.0
+        self._total = 0.0
+        self._handles = [module.register_forward_pre_hook(self._begin), module.register_forward_hook(self._end)]
+
+    def _begin(self, module, inputs) -> None:
+        self._start = time.perf_counter()
+
+    def _end(self, module, inputs, output) -> None:
+        self._total += time.perf_counter() - self._start
+
+    def pop(self) -> float:
+        total, self._total = self._total, 0.0
+        return total
+
+    def remove(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+
+
+def time_steps(cfg, steps: int, warmup: int) -> StepTimes:
+    """Seconds per training step (data loading included) after ``warmup`` untimed steps, and the encoder's part."""
     import torch
 
     from lad_drive.data.datamodule import ClipDataModule
-    from lad_drive.training.fit import build_system
+    from lad_drive.training.fit import build_system, check_feature_cache
     from lad_drive.training.optim import build_optimizer, parameter_groups
 
     torch.manual_seed(0)
     system = build_system(cfg)
+    check_feature_cache(cfg, system.model.vision_encoder)  # the cached tokens are this encoder's (sha256)
     dm = ClipDataModule(cfg.data, system.tokenizer, seed=0)
     dm.setup("fit")
     optimizer = build_optimizer(parameter_groups(system.model, float(cfg.optim.weight_decay)), cfg.optim)
     system.train()
-    times: list[float] = []
-    while len(times) < steps:
+    timer = EncoderTimer(system.model.vision_encoder)
+    times = StepTimes()
+    while len(times.step) < steps:
         iterator = iter(dm.train_dataloader())
-        while len(times) < steps:
+        while len(times.step) < steps:
             start = time.perf_counter()
             try:
                 batch = next(iterator)
@@ -58,61 +148,114 @@ def time_steps(cfg, steps: int, warmup: int) -> list[float]:
             loss.backward()
             optimizer.step()
             optimizer.zero_grad(set_to_none=True)
-            elapsed = time.perf_counter() - start
+            elapsed, in_encoder = time.perf_counter() - start, timer.pop()
             if warmup > 0:
                 warmup -= 1
             else:
-                times.append(elapsed)
+                times.step.append(elapsed)
+                times.encoder.append(in_encoder)
+    timer.remove()
     return times
+
+
+def encoder_config(name: str, setup: EncoderSetup, batch_size: int, max_frames: int | None):
+    """The tiny experiment, with the paper's LMDrive encoder and camera sizes swapped in for ``lmdrive``."""
+    from omegaconf import open_dict
+
+    from lad_drive.config import compose
+    from lad_drive.data.datamodule import expand_shards
+
+    cfg = compose(["experiment=tiny", f"data.batch_size={batch_size}", "data.num_workers=0"])
+    with open_dict(cfg):
+        if name == "lmdrive":
+            paper = compose(["experiment=paper"])
+            cfg.model.vision_encoder = paper.model.vision_encoder.copy()
+            cfg.data.features.image_sizes = paper.data.features.image_sizes.copy()
+        if max_frames is not None:
+            cfg.data.max_frames = max_frames
+        if setup.shards_per_split is not None:
+            for split in ("train", "val"):
+                key = f"{split}_urls"
+                cfg.data[key] = expand_shards(cfg.data[key], f"data.{key}")[: setup.shards_per_split]
+    return cfg
+
+
+def run_encoder(name: str, args: argparse.Namespace, root: Path) -> Row:
+    import torch
+    from omegaconf import open_dict
+
+    from lad_drive.models.vision import build_vision_encoder
+    from lad_drive.training.feature_cache import build_feature_cache
+    from lad_drive.training.pretrain_encoder import save_encoder
+
+    setup = SETUPS[name]
+    steps = args.steps or setup.steps
+    warmup = setup.warmup if args.warmup is None else args.warmup
+    batch_size = args.batch_size or setup.batch_size
+    cfg = encoder_config(name, setup, batch_size, args.max_frames or setup.max_frames)
+    torch.manual_seed(0)
+    encoder = build_vision_encoder(cfg.model.vision_encoder)
+    params_m = sum(p.numel() for p in encoder.parameters()) / 1e6
+    checkpoint = save_encoder(encoder, root / f"encoder-{name}.pt", {"benchmark": NAME, "weights": "random"})
+    del encoder
+    with open_dict(cfg):
+        cfg.model.vision_encoder.checkpoint = str(checkpoint)
+    features_dir = root / f"features-{name}"
+    t0 = time.perf_counter()
+    build_feature_cache(cfg, features_dir, progress=not args.no_progress)
+    cache_s = time.perf_counter() - t0
+    live = time_steps(cfg, steps, warmup)
+    cached_cfg = cfg.copy()
+    with open_dict(cached_cfg):
+        cached_cfg.data.features_dir = str(features_dir)
+    cached = time_steps(cached_cfg, steps, warmup)
+    return Row(name, batch_size, int(cfg.data.max_frames), steps, params_m, cache_s, live, cached)
+
+
+def print_table(rows: list[Row]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="finetune step: live frozen encoder (clip shards) vs cached tokens (feature shards), "
+                        "median over timed steps")
+    for column, justify in [("encoder config", "left"), ("enc. params (M)", "right"), ("batch x frames", "right"),
+                            ("steps", "right"), ("live (ms)", "right"), ("live min (ms)", "right"),
+                            ("cached (ms)", "right"), ("cached min (ms)", "right"), ("ratio", "right"),
+                            ("cache build (s)", "right"), ("encoder share of live", "right")]:
+        table.add_column(column, justify=justify)
+    for r in rows:
+        table.add_row(r.name, f"{r.encoder_params_m:.1f}", f"{r.batch_size} x {r.frames}", str(r.steps),
+                      f"{r.live_ms:.1f}", f"{1000 * min(r.live.step):.1f}", f"{r.cached_ms:.1f}",
+                      f"{1000 * min(r.cached.step):.1f}", f"{r.ratio:.2f}x", f"{r.cache_s:.1f}",
+                      f"{100 * r.encoder_share:.0f}%")
+    Console().print(table)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=12, help="timed steps per data source")
-    parser.add_argument("--warmup", type=int, default=2, help="untimed steps first")
+    parser.add_argument("--encoders", nargs="+", choices=ENCODERS, default=list(ENCODERS),
+                        help="encoder configs to compare (the last line reports lmdrive when it runs)")
+    parser.add_argument("--steps", type=int, default=None, help="timed steps per data source (default per config)")
+    parser.add_argument("--warmup", type=int, default=None, help="untimed steps first (default per config)")
+    parser.add_argument("--batch-size", type=int, default=None, help="clips per batch (default per config)")
+    parser.add_argument("--max-frames", type=int, default=None, help="data.max_frames (default per config)")
     parser.add_argument("--routes", type=int, default=6, help="generated routes")
-    parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument("--no-progress", action="store_true", help="no cache-build progress bars")
     args = parser.parse_args()
 
-    from omegaconf import open_dict
-    from rich.console import Console
-    from rich.table import Table
-
+    rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="lad-bench-cache-") as tmp:
         root = Path(tmp)
         os.environ.update({"LAD_ROOT": str(root), "LAD_DATA_DIR": str(root / "data"),
                            "LAD_OUTPUT_DIR": str(root / "outputs")})
         build_dataset(root, args.routes)
+        for name in args.encoders:
+            rows.append(run_encoder(name, args, root))
 
-        from lad_drive.config import compose
-        from lad_drive.models.vision import build_vision_encoder
-        from lad_drive.training.feature_cache import build_feature_cache
-        from lad_drive.training.pretrain_encoder import save_encoder
-
-        cfg = compose(["experiment=tiny", f"data.batch_size={args.batch_size}", "data.num_workers=0"])
-        encoder = save_encoder(build_vision_encoder(cfg.model.vision_encoder), root / "encoder.pt", {})
-        with open_dict(cfg):
-            cfg.model.vision_encoder.checkpoint = str(encoder)
-        t0 = time.perf_counter()
-        build_feature_cache(cfg, root / "features", progress=False)
-        cache_s = time.perf_counter() - t0
-        live = time_steps(cfg, args.steps, args.warmup)
-        cached_cfg = cfg.copy()
-        with open_dict(cached_cfg):
-            cached_cfg.data.features_dir = str(root / "features")
-        cached = time_steps(cached_cfg, args.steps, args.warmup)
-
-    live_ms, cached_ms = 1000 * statistics.median(live), 1000 * statistics.median(cached)
-    ratio = live_ms / cached_ms
-    table = Table(title=f"finetune step, tiny config, batch {args.batch_size} (median of {args.steps} steps)")
-    table.add_column("data source")
-    table.add_column("step (ms)", justify="right")
-    table.add_column("min (ms)", justify="right")
-    table.add_row("live encoder (clip shards)", f"{live_ms:.1f}", f"{1000 * min(live):.1f}")
-    table.add_row("feature shards (cached tokens)", f"{cached_ms:.1f}", f"{1000 * min(cached):.1f}")
-    table.add_row("one-off cache build (s)", f"{cache_s:.1f}", "")
-    Console().print(table)
-    print(f"feature_cache: {ratio:.2f}x (target >= {TARGET:.0f}x)")
+    print_table(rows)
+    headline = next((r for r in rows if r.name == "lmdrive"), rows[-1])
+    label = "" if headline.name == "lmdrive" else f" [{headline.name} encoder]"
+    print(f"{NAME}: {headline.ratio:.1f}x (target >= {TARGET:.0f}x){label}")
 
 
 if __name__ == "__main__":

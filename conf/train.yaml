@@ -37,6 +37,11 @@ training:
   lambda_action: 1.0              # λ_action when no curriculum callback runs
   eval_seed: 0                    # seed of the diffusion noise in validation / open-loop evaluation
   calibration_bins: 10            # reliability-diagram bins for the ECE of p̂
+  checkpoint:
+    # Frozen parts in Lightning checkpoints (lad_drive/training/frozen_weights.py). auto: leave out frozen parts
+    # loaded from a file (model.llm.path, model.vision_encoder.checkpoint) and rebuild them from it on load (sha256
+    # verified); keep randomly initialised ones. keep: store everything. drop: as auto, but refuse frozen random parts.
+    frozen_weights: auto
   # Paper: 6 epochs split equally; stage 1 spatial grounding (λ_action 0), stage 2 semantic alignment (λ_action 1).
   curriculum:
     stages:

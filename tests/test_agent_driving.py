@@ -59,6 +59,19 @@ def test_agent_brakes_first_then_drives_from_its_trajectory(tiny_model):
     assert controls[-1].brake == last.decision.brake
 
 
+def test_bf16_decoder_option_keeps_float32_outputs_and_bad_dtypes_are_refused():
+    model = build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))  # the agent casts its model's decoder
+    agent = build_agent(model, _agent_cfg(**{"inference.decoder_dtype": "bfloat16",
+                                             "controller.initial_brake_ticks": 0}), RUN_CFG)
+    assert next(model.diffusion_decoder.parameters()).dtype == torch.bfloat16
+    assert next(model.action_decoder.parameters()).dtype == torch.float32  # mat-vecs stay fp32
+    for t in range(3):
+        agent.step(_observation(t))
+    assert agent.last.trajectory.dtype == np.float32 and np.isfinite(agent.last.modes).all()
+    with pytest.raises(ConfigError, match="decoder_dtype"):
+        build_agent(model, _agent_cfg(**{"inference.decoder_dtype": "float16"}), RUN_CFG)
+
+
 def test_only_the_newest_frame_is_encoded_each_tick(tiny_model, monkeypatch):
     agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0}), RUN_CFG)
     encoded, predicted = [], []

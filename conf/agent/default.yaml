@@ -30,6 +30,8 @@ inference:
   tick_s: 0.05                 # simulator tick when an observation carries no timestamp (CARLA: 20 Hz)
   seed: 0                      # diffusion noise seed; the closed loop derives one seed per route and logs it
   autocast_bf16: false         # bf16 autocast on CPU; measured slower than fp32 for the tiny model (benchmarks/agent_tick.py)
+  decoder_dtype: float32       # float32 | bfloat16: diffusion-decoder weights at inference (bf16: ~2x faster per-mode
+                               # GEMMs on AVX512-BF16 CPUs, benchmarks/decoder_latency.py; the action decoder stays fp32)
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

@@ -23,6 +23,10 @@ from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
 from lad_drive.sim.types import Control
 
+# agent.inference.decoder_dtype: weights of the diffusion decoder at inference. Its per-mode GEMMs (20 anchors)
+# run about 2x faster in bf16 on AVX512-BF16 CPUs (benchmarks/decoder_latency.py, policy "decoder-bf16").
+DECODER_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
 
 @dataclass
 class TickInfo:
@@ -68,6 +72,7 @@ class LADDriveAgent:
             self.tick_s = float(inference["tick_s"])
             self.base_seed = int(inference["seed"])
             self.autocast_bf16 = bool(inference["autocast_bf16"])
+            decoder_dtype = str(inference["decoder_dtype"])
             self.device = _device(str(inference["device"]))
             threads = int(inference["num_threads"])
         except KeyError as exc:
@@ -81,7 +86,13 @@ class LADDriveAgent:
                 f"agent.buffer.max_frames={self.buffer.max_frames} exceeds the model's data.features.max_frames="
                 f"{builder.max_frames}: the model never saw windows that long"
             )
+        if decoder_dtype not in DECODER_DTYPES:
+            raise ConfigError(f"agent.inference.decoder_dtype must be one of {sorted(DECODER_DTYPES)}, "
+                              f"got {decoder_dtype!r}")
         self.model.to(self.device)
+        if getattr(self.model, "diffusion_decoder", None) is not None:
+            # The decoder casts its inputs to its weights' dtype and returns float32 trajectories.
+            self.model.diffusion_decoder.to(DECODER_DTYPES[decoder_dtype])
         self.generator = torch.Generator(device=self.device)
         self.noise_seed = self.base_seed
         self.reset(self.base_seed)

@@ -1,4 +1,5 @@
-"""Load a trained model from a Lightning checkpoint alone (config, anchors and tokenizer travel inside it)."""
+"""Load a trained model from a Lightning checkpoint (config, anchors and tokenizer travel inside it; frozen weights
+left out of it come back from the files it names)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,11 @@ from lad_drive.errors import ConfigError
 
 
 def load_system(path: str | Path, map_location: str | torch.device = "cpu"):
-    """The :class:`LADDriveSystem` saved at ``path`` (``weights_only=True``: no pickled code is executed)."""
+    """The :class:`LADDriveSystem` saved at ``path`` (``weights_only=True``: no pickled code is executed).
+
+    Frozen parts the checkpoint left out (``training.checkpoint.frozen_weights``) are rebuilt from the files it
+    records; a missing or changed file is a one-line ConfigError naming the file and its config key.
+    """
     from lad_drive.training.system import LADDriveSystem
 
     path = Path(path)

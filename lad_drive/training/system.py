@@ -2,7 +2,8 @@
 
 It holds no model logic. Its hyper-parameters are plain containers (config dicts, anchors as nested lists, the
 tokenizer as JSON), so a checkpoint rebuilds the model with ``LADDriveSystem.load_from_checkpoint(path)`` and
-nothing else, and loads with ``weights_only=True``. The curriculum callback sets ``lambda_action`` per epoch.
+nothing else, and loads with ``weights_only=True``; frozen parts loaded from files the config names are left out
+and rebuilt from those files (``frozen_weights.py``). The curriculum callback sets ``lambda_action`` per epoch.
 """
 
 from __future__ import annotations
@@ -18,6 +19,14 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.errors import ConfigError
+from lad_drive.training.frozen_weights import (
+    FrozenWeights,
+    apply_sources,
+    checkpoint_policy,
+    file_sources,
+    plan_dropped,
+    sources_hparam,
+)
 from lad_drive.training.metrics import OpenLoopAccumulator, flat_scalars
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
 
@@ -29,8 +38,9 @@ def _plain(cfg: Any) -> Any:
 
 
 def _portable_model_cfg(model_cfg: dict) -> dict:
-    """The model config as saved in checkpoints: the vision-encoder weights travel in the state dict, so the
-    checkpoint must not point at the (machine-local) encoder file it was initialised from."""
+    """The model config as saved in checkpoints, without the (machine-local) encoder file it was initialised from:
+    the encoder's weights travel in the state dict, or, when left out (``frozen_sources``), are rebuilt from the
+    file recorded there."""
     cfg = dict(model_cfg)
     vision = dict(cfg.get("vision_encoder") or {})
     if vision.get("checkpoint"):
@@ -82,7 +92,10 @@ class LADDriveSystem(pl.LightningModule):
         anchor_stats: Mapping[str, Any] | None = None,
         tokenizer: Mapping[str, Any] | None = None,
         run_config: Mapping[str, Any] | None = None,
+        frozen_sources: Mapping[str, Mapping[str, str]] | None = None,
     ):
+        """``frozen_sources`` is only passed back by ``load_from_checkpoint``: the frozen parts the checkpoint left
+        out and the files (config key, path) that rebuild them (``lad_drive/training/frozen_weights.py``)."""
         super().__init__()
         from lad_drive.models import build_model
         from lad_drive.models.tokenizer import tokenizer_from_json_dict
@@ -91,7 +104,15 @@ class LADDriveSystem(pl.LightningModule):
         training_cfg = _plain(training_cfg) or {}
         anchor_tensor = None if anchors is None else torch.as_tensor(np.asarray(anchors, dtype=np.float32))
         tok = tokenizer_from_json_dict(dict(tokenizer)) if tokenizer else None
+        policy = checkpoint_policy(training_cfg)
+        if frozen_sources:
+            model_cfg = apply_sources(model_cfg, _plain(frozen_sources))
         self.model = build_model(OmegaConf.create(model_cfg), anchor_tensor, _plain(anchor_stats), tok)
+        self.param_counts = set_requires_grad(
+            self.model, list(training_cfg.get("freeze", []) or []), list(training_cfg.get("unfreeze", []) or [])
+        )
+        dropped = plan_dropped(self.model, model_cfg, policy)
+        self.frozen_weights = FrozenWeights(policy, dropped, file_sources(model_cfg))
         self.save_hyperparameters({
             "model_cfg": _portable_model_cfg(model_cfg),
             "optim_cfg": optim_cfg,
@@ -100,10 +121,8 @@ class LADDriveSystem(pl.LightningModule):
             "anchor_stats": _plain(anchor_stats),
             "tokenizer": dict(tokenizer) if tokenizer else self.model.tokenizer.to_json_dict(),
             "run_config": _plain(run_config),
+            "frozen_sources": sources_hparam(dropped),
         })
-        self.param_counts = set_requires_grad(
-            self.model, list(training_cfg.get("freeze", []) or []), list(training_cfg.get("unfreeze", []) or [])
-        )
         if training_cfg.get("gradient_checkpointing", False):
             enable_gradient_checkpointing(self.model)
         self.lambda_action = float(training_cfg.get("lambda_action", 1.0))
@@ -207,7 +226,9 @@ class LADDriveSystem(pl.LightningModule):
     # --- checkpoints --------------------------------------------------------------------------------------
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        """Store the RNG states so that resuming from ``last.ckpt`` continues the run bit for bit."""
+        """Leave out the frozen file-backed parts (``training.checkpoint.frozen_weights``) and store the RNG states
+        so that resuming from ``last.ckpt`` continues the run bit for bit."""
+        self.frozen_weights.strip(checkpoint, self.model)
         checkpoint["lad_rng_state"] = {
             "torch": torch.get_rng_state(),
             "numpy": list(np.random.get_state()[1].tolist()),
@@ -216,6 +237,9 @@ class LADDriveSystem(pl.LightningModule):
         }
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
+        """Runs before the strict state-dict load (``load_from_checkpoint`` and ``ckpt_path`` resume alike): fill
+        the left-out frozen parts in from the rebuilt modules, after checking their files, then restore the RNGs."""
+        self.frozen_weights.restore(checkpoint, self.model)
         state = checkpoint.get("lad_rng_state")
         if not state:
             return
