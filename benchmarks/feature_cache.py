@@ -32,6 +32,7 @@ os.environ.setdefault("WANDB_MODE", "disabled")
 NAME = "feature_cache"
 TARGET = 5.0
 ENCODERS = ("tiny", "lmdrive")
+TABLE_WIDTH = 170  # one line per config even when stdout is not a terminal
 
 
 @dataclass(frozen=True)
@@ -228,7 +229,7 @@ def print_table(rows: list[Row]) -> None:
                       f"{r.live_ms:.1f}", f"{1000 * min(r.live.step):.1f}", f"{r.cached_ms:.1f}",
                       f"{1000 * min(r.cached.step):.1f}", f"{r.ratio:.2f}x", f"{r.cache_s:.1f}",
                       f"{100 * r.encoder_share:.0f}%")
-    Console().print(table)
+    Console(width=TABLE_WIDTH).print(table)
 
 
 def main() -> None:

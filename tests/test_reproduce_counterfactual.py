@@ -8,7 +8,7 @@ import torch
 from omegaconf import OmegaConf
 
 from lad_drive.config import CONF_DIR
-from lad_drive.reproduce.counterfactual import endpoint_spread, forced_lateral_action
+from lad_drive.reproduce.counterfactual import endpoint_spread, one_hot_intent
 from lad_drive.reproduce.figures import plot_calibration_grid, plot_counterfactual_panel, plot_mode_outcomes
 
 
@@ -21,14 +21,14 @@ def _model(use_lateral: bool):
     return build_model(cfg).eval()  # no dropout: identical inputs must decode identically
 
 
-def _decode(model, rows: int = 3):
+def _decode(model, lateral_probs=None, rows: int = 3):
     """Heads on random LLM readouts (everything after the LLM), the same noise for every call."""
     gen = torch.Generator().manual_seed(1)
     hidden = model.action_decoder.lateral[0].in_features
     readout = torch.randn(rows, hidden, generator=gen)
     ego = torch.randn(rows, 3, generator=gen)
     with torch.no_grad():
-        return model.heads_from_rows(readout, readout[:, None], ego, torch.Generator().manual_seed(2))
+        return model.heads_from_rows(readout, readout[:, None], ego, torch.Generator().manual_seed(2), lateral_probs)
 
 
 @pytest.mark.parametrize("use_lateral", [True, False])
@@ -36,20 +36,22 @@ def test_forcing_each_action_follows_intent_only_when_conditioned(use_lateral):
     model = _model(use_lateral)
     trajectories = {}
     for action in range(6):
-        with forced_lateral_action(model, action):
-            out = _decode(model)
-        assert torch.equal(out["action_probs"][0], torch.nn.functional.one_hot(torch.tensor(action), 6).float())
+        out = _decode(model, one_hot_intent(action))
+        assert torch.equal(out["action_probs"], torch.eye(6)[action].expand(3, 6))  # every row, reported as p̂
         trajectories[action] = out["trajectory"][0].numpy()
     spread = endpoint_spread(trajectories)
     assert spread > 0.0 if use_lateral else spread == pytest.approx(0.0, abs=1e-5)
-    # The hook is gone after the block: p̂ is the model's own again.
-    assert not torch.equal(_decode(model)["action_probs"][0], torch.eye(6)[5])
+    # Without the argument p̂ is the model's own again, and forcing the model's own p̂ changes nothing.
+    own = _decode(model)
+    assert not torch.equal(own["action_probs"][0], torch.eye(6)[5])
+    torch.testing.assert_close(_decode(model, own["action_probs"][0])["trajectory"][0], own["trajectory"][0])
 
 
-def test_forced_action_must_be_a_lateral_action():
+def test_forced_intent_must_be_one_distribution_over_the_six_actions():
     with pytest.raises(ValueError, match="0..5"):
-        with forced_lateral_action(_model(True), 6):
-            pass
+        one_hot_intent(6)
+    with pytest.raises(ValueError, match="shape"):
+        _decode(_model(True), torch.ones(3, 6) / 6)
 
 
 def test_study_figures_draw_from_synthetic_inputs():

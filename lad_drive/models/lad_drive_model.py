@@ -136,11 +136,13 @@ class LADDriveModel(nn.Module):
         visual[valid] = queries
         return self.llm(ids, mask, visual.view(batch, frames, *queries.shape[1:]), frame_mask)
 
-    def _state_intent(self, ego: torch.Tensor, actions: dict[str, torch.Tensor]) -> torch.Tensor | None:
+    def _state_intent(self, ego: torch.Tensor, actions: dict[str, torch.Tensor],
+                      lateral_probs: torch.Tensor | None = None) -> torch.Tensor | None:
+        """c = ego ⊕ p̂ (⊕ longitudinal p̂); ``lateral_probs`` replaces the predicted p̂ (counterfactual intent)."""
         si = self.cfg.diffusion.state_intent
         parts = [ego] if si.use_ego else []
         if si.use_lateral:
-            parts.append(actions["lateral_logits"].float().softmax(-1))
+            parts.append(actions["lateral_logits"].float().softmax(-1) if lateral_probs is None else lateral_probs)
         if si.use_longitudinal:
             parts.append(actions["longitudinal_logits"].float().softmax(-1))
         return torch.cat(parts, dim=-1) if parts else None
@@ -200,44 +202,55 @@ class LADDriveModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, features: dict, generator: torch.Generator | None = None,
-                last_frame_only: bool = False) -> dict[str, torch.Tensor]:
+                last_frame_only: bool = False, lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Trajectory (highest-confidence mode), all modes, mode probabilities and p̂ for every frame.
 
         ``last_frame_only`` decodes only each clip's newest valid frame (outputs [B, 1, ...]): the closed-loop
         agent drives on that frame alone, and the LLM pass is causal, so its readout is the same either way.
+        ``lateral_probs`` ([6], one distribution for every decoded frame) replaces the predicted p̂ wherever the
+        decoder is conditioned on it (counterfactual intent: "what would it drive if it meant to turn left?");
+        the reported ``action_probs`` are then that distribution.
         Runs in eval mode (no dropout) whatever the module's mode, and restores that mode afterwards.
         """
         was_training = self.training
         self.eval()
         try:
-            return self._predict(features, generator, last_frame_only)
+            return self._predict(features, generator, last_frame_only, lateral_probs)
         finally:
             self.train(was_training)
 
-    def _predict(self, features: dict, generator: torch.Generator | None,
-                 last_frame_only: bool = False) -> dict[str, torch.Tensor]:
+    def _predict(self, features: dict, generator: torch.Generator | None, last_frame_only: bool = False,
+                 lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         readout, context, ego = self._rows(features)
         valid = features["frame_mask"]
         if last_frame_only:
             pick = _last_valid(valid)[valid]  # one row per clip among the valid-frame rows
-            rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator)
+            rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
             return {k: v[:, None] for k, v in rows.items()}
-        rows = self.heads_from_rows(readout, context, ego, generator)
+        rows = self.heads_from_rows(readout, context, ego, generator, lateral_probs)
         return {k: _scatter_rows(v, valid) for k, v in rows.items()}
 
     def heads_from_rows(self, readout: torch.Tensor, context: torch.Tensor, ego: torch.Tensor,
-                        generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                        generator: torch.Generator | None = None,
+                        lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Inference of the heads on N valid-frame rows: readout [N, H], decoder context [N, M, H], ego [N, E].
 
         This is everything after the LLM (action decoder, two DDIM updates or the regression heads), the part
-        ``benchmarks/decoder_latency.py`` times.
+        ``benchmarks/decoder_latency.py`` times. ``lateral_probs``: see :meth:`predict`.
         """
         actions = self.action_decoder(readout)
-        rows: dict[str, torch.Tensor] = {"action_probs": actions["lateral_logits"].float().softmax(-1)}
+        probs = actions["lateral_logits"].float().softmax(-1)
+        if lateral_probs is not None:
+            lateral_probs = torch.as_tensor(lateral_probs, dtype=probs.dtype, device=probs.device)
+            if lateral_probs.shape != probs.shape[-1:]:
+                raise ValueError(f"lateral_probs must have shape [{probs.shape[-1]}], got {list(lateral_probs.shape)}")
+            probs = lateral_probs.expand_as(probs)
+        rows: dict[str, torch.Tensor] = {"action_probs": probs}
         if "longitudinal_logits" in actions:
             rows["longitudinal_probs"] = actions["longitudinal_logits"].float().softmax(-1)
         if self.kind == "diffusion":
-            modes, logits = self._sample(context, self._state_intent(ego, actions), generator)
+            forced = probs if lateral_probs is not None else None
+            modes, logits = self._sample(context, self._state_intent(ego, actions, forced), generator)
             rows["modes"], rows["mode_scores"] = modes, logits.softmax(-1)
         else:
             rows["modes"] = self.regression_heads(readout)["waypoints"].float()[:, None]

@@ -78,16 +78,12 @@ def plan_dropped(model: nn.Module, model_cfg: Mapping[str, Any], policy: str) ->
     if policy == "keep":
         return []
     sources = file_sources(model_cfg)
-    dropped = []
-    for name, child in model.named_children():
-        if not _fully_frozen(child):
-            continue
-        if name in sources:
-            dropped.append(sources[name])
-        elif policy == "drop":
-            raise ConfigError(f"{POLICY_KEY}=drop: model.{name} is frozen but randomly initialised (no weight file "
-                              "in the config), so it could not be rebuilt; use auto or keep")
-    return dropped
+    frozen = [name for name, child in model.named_children() if _fully_frozen(child)]
+    unrebuildable = [f"model.{name}" for name in frozen if name not in sources]
+    if policy == "drop" and unrebuildable:
+        raise ConfigError(f"{POLICY_KEY}=drop: frozen but randomly initialised (no weight file in the config), so "
+                          f"they could not be rebuilt: {', '.join(unrebuildable)}; use auto or keep")
+    return [sources[name] for name in frozen if name in sources]
 
 
 def apply_sources(model_cfg: dict, sources: Mapping[str, Mapping[str, str]]) -> dict:
