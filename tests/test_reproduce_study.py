@@ -152,10 +152,12 @@ def test_the_shipped_results_page_is_a_fillable_template():
 def test_cli_dry_run_prints_every_step_and_bad_input_exits_2(tmp_path, capsys):
     assert reproduce_main(["--config", "quick", "--dry-run", "--study-dir", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    # data + crossroads synth + pack, then per trained model (5 rows, table4_d128 shares table3_lat_ego's):
-    # train, open loop, one closed-loop suite.
-    assert len(lines) == 3 + 4 * 3
-    assert lines[0].startswith("lad-train experiment=tiny") and lines[1].startswith("lad-data synth")
+    # data + feature cache + crossroads synth + pack, then per trained model (5 rows, table4_d128 shares
+    # table3_lat_ego's): train (on the cached encoder tokens), open loop, one closed-loop suite.
+    assert len(lines) == 4 + 4 * 3
+    assert lines[0].startswith("lad-train experiment=tiny") and lines[1].startswith("lad-data cache-features")
+    assert lines[2].startswith("lad-data synth")
+    assert f"data.features_dir={tmp_path / 'data' / 'embedded' / 'features'}" in lines[4]
     assert reproduce_main(["--config", "nope"]) == 2
     assert "reproduce: error: study config 'nope' not found" in capsys.readouterr().err
 

@@ -38,9 +38,18 @@ data:
   seed: 0                            # generation / packing / anchor seed, fixed across runs and seeds
   overrides: []                      # extra Hydra overrides of the data build (e.g. data.generate.num_routes=24)
 
+# The vision encoder is frozen and shared by every run: cache its tokens once (`lad-data cache-features`) and train
+# every run on the feature shards (benchmarks/feature_cache.py; training refuses a cache of other encoder weights).
+feature_cache: true
+
 # Hydra overrides added to every `lad-train` call, then per-experiment ones (these win).
-train_overrides: []
-row_overrides: {}
+# 4 epochs split equally (2 + 2) instead of the embedded default's 3 + 3, to fit 30 trainings in the time budget.
+train_overrides:
+  - trainer.max_epochs=4
+  - "training.curriculum.stages=[{name:spatial_grounding,start_epoch:0,lambda_action:0.0},{name:semantic_alignment,start_epoch:2,lambda_action:1.0}]"
+row_overrides:
+  table3_baseline:                   # LMDrive's recipe has no curriculum
+    - "training.curriculum.stages=[{name:regression,start_epoch:0,lambda_action:0.0}]"
 
 # Multimodal scenario family: crossroads triplets (same scene, instructed left / straight / right).
 multimodal:

@@ -88,6 +88,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     mm_steps, mm_routes, mm_shards = _crossroads_steps(cfg, study_dir)
     if dry_run:
         commands = [P.data_command(cfg, study_dir)]
+        commands += [P.cache_command(cfg, study_dir)] if cfg.feature_cache else []
         commands += [argv for argv, _, _ in mm_steps] if cfg.multimodal.enabled else []
         for run in runs:
             commands += [P.train_command(cfg, study_dir, run), P.openloop_command(cfg, study_dir, run)]
@@ -99,7 +100,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     t0 = time.perf_counter()
     failures: list[str] = []
     per_run: dict[str, dict] = {}
-    total = 1 + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
+    total = 1 + int(bool(cfg.feature_cache)) + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
     with Progress(console=console) as progress:
         task = progress.add_task("reproduction study", total=total)
 
@@ -114,6 +115,9 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
             return ok
 
         step(P.data_command(cfg, study_dir), None, paths["root"] / "logs" / "data.log", "shared data")
+        if cfg.feature_cache:
+            step(P.cache_command(cfg, study_dir), P.features_dir(study_dir) / "manifest.json",
+                 paths["root"] / "logs" / "cache_features.log", "feature cache")
         mm_ready = False
         if cfg.multimodal.enabled:
             mm_ready = all(step(argv, out, where / "logs" / f"crossroads_{argv[1]}.log", f"crossroads {argv[1]}")

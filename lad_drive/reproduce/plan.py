@@ -69,6 +69,23 @@ def _shared_overrides(cfg: DictConfig, study_dir: Path) -> list[str]:
             f"data.pack.seed={d}", f"data.anchors.seed={d}"]
 
 
+def encoder_path(study_dir: str | Path) -> Path:
+    """The shared perception-pretrained encoder (``pretrain.output`` of the embedded default under the study)."""
+    return study_paths(study_dir)["data"] / "embedded" / "encoder" / "encoder.pt"
+
+
+def features_dir(study_dir: str | Path) -> Path:
+    return study_paths(study_dir)["data"] / "embedded" / "features"
+
+
+def cache_command(cfg: DictConfig, study_dir: str | Path) -> list[str]:
+    """``lad-data cache-features`` argv: the frozen shared encoder's tokens, computed once for every run."""
+    study_dir = Path(study_dir)
+    return ["lad-data", "cache-features", str(features_dir(study_dir)), f"experiment={cfg.data.experiment}",
+            *_shared_overrides(cfg, study_dir), *[str(o) for o in cfg.data.overrides],
+            f"model.vision_encoder.checkpoint={encoder_path(study_dir)}", "--no-progress"]
+
+
 def data_command(cfg: DictConfig, study_dir: str | Path) -> list[str]:
     """``lad-train`` argv that builds the shared dataset (routes, shards, anchors) and pretrains the encoder."""
     study_dir = Path(study_dir)
@@ -84,6 +101,7 @@ def train_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun) -> list
     return ["lad-train", *merge_overrides([
         f"experiment={run.source}", f"seed={run.seed}", f"run_name={run.name}",
         f"pipeline.stages={TRAIN_STAGES}", *_shared_overrides(cfg, study_dir),
+        *([f"data.features_dir={features_dir(study_dir)}"] if cfg.get("feature_cache") else []),
         *[str(o) for o in cfg.data.overrides], *[str(o) for o in cfg.train_overrides],
         *[str(o) for o in rows.get(run.source, [])]])]
 
