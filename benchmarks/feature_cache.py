@@ -2,8 +2,8 @@
 
 Builds a small dataset in a temporary folder (data tools' route generator → pack → anchors), then, for each
 encoder config, saves the encoder's (random) weights as its checkpoint, caches the encoder tokens, and times the
-same training step (load batch → features → loss → backward → AdamW step) with each data source, side by side in
-one run. Two encoder configs:
+same training step (load batch → features → loss → backward → AdamW step) with each data source, alternating live
+and cached steps so both see the same machine load. Two encoder configs:
 
 * ``tiny``: the tiny experiment as it is (small CPU encoder, 25 × 64 tokens per frame);
 * ``lmdrive``: the tiny experiment with the paper's LMDrive encoder (``model.vision_encoder`` of
@@ -32,7 +32,7 @@ os.environ.setdefault("WANDB_MODE", "disabled")
 NAME = "feature_cache"
 TARGET = 5.0
 ENCODERS = ("tiny", "lmdrive")
-TABLE_WIDTH = 170  # one line per config even when stdout is not a terminal
+TABLE_WIDTH = 190  # one line per config even when stdout is not a terminal
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,7 @@ SETUPS = {
 class StepTimes:
     step: list[float] = field(default_factory=list)
     encoder: list[float] = field(default_factory=list)
+    load: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -86,6 +87,10 @@ class Row:
     def encoder_share(self) -> float:
         return sum(self.live.encoder) / sum(self.live.step)
 
+    @property
+    def cached_load_share(self) -> float:
+        return sum(self.cached.load) / sum(self.cached.step)
+
 
 def build_dataset(root: Path, routes: int) -> None:
     from lad_drive.pipeline import _lad_data
@@ -102,7 +107,8 @@ class EncoderTimer:
     def __init__(self, module):
         self._start = 0.0
         self._total = 0.0
-        self._handles = [module.register_forward_pre_hook(self._begin), module.register_forward_hook(self._end)]
+        module.register_forward_pre_hook(self._begin)
+        module.register_forward_hook(self._end)
 
     def _begin(self, module, inputs) -> None:
         self._start = time.perf_counter()
@@ -114,49 +120,66 @@ class EncoderTimer:
         total, self._total = self._total, 0.0
         return total
 
-    def remove(self) -> None:
-        for handle in self._handles:
-            handle.remove()
 
+class StepRunner:
+    """One training setup (system, data module, AdamW) that runs and times single finetune steps."""
 
-def time_steps(cfg, steps: int, warmup: int) -> StepTimes:
-    """Seconds per training step (data loading included) after ``warmup`` untimed steps, and the encoder's part."""
-    import torch
+    def __init__(self, cfg):
+        import torch
 
-    from lad_drive.data.datamodule import ClipDataModule
-    from lad_drive.training.fit import build_system, check_feature_cache
-    from lad_drive.training.optim import build_optimizer, parameter_groups
+        from lad_drive.data.datamodule import ClipDataModule
+        from lad_drive.training.fit import build_system, check_feature_cache
+        from lad_drive.training.optim import build_optimizer, parameter_groups
 
-    torch.manual_seed(0)
-    system = build_system(cfg)
-    check_feature_cache(cfg, system.model.vision_encoder)  # the cached tokens are this encoder's (sha256)
-    dm = ClipDataModule(cfg.data, system.tokenizer, seed=0)
-    dm.setup("fit")
-    optimizer = build_optimizer(parameter_groups(system.model, float(cfg.optim.weight_decay)), cfg.optim)
-    system.train()
-    timer = EncoderTimer(system.model.vision_encoder)
-    times = StepTimes()
-    while len(times.step) < steps:
-        iterator = iter(dm.train_dataloader())
-        while len(times.step) < steps:
+        torch.manual_seed(0)
+        self.system = build_system(cfg)
+        check_feature_cache(cfg, self.system.model.vision_encoder)  # cached tokens are this encoder's (sha256)
+        self.datamodule = ClipDataModule(cfg.data, self.system.tokenizer, seed=0)
+        self.datamodule.setup("fit")
+        self.optimizer = build_optimizer(parameter_groups(self.system.model, float(cfg.optim.weight_decay)), cfg.optim)
+        self.system.train()
+        self.timer = EncoderTimer(self.system.model.vision_encoder)
+        self._batches = iter(())
+
+    def _next_batch(self) -> tuple[dict, float]:
+        """The next training batch and the seconds its fetch took; a new epoch's loader (untimed) when the
+        current one is exhausted."""
+        fresh = False
+        while True:
             start = time.perf_counter()
             try:
-                batch = next(iterator)
+                return next(self._batches), time.perf_counter() - start
             except StopIteration:
-                break
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                loss = system.model.training_loss(batch["features"], batch["targets"], lambda_action=1.0)["loss"]
-            loss.backward()
-            optimizer.step()
-            optimizer.zero_grad(set_to_none=True)
-            elapsed, in_encoder = time.perf_counter() - start, timer.pop()
-            if warmup > 0:
-                warmup -= 1
-            else:
-                times.step.append(elapsed)
-                times.encoder.append(in_encoder)
-    timer.remove()
-    return times
+                if fresh:
+                    raise SystemExit("the training loader yields no batch: generate more routes (--routes)") from None
+                self._batches, fresh = iter(self.datamodule.train_dataloader()), True
+
+    def step(self, times: StepTimes | None) -> None:
+        """One step (data loading included); appended to ``times`` unless it is a warm-up step (None)."""
+        import torch
+
+        batch, load_s = self._next_batch()
+        start = time.perf_counter()
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = self.system.model.training_loss(batch["features"], batch["targets"], lambda_action=1.0)["loss"]
+        loss.backward()
+        self.optimizer.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        compute_s, in_encoder = time.perf_counter() - start, self.timer.pop()
+        if times is not None:
+            times.step.append(load_s + compute_s)
+            times.encoder.append(in_encoder)
+            times.load.append(load_s)
+
+
+def time_side_by_side(live_cfg, cached_cfg, steps: int, warmup: int) -> tuple[StepTimes, StepTimes]:
+    """Alternate live and cached steps, so both see the same machine load (the CPU may be shared)."""
+    runners = StepRunner(live_cfg), StepRunner(cached_cfg)
+    live, cached = StepTimes(), StepTimes()
+    for i in range(warmup + steps):
+        for runner, times in zip(runners, (live, cached), strict=True):
+            runner.step(times if i >= warmup else None)
+    return live, cached
 
 
 def encoder_config(name: str, setup: EncoderSetup, batch_size: int, max_frames: int | None):
@@ -205,11 +228,10 @@ def run_encoder(name: str, args: argparse.Namespace, root: Path) -> Row:
     t0 = time.perf_counter()
     build_feature_cache(cfg, features_dir, progress=not args.no_progress)
     cache_s = time.perf_counter() - t0
-    live = time_steps(cfg, steps, warmup)
     cached_cfg = cfg.copy()
     with open_dict(cached_cfg):
         cached_cfg.data.features_dir = str(features_dir)
-    cached = time_steps(cached_cfg, steps, warmup)
+    live, cached = time_side_by_side(cfg, cached_cfg, steps, warmup)
     return Row(name, batch_size, int(cfg.data.max_frames), steps, params_m, cache_s, live, cached)
 
 
@@ -222,13 +244,14 @@ def print_table(rows: list[Row]) -> None:
     for column, justify in [("encoder config", "left"), ("enc. params (M)", "right"), ("batch x frames", "right"),
                             ("steps", "right"), ("live (ms)", "right"), ("live min (ms)", "right"),
                             ("cached (ms)", "right"), ("cached min (ms)", "right"), ("ratio", "right"),
-                            ("cache build (s)", "right"), ("encoder share of live", "right")]:
+                            ("cache build (s)", "right"), ("encoder share of live", "right"),
+                            ("data share of cached", "right")]:
         table.add_column(column, justify=justify)
     for r in rows:
         table.add_row(r.name, f"{r.encoder_params_m:.1f}", f"{r.batch_size} x {r.frames}", str(r.steps),
                       f"{r.live_ms:.1f}", f"{1000 * min(r.live.step):.1f}", f"{r.cached_ms:.1f}",
                       f"{1000 * min(r.cached.step):.1f}", f"{r.ratio:.2f}x", f"{r.cache_s:.1f}",
-                      f"{100 * r.encoder_share:.0f}%")
+                      f"{100 * r.encoder_share:.0f}%", f"{100 * r.cached_load_share:.0f}%")
     Console(width=TABLE_WIDTH).print(table)
 
 

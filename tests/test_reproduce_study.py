@@ -24,7 +24,7 @@ def test_default_study_is_tables_3_and_4_over_three_seeds():
                                                       "table3_ego", "table3_lat_ego", "table3_lat_long_ego"]
     assert [r[0] for r in cfg.tables.table4.rows][-1] == "table4_d4096_bypass"
     assert len(runs) == 11 * 3 and {r.seed for r in runs} == {1, 2, 3}
-    assert list(cfg.suites) == ["tiny", "short", "long"]
+    assert list(cfg.suites) == ["tiny", "short"]
 
 
 def test_a_row_that_is_the_same_model_as_another_shares_its_run():
@@ -87,7 +87,11 @@ def test_closed_loop_command_carries_the_rows_agent_settings(tmp_path):
     assert argv[:2] == ["lad-eval", "closed-loop"]
     assert argv[argv.index("--seed") + 1] == "2" and argv[argv.index("--suite") + 1] == "short"
     assert argv[argv.index("--max-routes") + 1] == "1"  # closed_loop_routes.short
-    assert argv[-2:] == ["controller.turn_pid.k_p=1.25", "controller.turn_pid.window=40"]
+    assert argv[-3:-1] == ["controller.turn_pid.k_p=1.25", "controller.turn_pid.window=40"]
+    # The study's per-route cut comes last, so a row's own agent section cannot undo it.
+    assert argv[-1] == "closed_loop.max_ticks=600"
+    uncut = P.closed_loop_command(load_study_config("default", ["closed_loop_max_ticks=null"]), tmp_path, run, "tiny")
+    assert not any(a.startswith("closed_loop.max_ticks") for a in uncut)
     assert P.agent_overrides({"sensors": {"order": [1, 2]}}) == ["sensors.order=[1, 2]"]
 
 

@@ -38,7 +38,7 @@ def _save_encoder(cfg, path: Path, seed: int) -> Path:
 
 def _config(root: Path, encoder: Path | None, policy: str = "auto", extra: list[str] | None = None):
     overrides = [f"training.checkpoint.frozen_weights={policy}", "data.train_batches_per_epoch=1",
-                 "training.figures.every_n_epochs=1000", *(extra or [])]  # no figures: not what is tested here
+                 "+trainer.limit_val_batches=0", *(extra or [])]  # no validation: not what is tested here
     if encoder is not None:
         overrides.append(f"{ENCODER_KEY}={encoder}")
     return micro_config(root, overrides)
@@ -165,6 +165,22 @@ def test_changed_or_missing_encoder_file_is_a_config_error(runs, tmp_path, capsy
     assert load_system(ckpt) is not None
 
 
+def test_left_out_weights_can_be_pointed_at_a_copy_on_another_machine(runs, tmp_path):
+    """``load_system(..., frozen_paths={config key: path})``: a copy with the same weights loads, others do not."""
+    from lad_drive.training.checkpoint import load_system
+
+    _, encoder, results = runs
+    cfg, auto = results["auto"]
+    copy = shutil.copy2(encoder, tmp_path / "copy.pt")
+    system = load_system(auto["last_ckpt"], frozen_paths={ENCODER_KEY: str(copy)})
+    assert system.hparams["frozen_sources"]["vision_encoder"]["path"] == str(copy)
+    other = _save_encoder(cfg, tmp_path / "other.pt", seed=9)
+    with pytest.raises(ConfigError, match=rf"{ENCODER_KEY}=.*other\.pt.* changed since the checkpoint"):
+        load_system(auto["last_ckpt"], frozen_paths={ENCODER_KEY: str(other)})
+    with pytest.raises(ConfigError, match=r"left out no frozen weights under model\.llm\.path"):
+        load_system(auto["last_ckpt"], frozen_paths={"model.llm.path": str(tmp_path)})
+
+
 def test_resume_with_another_encoder_file_is_refused(runs, tmp_path, monkeypatch):
     """``on_load_checkpoint`` (what ``trainer.fit(ckpt_path=...)`` calls before loading weights) checks the
     encoder the *current* config loads against the hash the checkpoint recorded."""
@@ -216,3 +232,28 @@ def test_drop_leaves_out_every_frozen_part_when_all_come_from_files(runs, monkey
     keys, record = _saved_keys(_system(_config(root, encoder, "drop", ["model.llm.frozen=false"])))
     assert [e["prefix"] for e in record["dropped"]] == ["model.vision_encoder"]
     assert not any(k.startswith("model.vision_encoder.") for k in keys) and any(k.startswith("model.llm.") for k in keys)
+
+
+def test_a_pretrained_llm_folder_is_left_out_and_restored(runs, tmp_path, monkeypatch):
+    """The paper case in miniature: the frozen LLM comes from ``model.llm.path`` (a Hugging Face folder), so
+    ``auto`` leaves ``model.llm.*`` out as well and a system built from the same folder fills it back in."""
+    from safetensors.torch import save_file
+
+    root, encoder, _ = runs
+    monkeypatch.setenv("LAD_ROOT", str(root))
+    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    random_llm = _system(_config(root, encoder)).model.llm
+    folder = tmp_path / "llm"
+    random_llm.config.save_pretrained(folder)
+    save_file({f"model.{k}": v.contiguous() for k, v in random_llm.model.state_dict().items()},
+              str(folder / "model.safetensors"))
+    cfg = _config(root, encoder, extra=["model.llm.source=pretrained", f"model.llm.path={folder}"])
+    keys, record = _saved_keys(_system(cfg))
+    assert {e["config_key"]: e["prefix"] for e in record["dropped"]} == {
+        ENCODER_KEY: "model.vision_encoder", "model.llm.path": "model.llm"}
+    assert not any(k.startswith(("model.llm.", "model.vision_encoder.")) for k in keys)
+    fresh = _system(cfg)  # rebuilt from the folder, as load_from_checkpoint would
+    checkpoint = {"state_dict": {k: v for k, v in fresh.state_dict().items() if k in keys}, "lad_frozen_weights": record}
+    fresh.on_load_checkpoint(checkpoint)
+    fresh.load_state_dict(checkpoint["state_dict"], strict=True)
+    assert torch.equal(fresh.model.llm.model.embed_tokens.weight, random_llm.model.embed_tokens.weight)

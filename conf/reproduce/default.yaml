@@ -26,10 +26,13 @@ tables:
 same_as:
   table4_d128: table3_lat_ego
 seeds: [1, 2, 3]
-suites: [tiny, short, long]          # closed-loop suites of conf/sim/suites.yaml
+suites: [tiny, short]                # closed-loop suites of conf/sim/suites.yaml (long: 500-1000 m, see below)
 # Routes driven per suite (null: the whole suite). Closed loop is the main cost of the study: on 2 busy cores the
-# world runs ~15-20 ticks/s, and a route that times out costs up to 1.5 x (0.8 s/m x length) of game time.
-closed_loop_routes: {tiny: 2, short: 1, long: 1}
+# agent + world run ~10-25 ticks/s, and a slow agent drives until the LB1.0 timeout (0.8 s of game time per metre,
+# 6000 ticks on a 750 m route). So the study drives the first routes of tiny and short only, and cuts every route
+# after closed_loop_max_ticks world ticks (0.1 s each); a cut route scores the completion reached so far.
+closed_loop_routes: {tiny: 2, short: 1}
+closed_loop_max_ticks: 600           # 60 s of game time (the expert needs ~15-25 s on a tiny route); null: no cut
 openloop_max_batches: null           # null: every validation clip
 
 # One dataset for the whole study: built once by the data experiment, then reused by every run.

@@ -166,7 +166,9 @@ def closed_loop_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun, s
     max_routes = (cfg.get("closed_loop_routes") or {}).get(suite)
     if max_routes is not None:
         argv += ["--max-routes", str(int(max_routes))]
-    return argv + agent_overrides(agent_section)
+    argv += agent_overrides(agent_section)
+    cap = cfg.get("closed_loop_max_ticks")
+    return argv + ([f"closed_loop.max_ticks={int(cap)}"] if cap is not None else [])  # last: the study's cap wins
 
 
 def shell_line(argv: list[str]) -> str:

@@ -93,7 +93,7 @@ def apply_sources(model_cfg: dict, sources: Mapping[str, Mapping[str, str]]) -> 
         path = Path(str(source["path"])).expanduser()
         if not path.exists():
             raise ConfigError(f"this checkpoint left out the frozen model.{module} weights, to be rebuilt from "
-                              f"{source['config_key']}={str(path)!r}, which is missing: restore that file")
+                              f"{source['config_key']}={str(path)!r}, which is missing: restore it or relocate it with load_system(frozen_paths=...)")
         if module == "vision_encoder":
             cfg["vision_encoder"]["checkpoint"] = str(path)
         elif module == "llm":
