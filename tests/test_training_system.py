@@ -173,7 +173,10 @@ def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, t
     result = _fit(cfg)
     assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])
     saved = torch.load(result["last_ckpt"], map_location="cpu", weights_only=True)["hyper_parameters"]
-    assert saved["model_cfg"]["vision_encoder"]["checkpoint"] is None, "encoder weights travel in the state dict"
+    # The saved model config never names the encoder file; under frozen_weights=auto the file is recorded in
+    # frozen_sources instead and the checkpoint is rebuilt from it (tests/test_train_checkpoint_frozen.py).
+    assert saved["model_cfg"]["vision_encoder"]["checkpoint"] is None
+    assert saved["frozen_sources"]["vision_encoder"]["path"] == str(cfg.model.vision_encoder.checkpoint)
     # Another encoder (here: a freshly initialised one, no checkpoint) must be refused.
     with open_dict(cfg):
         cfg.model.vision_encoder.checkpoint = None
