@@ -15,6 +15,9 @@ The encoder's share of the live step is measured with forward hooks on the model
 repository root::
 
     .venv/bin/python benchmarks/feature_cache.py [--encoders tiny lmdrive] [--steps N] [--batch-size B] ...
+
+On a CPU shared with other jobs, two OpenMP threads per process slow both steps by several times and
+unevenly (many small ops suffer most); ``--threads 1`` gives steadier figures there.
 """
 
 from __future__ import annotations
@@ -235,12 +238,12 @@ def run_encoder(name: str, args: argparse.Namespace, root: Path) -> Row:
     return Row(name, batch_size, int(cfg.data.max_frames), steps, params_m, cache_s, live, cached)
 
 
-def print_table(rows: list[Row]) -> None:
+def print_table(rows: list[Row], threads: int) -> None:
     from rich.console import Console
     from rich.table import Table
 
     table = Table(title="finetune step: live frozen encoder (clip shards) vs cached tokens (feature shards), "
-                        "median over timed steps")
+                        f"median over timed steps, {threads} torch thread(s)")
     for column, justify in [("encoder config", "left"), ("enc. params (M)", "right"), ("batch x frames", "right"),
                             ("steps", "right"), ("live (ms)", "right"), ("live min (ms)", "right"),
                             ("cached (ms)", "right"), ("cached min (ms)", "right"), ("ratio", "right"),
@@ -264,8 +267,16 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=None, help="clips per batch (default per config)")
     parser.add_argument("--max-frames", type=int, default=None, help="data.max_frames (default per config)")
     parser.add_argument("--routes", type=int, default=6, help="generated routes")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch intra-op threads (default: torch's choice); 1 avoids OpenMP oversubscription "
+                             "when other jobs share the cores")
     parser.add_argument("--no-progress", action="store_true", help="no cache-build progress bars")
     args = parser.parse_args()
+
+    import torch
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
 
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="lad-bench-cache-") as tmp:
@@ -276,7 +287,7 @@ def main() -> None:
         for name in args.encoders:
             rows.append(run_encoder(name, args, root))
 
-    print_table(rows)
+    print_table(rows, torch.get_num_threads())
     headline = next((r for r in rows if r.name == "lmdrive"), rows[-1])
     label = "" if headline.name == "lmdrive" else f" [{headline.name} encoder]"
     print(f"{NAME}: {headline.ratio:.1f}x (target >= {TARGET:.0f}x){label}")
