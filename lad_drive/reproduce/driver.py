@@ -98,6 +98,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
         return {"runs": [r.name for r in runs], "dry_run": True, "commands": lines}
 
     t0 = time.perf_counter()
+    commit = git_commit(REPO_ROOT)  # before the study rewrites results.md and its figures (tracked files)
     failures: list[str] = []
     per_run: dict[str, dict] = {}
     total = 1 + int(bool(cfg.feature_cache)) + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
@@ -150,7 +151,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
         except Exception as exc:  # a figure must not cost the tables; the report lists it
             failures.append(f"{name}: {type(exc).__name__}: {exc}")
     meta = {"study": str(cfg.name), "seeds": list(cfg.seeds), "suites": suites, "command": str(cfg.command),
-            "commit": git_commit(REPO_ROOT), "machine": machine_info(), "finished": now_utc(),
+            "commit": commit, "machine": machine_info(), "finished": now_utc(),
             "wall_minutes": (time.perf_counter() - t0) / 60.0}
     summary = {"meta": meta, "tables": tables, "per_run": per_run, "failures": failures, "figures": figures}
     paths["summary"].parent.mkdir(parents=True, exist_ok=True)
