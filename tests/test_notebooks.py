@@ -91,6 +91,6 @@ def test_results_notebook_shows_tables_and_figures_of_a_study(tmp_path):
     nb = _execute("results.ipynb", {"LAD_RESULTS_DIR": str(tmp_path / "study")}, tmp_path)
     markdown = "\n".join(o["data"].get("text/markdown", "") for c in nb.cells for o in c.get("outputs", [])
                          if "data" in o)
-    assert "Table 3" in markdown and "| 1.000 ± 0.000 |" in markdown
+    assert "Table 3" in markdown and "| 1.000 |" in markdown  # one seed: the value without a spread
     images = sum(1 for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {}))
     assert images == 2  # calibration grid + crossroads outcomes (no panels in a synthetic study)
