@@ -146,6 +146,16 @@ def test_report_replaces_only_the_marked_block(tmp_path):
     with pytest.raises(ConfigError, match="markers"):
         (tmp_path / "plain.md").write_text("no markers")
         write_results_doc(tmp_path / "plain.md", "block")
+    # A page that does not exist yet (the QUICK study writes its own under outputs/) is created.
+    fresh = write_results_doc(tmp_path / "quick" / "results.md", "quick block")
+    assert "quick block" in fresh.read_text() and BEGIN in fresh.read_text()
+
+
+def test_quick_study_never_touches_the_full_studys_runs_or_page():
+    """Same run names, other schedules: QUICK must not reuse (or overwrite) the full study's outputs."""
+    full, quick = load_study_config(), load_study_config("quick")
+    assert quick.output_subdir != full.output_subdir
+    assert quick.results_doc != full.results_doc and quick.figures_subdir != full.figures_subdir
 
 
 def test_the_shipped_results_page_is_a_fillable_template():

@@ -27,3 +27,8 @@ multimodal:
   num_routes: 3
   max_scenes: 1
 command: "make reproduce QUICK=1"
+# Its own study folder and page: the run names are the full study's, the schedules are not, so sharing the folder
+# would make one study skip the other's "finished" steps (and overwrite docs/results.md).
+output_subdir: reproduce_quick
+results_doc: outputs/reproduce_quick/results.md
+figures_subdir: outputs/reproduce_quick/figures

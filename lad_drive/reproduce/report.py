@@ -65,10 +65,12 @@ def render_block(tables: Mapping, meta: Mapping, figures: Mapping[str, str], fai
 
 
 def write_results_doc(path: str | Path, block: str) -> Path:
-    """Replace the marked block of ``path`` (the template must hold both markers)."""
+    """Replace the marked block of ``path`` (an existing file must hold both markers; a missing one — e.g. the
+    QUICK study's page under outputs/ — is created holding just the block)."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path} not found: results_doc must point at the docs/results.md template")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(f"# Reproduction study — embedded benchmark, not LangAuto\n\n{BEGIN}\n{END}\n")
     text = path.read_text()
     if BEGIN not in text or END not in text:
         raise ConfigError(f"{path} lacks the reproduce markers; restore them from git")
