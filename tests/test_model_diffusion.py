@@ -171,3 +171,17 @@ def test_decoder_conditioning_is_reused_across_steps_without_changing_the_result
         torch.testing.assert_close(p_fresh, p_reused)
         torch.testing.assert_close(c_fresh, c_reused)
     assert torch.isfinite(out["trajectory"]).all()
+
+
+@pytest.mark.parametrize("parity", [False, True])
+def test_frame_changes_and_normalisation_stay_float32_under_bf16_autocast(parity):
+    """Training runs under bf16 autocast; the metre-valued frame changes must not be rounded to bf16 there."""
+    model = tiny_model([f"model.diffusion.upstream_parity={str(parity).lower()}"])
+    points = torch.randn(2, 20, 5, 2) * 30.0
+    reference = model._normalise(points)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        z = model._normalise(points)
+        back = model._denormalise(z)
+    assert z.dtype == torch.float32 and back.dtype == torch.float32
+    torch.testing.assert_close(z, reference)
+    torch.testing.assert_close(back, points, atol=1e-4, rtol=1e-5)

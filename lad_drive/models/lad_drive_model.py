@@ -32,6 +32,13 @@ def _frame_matrix(convert) -> torch.Tensor:
     return torch.from_numpy(np.asarray(convert(np.eye(2)), dtype=np.float32))
 
 
+def _in_frame(points: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """``points @ matrix`` for [..., 2] points and a 2×2 frame matrix, always in float32: as elementwise ops it is
+    exempt from autocast, which would round metres to bf16 (≈ 0.1 m at 30 m) in training targets and samples."""
+    points, matrix = points.float(), matrix.float()
+    return points[..., :1] * matrix[0] + points[..., 1:2] * matrix[1]
+
+
 class LADDriveModel(nn.Module):
     def __init__(self, cfg, anchors: torch.Tensor, box: tuple[list[float], list[float]], tokenizer):
         super().__init__()
@@ -151,14 +158,14 @@ class LADDriveModel(nn.Module):
                 confidence: str = "all"):
         """Decoder call in ego-frame metres (frame change for upstream parity handled here); ``context`` is the
         raw context or the decoder's precomputed conditioning."""
-        outs = self.diffusion_decoder(points_ego @ self.to_decoder_frame, t, context, state, confidence)
-        return [(p.float() @ self.from_decoder_frame, None if c is None else c.float()) for p, c in outs]
+        outs = self.diffusion_decoder(_in_frame(points_ego, self.to_decoder_frame), t, context, state, confidence)
+        return [(_in_frame(p, self.from_decoder_frame), None if c is None else c.float()) for p, c in outs]
 
     def _normalise(self, points_ego: torch.Tensor) -> torch.Tensor:
-        return self.normaliser.normalise(points_ego @ self.to_decoder_frame)
+        return self.normaliser.normalise(_in_frame(points_ego, self.to_decoder_frame))
 
     def _denormalise(self, z: torch.Tensor) -> torch.Tensor:
-        return self.normaliser.denormalise(z) @ self.from_decoder_frame
+        return _in_frame(self.normaliser.denormalise(z), self.from_decoder_frame)
 
     def _rows(self, features):
         readout, query_states = self._backbone(features)
