@@ -145,7 +145,8 @@ class LADDriveModel(nn.Module):
 
     def _state_intent(self, ego: torch.Tensor, actions: dict[str, torch.Tensor],
                       lateral_probs: torch.Tensor | None = None) -> torch.Tensor | None:
-        """c = ego ⊕ p̂ (⊕ longitudinal p̂); ``lateral_probs`` replaces the predicted p̂ (counterfactual intent)."""
+        """c = ego ⊕ p̂ (⊕ longitudinal p̂); ``lateral_probs`` is the p̂ to condition on when the caller already has it
+        (inference: the prediction's own or a forced one), else the softmax of the action decoder's logits."""
         si = self.cfg.diffusion.state_intent
         parts = [ego] if si.use_ego else []
         if si.use_lateral:
@@ -256,8 +257,7 @@ class LADDriveModel(nn.Module):
         if "longitudinal_logits" in actions:
             rows["longitudinal_probs"] = actions["longitudinal_logits"].float().softmax(-1)
         if self.kind == "diffusion":
-            forced = probs if lateral_probs is not None else None
-            modes, logits = self._sample(context, self._state_intent(ego, actions, forced), generator)
+            modes, logits = self._sample(context, self._state_intent(ego, actions, probs), generator)
             rows["modes"], rows["mode_scores"] = modes, logits.softmax(-1)
         else:
             rows["modes"] = self.regression_heads(readout)["waypoints"].float()[:, None]

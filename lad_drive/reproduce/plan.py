@@ -47,8 +47,11 @@ def plan_runs(cfg: DictConfig) -> list[StudyRun]:
 
 
 def unique_runs(runs: list[StudyRun]) -> list[StudyRun]:
-    """One run per trained model (rows that share a model via ``same_as`` appear once), order kept."""
-    return list({run.name: run for run in reversed(runs)}.values())[::-1]
+    """One run per trained model (rows that share a model via ``same_as`` appear once, as their first row)."""
+    first: dict[str, StudyRun] = {}
+    for run in runs:
+        first.setdefault(run.name, run)
+    return list(first.values())
 
 
 def study_paths(study_dir: str | Path) -> dict[str, Path]:

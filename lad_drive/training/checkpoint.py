@@ -19,7 +19,7 @@ def load_system(path: str | Path, map_location: str | torch.device = "cpu",
 
     Frozen parts the checkpoint left out (``training.checkpoint.frozen_weights``) are rebuilt from the files it
     records; a missing or changed file is a one-line ConfigError naming the file and its config key.
-    ``frozen_paths`` ({config key: path}, e.g. ``{"model.llm.path": "/models/llava"}``) points them at copies on
+    ``frozen_paths`` ({config key: path}, e.g. ``{"model.llm.path": "models/llava-v1.5-7b"}``) points them at copies on
     another machine; the copies must hold the same weights (sha256 checked).
     """
     from lad_drive.training.system import LADDriveSystem
