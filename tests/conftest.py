@@ -14,9 +14,21 @@ os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 
 @pytest.fixture
-def lad_env(tmp_path, monkeypatch):
+def lad_env(tmp_path, lad_roots):
     """Point every configurable root at a per-test temporary folder."""
-    monkeypatch.setenv("LAD_ROOT", str(tmp_path))
-    monkeypatch.setenv("LAD_DATA_DIR", str(tmp_path / "data"))
-    monkeypatch.setenv("LAD_OUTPUT_DIR", str(tmp_path / "outputs"))
+    lad_roots(tmp_path, tmp_path / "outputs")
     return tmp_path
+
+
+@pytest.fixture
+def lad_roots(monkeypatch):
+    """``lad_roots(root, outputs=None)``: LAD_ROOT = root, LAD_DATA_DIR = root/data and, when given,
+    LAD_OUTPUT_DIR = outputs — for tests that reuse a data root a module fixture already built."""
+
+    def point(root, outputs=None):
+        monkeypatch.setenv("LAD_ROOT", str(root))
+        monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+        if outputs is not None:
+            monkeypatch.setenv("LAD_OUTPUT_DIR", str(outputs))
+
+    return point

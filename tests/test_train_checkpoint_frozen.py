@@ -181,12 +181,11 @@ def test_left_out_weights_can_be_pointed_at_a_copy_on_another_machine(runs, tmp_
         load_system(auto["last_ckpt"], frozen_paths={"model.llm.path": str(tmp_path)})
 
 
-def test_resume_with_another_encoder_file_is_refused(runs, tmp_path, monkeypatch):
+def test_resume_with_another_encoder_file_is_refused(runs, tmp_path, lad_roots):
     """``on_load_checkpoint`` (what ``trainer.fit(ckpt_path=...)`` calls before loading weights) checks the
     encoder the *current* config loads against the hash the checkpoint recorded."""
     root, encoder, results = runs
-    monkeypatch.setenv("LAD_ROOT", str(root))
-    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    lad_roots(root)
     cfg, first = results["first"]
     other = _save_encoder(cfg, tmp_path / "other.pt", seed=9)
     with pytest.raises(ConfigError, match=rf"{ENCODER_KEY}=.*other\.pt.* changed since the checkpoint"):
@@ -210,10 +209,9 @@ def _saved_keys(system) -> tuple[list[str], dict]:
     return list(checkpoint["state_dict"]), checkpoint["lad_frozen_weights"]
 
 
-def test_random_frozen_parts_are_kept_under_auto_and_refused_by_drop(runs, monkeypatch):
+def test_random_frozen_parts_are_kept_under_auto_and_refused_by_drop(runs, lad_roots):
     root, encoder, _ = runs
-    monkeypatch.setenv("LAD_ROOT", str(root))
-    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    lad_roots(root)
     keys, record = _saved_keys(_system(_config(root, None)))
     assert record["dropped"] == [], "no weight file anywhere: a random frozen encoder and LLM must be kept"
     assert any(k.startswith("model.vision_encoder.") for k in keys) and any(k.startswith("model.llm.") for k in keys)
@@ -224,24 +222,22 @@ def test_random_frozen_parts_are_kept_under_auto_and_refused_by_drop(runs, monke
         _system(_config(root, encoder, "sometimes"))
 
 
-def test_drop_leaves_out_every_frozen_part_when_all_come_from_files(runs, monkeypatch):
+def test_drop_leaves_out_every_frozen_part_when_all_come_from_files(runs, lad_roots):
     """An LLM made trainable is not frozen, so ``drop`` only has the file-backed encoder to leave out."""
     root, encoder, _ = runs
-    monkeypatch.setenv("LAD_ROOT", str(root))
-    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    lad_roots(root)
     keys, record = _saved_keys(_system(_config(root, encoder, "drop", ["model.llm.frozen=false"])))
     assert [e["prefix"] for e in record["dropped"]] == ["model.vision_encoder"]
     assert not any(k.startswith("model.vision_encoder.") for k in keys) and any(k.startswith("model.llm.") for k in keys)
 
 
-def test_a_pretrained_llm_folder_is_left_out_and_restored(runs, tmp_path, monkeypatch):
+def test_a_pretrained_llm_folder_is_left_out_and_restored(runs, tmp_path, lad_roots):
     """The paper case in miniature: the frozen LLM comes from ``model.llm.path`` (a Hugging Face folder), so
     ``auto`` leaves ``model.llm.*`` out as well and a system built from the same folder fills it back in."""
     from safetensors.torch import save_file
 
     root, encoder, _ = runs
-    monkeypatch.setenv("LAD_ROOT", str(root))
-    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
+    lad_roots(root)
     random_llm = _system(_config(root, encoder)).model.llm
     folder = tmp_path / "llm"
     random_llm.config.save_pretrained(folder)

@@ -37,10 +37,8 @@ class KeyRecorder(pl.Callback):
 
 
 @pytest.mark.slow
-def test_ddp_two_gloo_processes(tmp_path, monkeypatch):
-    monkeypatch.setenv("LAD_ROOT", str(tmp_path))
-    monkeypatch.setenv("LAD_DATA_DIR", str(tmp_path / "data"))
-    monkeypatch.setenv("LAD_OUTPUT_DIR", str(tmp_path / "outputs"))
+def test_ddp_two_gloo_processes(tmp_path, monkeypatch, lad_roots):
+    lad_roots(tmp_path, tmp_path / "outputs")
     shards = tmp_path / "data" / "embedded" / "shards"
     write_split(shards, "train", 5, 2)  # uneven: rank 0 gets 3 shards, rank 1 gets 2
     write_split(shards, "val", 3, 1)    # uneven: 2 validation clips on rank 0, 1 on rank 1

@@ -132,12 +132,10 @@ def test_openloop_report_from_the_checkpoint_alone(trained, tmp_path):
     assert (tmp_path / "reliability.png").stat().st_size > 0 and (tmp_path / "panel_0.png").exists()
 
 
-def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_path, monkeypatch):
+def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_path, lad_roots):
     """Epoch 0, then resume for epoch 1 == the 2-epoch run: same weights (same batches, RNG, LR and stage)."""
     root, cfg_full, full = trained
-    monkeypatch.setenv("LAD_ROOT", str(root))
-    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
-    monkeypatch.setenv("LAD_OUTPUT_DIR", str(tmp_path / "outputs"))
+    lad_roots(root, tmp_path / "outputs")
     cfg = micro_config(root)
     first = _fit(cfg, max_epochs=1)
     assert first["epochs"] == 1
@@ -150,14 +148,12 @@ def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_pat
     assert worst < 1e-5, f"resumed weights differ by up to {worst}"
 
 
-def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, tmp_path, monkeypatch):
+def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, tmp_path, lad_roots):
     from lad_drive.training.feature_cache import build_feature_cache, read_cache_manifest
     from lad_drive.training.pretrain_encoder import save_encoder
 
     root, _, _ = trained
-    monkeypatch.setenv("LAD_ROOT", str(root))
-    monkeypatch.setenv("LAD_DATA_DIR", str(root / "data"))
-    monkeypatch.setenv("LAD_OUTPUT_DIR", str(tmp_path / "outputs"))
+    lad_roots(root, tmp_path / "outputs")
     from lad_drive.models.vision import build_vision_encoder
 
     cfg = micro_config(root)
