@@ -3,13 +3,15 @@
 Run from the repo root: ``.venv/bin/python benchmarks/agent_tick.py [--ckpt CKPT] [--seconds 120]``.
 Without a checkpoint a random-initialised tiny model (conf/model/tiny.yaml) is built; weights do not change the
 cost. The window is filled to its steady state (40 frames) before timing, with observations of the embedded
-world's raw size. fp32 and bf16 autocast are timed side by side in one run (same machine, same load); the last
-line reports the faster setting: ``agent_tick: HZ Hz (target >= 20 Hz)``.
+world's raw size. fp32 with and without packed head weights (``agent.inference.pack_weights``) and bf16 autocast are
+timed side by side in one run (same machine, same load); the last line reports the fastest setting:
+``agent_tick: HZ Hz (target >= 20 Hz)``.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import statistics
 import time
@@ -40,9 +42,19 @@ def _observations(count: int, height: int, width: int, lidar_points: int, seed: 
     return out
 
 
-def _agent(model, bf16: bool, run_cfg: dict | None, cameras):
+SETTINGS = {  # name -> (bf16 autocast, pack_weights)
+    "fp32": (False, False),
+    "fp32 packed": (False, True),
+    "bf16 autocast": (True, True),
+}
+
+
+def _agent(model, bf16: bool, pack: bool, run_cfg: dict | None, cameras):
     cfg = load_agent_config()
     cfg.inference.autocast_bf16 = bf16
+    cfg.inference.pack_weights = pack
+    if not isinstance(model, str):
+        model = copy.deepcopy(model)  # the agent prepares its model's heads in place
     cfg.controller.initial_brake_ticks = 0
     if cameras is not None:
         cfg.preprocess.cameras = cameras
@@ -93,7 +105,7 @@ def _time_ticks(agent, observations: list[Observation], warmup: int, seconds: fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", default=None, help="Lightning checkpoint (default: random-init tiny model)")
-    parser.add_argument("--seconds", type=float, default=55.0, help="timed seconds per setting")
+    parser.add_argument("--seconds", type=float, default=35.0, help="timed seconds per setting")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (the target is for 2 cores)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -121,11 +133,11 @@ def main() -> None:
     observations = _observations(warmup + 64, height, width, lidar_points)
 
     rows = []
-    for bf16 in (False, True):
-        agent = _agent(model, bf16, run_cfg, cameras)
+    for name, (bf16, pack) in SETTINGS.items():
+        agent = _agent(model, bf16, pack, run_cfg, cameras)
         ticks, cpu, split = _time_ticks(agent, observations, warmup, args.seconds)
         median = statistics.median(ticks)
-        rows.append(("bf16 autocast" if bf16 else "fp32", len(agent.buffer), len(ticks), 1000 * median,
+        rows.append((name, len(agent.buffer), len(ticks), 1000 * median,
                      1000 * float(np.percentile(ticks, 90)), 1000 * statistics.median(cpu), 1.0 / median, split))
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

@@ -16,6 +16,7 @@ from fp32).
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import time
 
@@ -28,17 +29,20 @@ from lad_drive.config import compose
 from lad_drive.constants import MAX_CLIP_FRAMES
 from lad_drive.models import build_model
 from lad_drive.models.heads import RegressionHeads
+from lad_drive.models.inference_precision import apply_inference_precision
 
 TARGET_RATIO = 1.5
 F32, BF16 = torch.float32, torch.bfloat16
-# precision policy -> (action decoder weights, diffusion decoder weights, LMDrive heads weights, bf16 autocast)
+# precision policy -> (head_dtype, decoder_dtype, pack_weights, bf16 autocast): the agent.inference knobs
+# (lad_drive/models/inference_precision.py), applied to both sides alike; the LMDrive heads are per-frame work,
+# so decoder_dtype does not concern them.
 POLICIES = {
-    "fp32": (F32, F32, F32, False),
-    "bf16": (BF16, BF16, BF16, False),           # every head's weights cast once
-    "bf16-autocast": (F32, F32, F32, True),      # as training runs (weights cast at every call)
-    # The deployment knob agent.inference.decoder_dtype: the per-mode GEMMs (20 anchors) run in bf16, the
-    # memory-bound 4096-d mat-vecs stay fp32 (bf16 mat-vecs are not faster on CPUs without AMX).
-    "decoder-bf16": (F32, BF16, F32, False),
+    "fp32": (F32, F32, False, False),            # as trained
+    "fp32-packed": (F32, F32, True, False),      # the agent's default (pack_weights: true)
+    "modes-bf16": (F32, BF16, True, False),      # decoder_dtype: bfloat16
+    "bf16": (BF16, BF16, True, False),           # head_dtype and decoder_dtype: bfloat16
+    "bf16-unpacked": (BF16, BF16, False, False),  # bf16 weights reordered at every call
+    "bf16-autocast": (F32, F32, False, True),    # as training runs (weights cast at every call)
 }
 
 
@@ -68,6 +72,28 @@ def gflops(fn) -> float:
     return counter.get_total_flops() / 1e9
 
 
+def linear_calls(fn, module: torch.nn.Module) -> list[tuple[torch.nn.Module, torch.Tensor]]:
+    """Every Linear module call (with its input) that one ``fn()`` makes inside ``module``."""
+    calls, hooks = [], []
+    for sub in module.modules():
+        if isinstance(sub, torch.nn.Linear):
+            hooks.append(sub.register_forward_hook(lambda mod, args, out: calls.append((mod, args[0].clone()))))
+    try:
+        fn()
+    finally:
+        for hook in hooks:
+            hook.remove()
+    return calls
+
+
+def replay(calls):
+    """The same Linear calls back to back: the matmul-only time, without the small ops between them."""
+    def run():
+        for mod, x in calls:
+            mod(x)
+    return run
+
+
 def time_pair(fn_a, fn_b, seconds: float, device: str) -> tuple[float, float]:
     """Median milliseconds of two functions, calls interleaved so load changes on a shared machine hit both."""
     for _ in range(3):
@@ -83,7 +109,8 @@ def time_pair(fn_a, fn_b, seconds: float, device: str) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=12.0, help="timing budget per measurement (2 per policy)")
+    parser.add_argument("--seconds", type=float, default=4.0,
+                        help="timing budget per measurement (2 per policy, plus half of it for the Linear-only replay)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--precisions", nargs="+", default=list(POLICIES), choices=list(POLICIES),
                         help="precision policies to time (see POLICIES); the first is the accuracy reference")
@@ -94,58 +121,70 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     cfg = compose(["model=paper"]).model
     with torch.device("meta"):
-        model = build_model(cfg)
-    for part in (model.action_decoder, model.diffusion_decoder):
+        base = build_model(cfg)
+    for part in (base.action_decoder, base.diffusion_decoder):
         materialise(part, args.device, std=0.02)
     for name in ("anchors", "to_decoder_frame", "from_decoder_frame"):  # the heads' real (non-meta) buffers
-        setattr(model, name, getattr(model, name).to(args.device))
-    model.normaliser.to(args.device)
-    model.schedule.to(args.device)
-    model.eval()
-    hidden = model.llm.hidden_size
-    regression = RegressionHeads(cfg.regression, hidden).to(args.device).eval()
+        setattr(base, name, getattr(base, name).to(args.device))
+    base.normaliser.to(args.device)
+    base.schedule.to(args.device)
+    base.eval()
+    hidden = base.llm.hidden_size
+    base_regression = RegressionHeads(cfg.regression, hidden).to(args.device).eval()
     generator = torch.Generator(device=args.device)
 
     rows = []
     reference: dict[int, torch.Tensor] = {}
+    flops: dict[int, tuple[float, float]] = {}
     for policy in args.precisions:
-        action_dtype, decoder_dtype, regression_dtype, use_autocast = POLICIES[policy]
+        head_dtype, decoder_dtype, pack, use_autocast = POLICIES[policy]
         autocast = torch.autocast(args.device, dtype=torch.bfloat16, enabled=use_autocast)
-        model.action_decoder.to(action_dtype)
-        model.diffusion_decoder.to(decoder_dtype)
-        regression.to(regression_dtype)
+        model, regression = copy.deepcopy(base), copy.deepcopy(base_regression)  # policies change modules in place
+        apply_inference_precision(model, head_dtype, decoder_dtype, pack)
+        apply_inference_precision(regression, head_dtype, head_dtype, pack)
         for frames in (1, MAX_CLIP_FRAMES):
             readout = torch.randn(frames, hidden, device=args.device, generator=torch.Generator().manual_seed(frames))
             ego = torch.randn(frames, 3, device=args.device, generator=torch.Generator().manual_seed(-frames))
 
-            def lad_drive(readout=readout.to(action_dtype), ego=ego):
+            def lad_drive(readout=readout, ego=ego, model=model):
                 generator.manual_seed(0)
                 return model.heads_from_rows(readout, readout[:, None], ego, generator)
 
-            def lmdrive(readout=readout.to(regression_dtype)):
+            def lmdrive(readout=readout, regression=regression):
                 return regression(readout)
 
             with torch.inference_mode(), autocast:
                 ours, theirs = time_pair(lad_drive, lmdrive, args.seconds, args.device)
-                flops = (gflops(lad_drive), gflops(lmdrive))
+                floor = (None, None)
+                if frames == 1:
+                    floor = time_pair(replay(linear_calls(lad_drive, model)), replay(linear_calls(lmdrive, regression)),
+                                      args.seconds / 2, args.device)
+                if frames not in flops:  # counted on the first policy: oneDNN's packed ops are not counted
+                    flops[frames] = (gflops(lad_drive), gflops(lmdrive))
                 modes = lad_drive()["modes"].float().cpu()  # all modes: the argmax may flip between precisions
             reference.setdefault(frames, modes)  # the first policy (fp32 by default) is the reference
             drift = float((modes - reference[frames]).abs().max())
-            rows.append((policy, frames, ours, theirs, flops, drift))
+            rows.append((policy, frames, ours, theirs, floor, flops[frames], drift))
+        del model, regression
 
     table = Table(title=f"Head latency, paper size, {args.device}, {torch.get_num_threads()} thread(s)")
-    for col in ("precision", "frames", "LAD-Drive (ms)", "LMDrive (ms)", "ratio", "GFLOP", f"|Δ modes| vs {args.precisions[0]}"):
+    for col in ("precision", "frames", "LAD-Drive (ms)", "LMDrive (ms)", "ratio", "Linear-only ms (ratio)",
+                "GFLOP", f"|Δ modes| vs {args.precisions[0]}"):
         table.add_column(col, justify="right")
-    for policy, frames, ours, theirs, (f_ours, f_theirs), drift in rows:
-        table.add_row(policy, str(frames), f"{ours:.2f}", f"{theirs:.2f}", f"{ours / theirs:.2f}x",
-                      f"{f_ours:.2f}/{f_theirs:.2f}", f"{drift:.3f} m")
+    for policy, frames, ours, theirs, floor, (f_ours, f_theirs), drift in rows:
+        floor_text = "" if floor[0] is None else f"{floor[0]:.2f} / {floor[1]:.2f} ({floor[0] / floor[1]:.2f}x)"
+        table.add_row(policy, str(frames), f"{ours:.2f}", f"{theirs:.2f}", f"{ours / theirs:.2f}x", floor_text,
+                      f"{f_ours:.2f}/{f_theirs:.2f}", f"{1000 * drift:.2f} mm")
     one = [r for r in rows if r[1] == 1]
     ours_best, theirs_best = min(one, key=lambda r: r[2]), min(one, key=lambda r: r[3])
+    floor_ratio = ours_best[4][0] / theirs_best[4][1]
     table.add_section()
-    table.add_row(f"best: {ours_best[0]}/{theirs_best[0]}", "1", f"{ours_best[2]:.2f}",
-                  f"{theirs_best[3]:.2f}", f"{ours_best[2] / theirs_best[3]:.2f}x", "", "")
-    Console().print(table)
-    print("figure: one frame, each side in its fastest precision on this machine (table: every precision)")
+    table.add_row(f"best: {ours_best[0]}/{theirs_best[0]}", "1", f"{ours_best[2]:.2f}", f"{theirs_best[3]:.2f}",
+                  f"{ours_best[2] / theirs_best[3]:.2f}x",
+                  f"{ours_best[4][0]:.2f} / {theirs_best[4][1]:.2f} ({floor_ratio:.2f}x)", "", "")
+    Console(width=170).print(table)
+    print("figure: one frame, each side in its fastest precision on this machine (table: every precision); "
+          "'Linear-only' replays just that side's Linear calls — the ratio no overhead cut can go below")
     print(f"decoder_latency: {ours_best[2] / theirs_best[3]:.2f}x (target <= {TARGET_RATIO}x)")
 
 

@@ -60,16 +60,20 @@ def test_agent_brakes_first_then_drives_from_its_trajectory(tiny_model):
 
 
 def test_bf16_decoder_option_keeps_float32_outputs_and_bad_dtypes_are_refused():
-    model = build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))  # the agent casts its model's decoder
+    model = build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))  # the agent casts its model's heads
     agent = build_agent(model, _agent_cfg(**{"inference.decoder_dtype": "bfloat16",
                                              "controller.initial_brake_ticks": 0}), RUN_CFG)
-    assert next(model.diffusion_decoder.parameters()).dtype == torch.bfloat16
-    assert next(model.action_decoder.parameters()).dtype == torch.float32  # mat-vecs stay fp32
+    decoder = model.diffusion_decoder
+    assert decoder.layers[0].ffn[0].weight.dtype == torch.bfloat16  # per-mode GEMMs in bf16
+    assert decoder.bottleneck.net[0].weight.dtype == torch.float32  # per-frame mat-vecs stay fp32 (head_dtype)
+    assert next(model.action_decoder.parameters()).dtype == torch.float32
+    assert next(model.llm.parameters()).dtype == torch.float32  # the backbone is never touched
     for t in range(3):
         agent.step(_observation(t))
     assert agent.last.trajectory.dtype == np.float32 and np.isfinite(agent.last.modes).all()
-    with pytest.raises(ConfigError, match="decoder_dtype"):
-        build_agent(model, _agent_cfg(**{"inference.decoder_dtype": "float16"}), RUN_CFG)
+    for key in ("decoder_dtype", "head_dtype"):
+        with pytest.raises(ConfigError, match=key):
+            build_agent(model, _agent_cfg(**{f"inference.{key}": "float16"}), RUN_CFG)
 
 
 def test_only_the_newest_frame_is_encoded_each_tick(tiny_model, monkeypatch):

@@ -30,8 +30,12 @@ inference:
   tick_s: 0.05                 # simulator tick when an observation carries no timestamp (CARLA: 20 Hz)
   seed: 0                      # diffusion noise seed; the closed loop derives one seed per route and logs it
   autocast_bf16: false         # bf16 autocast on CPU; measured slower than fp32 for the tiny model (benchmarks/agent_tick.py)
-  decoder_dtype: float32       # float32 | bfloat16: diffusion-decoder weights at inference (bf16: ~2x faster per-mode
-                               # GEMMs on AVX512-BF16 CPUs, benchmarks/decoder_latency.py; the action decoder stays fp32)
+  # Precision of the heads (backbone untouched), lad_drive/models/inference_precision.py; benchmarks/decoder_latency.py
+  # times every combination at paper size.
+  head_dtype: float32          # float32 | bfloat16: per-frame matrix-vector work (action decoder, regression heads,
+                               # the diffusion decoder's conditioning); bf16 pays off only with pack_weights
+  decoder_dtype: float32       # float32 | bfloat16: the diffusion decoder's per-mode GEMMs (K anchors per frame)
+  pack_weights: true           # keep Linear weights in oneDNN's blocked layout on CPU (no per-call reorder); no-op on GPU
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

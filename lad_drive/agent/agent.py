@@ -21,11 +21,8 @@ from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
 from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
+from lad_drive.models.inference_precision import apply_inference_precision, resolve_dtype
 from lad_drive.sim.types import Control
-
-# agent.inference.decoder_dtype: weights of the diffusion decoder at inference. Its per-mode GEMMs (20 anchors)
-# run about 2x faster in bf16 on AVX512-BF16 CPUs (benchmarks/decoder_latency.py, policy "decoder-bf16").
-DECODER_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
 @dataclass
@@ -72,7 +69,9 @@ class LADDriveAgent:
             self.tick_s = float(inference["tick_s"])
             self.base_seed = int(inference["seed"])
             self.autocast_bf16 = bool(inference["autocast_bf16"])
-            decoder_dtype = str(inference["decoder_dtype"])
+            head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
+            decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
+            pack_weights = bool(inference["pack_weights"])
             self.device = _device(str(inference["device"]))
             threads = int(inference["num_threads"])
         except KeyError as exc:
@@ -86,13 +85,9 @@ class LADDriveAgent:
                 f"agent.buffer.max_frames={self.buffer.max_frames} exceeds the model's data.features.max_frames="
                 f"{builder.max_frames}: the model never saw windows that long"
             )
-        if decoder_dtype not in DECODER_DTYPES:
-            raise ConfigError(f"agent.inference.decoder_dtype must be one of {sorted(DECODER_DTYPES)}, "
-                              f"got {decoder_dtype!r}")
         self.model.to(self.device)
-        if getattr(self.model, "diffusion_decoder", None) is not None:
-            # The decoder casts its inputs to its weights' dtype and returns float32 trajectories.
-            self.model.diffusion_decoder.to(DECODER_DTYPES[decoder_dtype])
+        # Heads only (benchmarks/decoder_latency.py times each combination); trajectories come back in float32.
+        apply_inference_precision(self.model, head_dtype, decoder_dtype, pack_weights)
         self.generator = torch.Generator(device=self.device)
         self.noise_seed = self.base_seed
         self.reset(self.base_seed)

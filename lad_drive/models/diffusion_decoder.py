@@ -5,6 +5,12 @@ Per refinement layer: MHCA(z_a, h′, h′) → MHCA(·, z_si, z_si) → FFN →
 (added to the layer's input trajectory) and confidence head. ``num_layers`` such layers, each with its own
 weights, form the cascade (the second refines the first's detached output); the same decoder is reused at every
 denoising step. ``upstream_parity`` reproduces the released FFN without residual; the default is LN(f + FFN(f)).
+
+Two kinds of work, which may run in different dtypes at inference (``lad_drive/models/inference_precision.py``):
+*per-mode* modules (anchor encoder, norms, FFN, offset and confidence heads) run on every one of the K modes — GEMMs
+that bf16 speeds up; *per-frame* modules (bottleneck, state-intent encoder, attention, timestep embedding/FiLM) run
+once per frame or step — matrix-vector products, which bf16 does not speed up on CPUs. Each module casts its input to
+its own weights' dtype; per-frame results enter the per-mode stream in the per-mode dtype.
 """
 
 from __future__ import annotations
@@ -89,14 +95,15 @@ class TimeEmbedding(nn.Module):
 
 
 class TimestepFiLM(nn.Module):
-    """f·(1 + scale) + shift, with [scale, shift] = Linear(Mish(t_emb))."""
+    """f·(1 + scale) + shift, with [scale, shift] = Linear(Mish(t_emb)); ``t_emb`` has one row per frame, or a
+    single row shared by all frames."""
 
     def __init__(self, d: int):
         super().__init__()
         self.net = nn.Sequential(nn.Mish(), nn.Linear(d, 2 * d))
 
     def forward(self, f: torch.Tensor, t_emb: torch.Tensor) -> torch.Tensor:
-        scale, shift = self.net(t_emb)[:, None].chunk(2, dim=-1)
+        scale, shift = self.net(t_emb.to(self.net[1].weight.dtype))[:, None].to(f.dtype).chunk(2, dim=-1)
         return f * (1 + scale) + shift
 
 
@@ -126,18 +133,21 @@ def single_key_value(attention: nn.MultiheadAttention, kv: torch.Tensor) -> torc
     independent of the queries and of the denoising step. ``None`` where that shortcut does not apply."""
     if kv.shape[1] != 1 or attention.training:
         return None
-    d = attention.embed_dim
-    return attention.out_proj(F.linear(kv, attention.in_proj_weight[2 * d :], attention.in_proj_bias[2 * d :]))
+    d, weight = attention.embed_dim, attention.in_proj_weight
+    return attention.out_proj(F.linear(kv.to(weight.dtype), weight[2 * d :], attention.in_proj_bias[2 * d :]))
 
 
 def cross_attend(attention: nn.MultiheadAttention, query: torch.Tensor, kv: torch.Tensor,
                  value: torch.Tensor | None = None) -> torch.Tensor:
-    """MHCA(query, kv, kv); ``value`` is :func:`single_key_value`'s precomputed result where it applies."""
+    """MHCA(query, kv, kv) in the query's dtype; ``value`` is :func:`single_key_value`'s precomputed result where
+    it applies."""
     if value is None:
         value = single_key_value(attention, kv)
     if value is not None:
-        return value.expand(-1, query.shape[1], -1)
-    return attention(query, kv, kv, need_weights=False)[0]
+        return value.to(query.dtype).expand(-1, query.shape[1], -1)
+    dtype = attention.in_proj_weight.dtype
+    kv = kv.to(dtype)
+    return attention(query.to(dtype), kv, kv, need_weights=False)[0].to(query.dtype)
 
 
 @dataclass
@@ -170,12 +180,21 @@ class RefinementLayer(nn.Module):
         self.confidence_head = ConfidenceHead(d, float(cfg.confidence_prior))
         self.offset_head = OffsetHead(d)
 
+    def per_mode_modules(self) -> list[nn.Module]:
+        """The modules that run on every mode (see the module docstring); the rest run once per frame or step."""
+        norms = [self.norm1, self.norm3] + ([self.norm2] if self.state_intent_attention is not None else [])
+        return [*norms, self.ffn, self.confidence_head, self.offset_head]
+
     def attention_values(self, context: torch.Tensor, z_si: torch.Tensor | None):
-        """The step-independent attention outputs (see :func:`single_key_value`) for this layer."""
-        state_value = None
+        """The step-independent attention outputs (see :func:`single_key_value`) for this layer, in the per-mode
+        dtype."""
+        dtype = self.norm1.weight.dtype
+        values = [single_key_value(self.context_attention, context)]
         if self.state_intent_attention is not None:
-            state_value = single_key_value(self.state_intent_attention, z_si)
-        return single_key_value(self.context_attention, context), state_value
+            values.append(single_key_value(self.state_intent_attention, z_si))
+        else:
+            values.append(None)
+        return tuple(None if v is None else v.to(dtype) for v in values)
 
     def forward(self, z_a, context, z_si, t_emb, points, with_confidence: bool = True, values=(None, None)):
         context_value, state_value = values
@@ -202,24 +221,31 @@ class DiffusionDecoder(nn.Module):
             [RefinementLayer(cfg, d, self.state_intent is not None, upstream_parity) for _ in range(int(cfg.num_layers))]
         )
 
+    def per_mode_modules(self) -> list[nn.Module]:
+        """Modules that run once per mode (K per frame): the anchor encoder and each layer's norms, FFN and heads."""
+        return [self.anchor_encoder, *(m for layer in self.layers for m in layer.per_mode_modules())]
+
     def condition(self, context: torch.Tensor, state_intent: torch.Tensor | None) -> DecoderConditioning:
         """The per-frame part of a decoder call (``context`` [N, M, H_llm], ``state_intent`` [N, c]); sampling
         computes it once and reuses it at both denoising steps."""
-        dtype = self.anchor_encoder.mlp[0].weight.dtype
-        h = self.bottleneck(context.to(dtype))
-        z_si = self.state_intent(state_intent.to(dtype))[:, None] if self.state_intent is not None else None
+        first = next(iter(self.bottleneck.parameters()), None)
+        h = self.bottleneck(context if first is None else context.to(first.dtype))
+        z_si = None
+        if self.state_intent is not None:
+            z_si = self.state_intent(state_intent.to(self.state_intent.net[0].weight.dtype))[:, None]
         return DecoderConditioning(h, z_si, [layer.attention_values(h, z_si) for layer in self.layers])
 
     def forward(self, points: torch.Tensor, t: torch.Tensor, context: torch.Tensor | DecoderConditioning,
                 state_intent: torch.Tensor | None = None,
                 confidence: str = "all") -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N], ``context`` [N, M, H_llm] (or its
+        """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N] (or [1]: one timestep for every frame),
+        ``context`` [N, M, H_llm] (or its
         :meth:`condition`), ``state_intent`` [N, c] → per layer (refined points [N, K, T, 2], logits [N, K]).
 
         ``confidence`` = "all" | "last" | "none": which layers evaluate the confidence head (inference only needs
         the last layer of the last step); skipped layers return ``None`` logits."""
         cond = context if isinstance(context, DecoderConditioning) else self.condition(context, state_intent)
-        t_emb = self.time_embedding(t).to(cond.h.dtype)
+        t_emb = self.time_embedding(t)
         z_a = self.anchor_encoder(points)
         outputs = []
         last = len(self.layers) - 1

@@ -159,14 +159,22 @@ class LADDriveModel(nn.Module):
                 confidence: str = "all"):
         """Decoder call in ego-frame metres (frame change for upstream parity handled here); ``context`` is the
         raw context or the decoder's precomputed conditioning."""
-        outs = self.diffusion_decoder(_in_frame(points_ego, self.to_decoder_frame), t, context, state, confidence)
-        return [(_in_frame(p, self.from_decoder_frame), None if c is None else c.float()) for p, c in outs]
+        outs = self.diffusion_decoder(self._to_decoder_frame(points_ego), t, context, state, confidence)
+        return [(self._from_decoder_frame(p), None if c is None else c.float()) for p, c in outs]
+
+    def _to_decoder_frame(self, points_ego: torch.Tensor) -> torch.Tensor:
+        """Ego frame → the decoder's frame, in float32 (the identity unless upstream_parity: skipped, it is
+        most of the sampler's small ops)."""
+        return _in_frame(points_ego, self.to_decoder_frame) if self.upstream_parity else points_ego.float()
+
+    def _from_decoder_frame(self, points: torch.Tensor) -> torch.Tensor:
+        return _in_frame(points, self.from_decoder_frame) if self.upstream_parity else points.float()
 
     def _normalise(self, points_ego: torch.Tensor) -> torch.Tensor:
-        return self.normaliser.normalise(_in_frame(points_ego, self.to_decoder_frame))
+        return self.normaliser.normalise(self._to_decoder_frame(points_ego))
 
     def _denormalise(self, z: torch.Tensor) -> torch.Tensor:
-        return _in_frame(self.normaliser.denormalise(z), self.from_decoder_frame)
+        return self._from_decoder_frame(self.normaliser.denormalise(z))
 
     def _rows(self, features):
         readout, query_states = self._backbone(features)
@@ -281,9 +289,9 @@ class LADDriveModel(nn.Module):
         z = self.schedule.clip(self.schedule.add_noise(x0, t0, noise))
         conditioning = self.diffusion_decoder.condition(context, state)  # the same frame at every step
         for step, (t, t_next) in enumerate(steps):
-            t_rows = torch.full((n,), t, dtype=torch.long, device=x0.device)
+            t_row = torch.full((1,), t, dtype=torch.long, device=x0.device)  # one timestep row serves every frame
             confidence = "last" if step == len(steps) - 1 else "none"  # only the final call's scores are used
-            points, logits = self._decode(self._denormalise(z), t_rows, conditioning, None, confidence)[-1]
+            points, logits = self._decode(self._denormalise(z), t_row, conditioning, None, confidence)[-1]
             z = self.schedule.ddim_update(self._normalise(points), z, t, t_next)
         return points, logits
 
