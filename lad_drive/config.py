@@ -6,7 +6,9 @@ Import this module before composing a config (the CLIs and the tests do) so the 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -30,6 +32,27 @@ def _register_resolvers() -> None:
 
 
 _register_resolvers()
+
+
+def select(cfg: Any, dotted: str, default: Any = None) -> Any:
+    """``cfg["a"]["b"]`` for ``"a.b"`` on dicts, OmegaConf nodes or attribute objects (a config read back from a
+    checkpoint is a plain dict); ``default`` when any level is missing, the stored value (even None) otherwise."""
+    node = cfg
+    for part in dotted.split("."):
+        if node is None:
+            return default
+        if isinstance(node, Mapping) or hasattr(node, "get"):
+            try:
+                if part not in node:
+                    return default
+                node = node.get(part)
+            except Exception:  # OmegaConf structured nodes raise on unknown keys
+                return default
+        elif hasattr(node, part):
+            node = getattr(node, part)
+        else:
+            return default
+    return node
 
 
 def compose(overrides: list[str] | None = None, config_name: str = "train") -> DictConfig:

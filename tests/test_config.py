@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import re
+from types import SimpleNamespace
 
 import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from lad_drive.config import CONF_DIR, compose, experiment_names
+from lad_drive.config import CONF_DIR, compose, experiment_names, select
 
 EXPERIMENTS = experiment_names()
 
@@ -89,3 +90,17 @@ def test_dataclass_from_mapping_coerces_and_names_the_section():
         dataclass_from_mapping(Knobs, {"strict": "maybe"}, "knobs")
     with pytest.raises(ValueError, match="knobs: rate must be a float"):
         dataclass_from_mapping(Knobs, {"rate": "fast"}, "knobs")
+
+
+def test_select_reads_dotted_keys_from_dicts_omegaconf_and_objects():
+    """One lookup for configs however they arrive: composed (OmegaConf), read back from a checkpoint (dict)."""
+    plain = {"data": {"features": {"max_frames": 16, "seed": None}}}
+    for cfg in (plain, OmegaConf.create(plain), SimpleNamespace(data=SimpleNamespace(**plain["data"]))):
+        assert select(cfg, "data.features.max_frames") == 16
+        assert select(cfg, "data.features.seed", default=3) is None  # stored None is a value, not a miss
+        assert select(cfg, "data.features.missing", default=3) == 3
+        assert select(cfg, "data.nothing.here") is None
+    assert select(None, "a.b", default=1) == 1
+    structured = OmegaConf.create(plain)
+    OmegaConf.set_struct(structured, True)
+    assert select(structured, "data.unknown", default="d") == "d"

@@ -21,8 +21,8 @@ from lad_drive.agent.preprocess import (
     ObservationPreprocessor,
     resolve_camera_sizes,
     resolve_ego_half_extent,
-    select_key,
 )
+from lad_drive.config import select
 from lad_drive.constants import (
     CLIP_FRAME_INTERVAL,
     MAX_CLIP_FRAMES,
@@ -48,7 +48,7 @@ def load_checkpoint(path: str | Path) -> tuple[torch.nn.Module, Any]:
 
 def _pack_config_from_manifest(run_cfg: Any) -> dict | None:
     """The pack config (camera sizes, LiDAR ego box) recorded in the training shards' ``manifest.json``, if any."""
-    shards_dir = select_key(run_cfg, "data.shards_dir")
+    shards_dir = select(run_cfg, "data.shards_dir")
     if not shards_dir:
         return None
     path = Path(str(shards_dir)) / "manifest.json"
@@ -64,8 +64,8 @@ def _pack_config_from_manifest(run_cfg: Any) -> dict | None:
 
 def trained_window(run_cfg: Any) -> int | None:
     """Clip length (frames) the checkpoint was trained on, if its config records it."""
-    features = select_key(run_cfg, "data.features") or {}
-    frames = select_key(features, "max_frames") or select_key(run_cfg, "data.max_frames")
+    features = select(run_cfg, "data.features") or {}
+    frames = select(features, "max_frames") or select(run_cfg, "data.max_frames")
     return None if frames is None else int(frames)
 
 
@@ -86,7 +86,7 @@ def check_compatibility(agent_cfg: Any, run_cfg: Any, model: torch.nn.Module | N
     if abs(dt - WAYPOINT_DT_S) > _SPACING_RTOL * WAYPOINT_DT_S:
         raise ConfigError(f"agent.controller.waypoint_dt_s={dt} differs from the trained waypoint spacing {WAYPOINT_DT_S}")
     expected = agent_cfg.expect.model_name
-    trained_name = select_key(run_cfg, "model.name")
+    trained_name = select(run_cfg, "model.name")
     if expected is not None and trained_name is not None and str(expected) != str(trained_name):
         raise ConfigError(f"agent.expect.model_name={expected!r} but the checkpoint holds {trained_name!r}")
     indices = list(agent_cfg.controller.aim_waypoints) + list(agent_cfg.controller.speed_waypoints)
@@ -105,12 +105,12 @@ def build_agent(source: str | Path | torch.nn.Module, agent_cfg: Any = None, run
     if agent_cfg.buffer.max_frames is None:  # null: the history the model was trained on
         agent_cfg.buffer.max_frames = trained_window(run_cfg) or MAX_CLIP_FRAMES
     check_compatibility(agent_cfg, run_cfg, model)
-    if select_key(agent_cfg, "preprocess.cameras") is None and not any(select_key(run_cfg, k) for k in CAMERA_SIZE_KEYS):
+    if select(agent_cfg, "preprocess.cameras") is None and not any(select(run_cfg, k) for k in CAMERA_SIZE_KEYS):
         pack = _pack_config_from_manifest(run_cfg)
         if pack is not None:
             recorded = {key: pack[key] for key in ("cameras", "lidar") if isinstance(pack.get(key), dict)}
             run_cfg = OmegaConf.merge(run_cfg, {"data": {"pack": recorded}})
-    features_cfg = select_key(run_cfg, "data.features")
+    features_cfg = select(run_cfg, "data.features")
     features_cfg = OmegaConf.to_container(features_cfg, resolve=True) if OmegaConf.is_config(features_cfg) else {}
     tokenizer = getattr(model, "tokenizer", None)
     if tokenizer is None:

@@ -8,11 +8,11 @@ closed-loop inputs are the training inputs by construction.
 from __future__ import annotations
 
 import inspect
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from lad_drive.config import select
 from lad_drive.data import frames
 from lad_drive.data.sensors import CameraSizes, merge_lidar, prepare_views
 from lad_drive.errors import ConfigError
@@ -22,28 +22,12 @@ CAMERA_SIZE_KEYS: tuple[str, ...] = ("data.pack.cameras", "pack.cameras", "data.
 EGO_EXTENT_KEYS: tuple[str, ...] = ("data.pack.lidar.ego_half_extent_m", "pack.lidar.ego_half_extent_m")
 
 
-def select_key(cfg: Any, dotted: str) -> Any:
-    """``cfg["a"]["b"]`` for ``"a.b"`` on dicts or OmegaConf nodes; None when any level is missing."""
-    node = cfg
-    for part in dotted.split("."):
-        if node is None:
-            return None
-        if isinstance(node, Mapping) or hasattr(node, "get"):
-            try:
-                node = node.get(part)
-            except Exception:  # OmegaConf structured nodes raise on unknown keys
-                return None
-        else:
-            return None
-    return node
-
-
 def resolve_camera_sizes(agent_cfg: Any, checkpoint_cfg: Any = None) -> CameraSizes:
     """Pack-time camera sizes: ``agent.preprocess.cameras`` if set, else those recorded in the checkpoint."""
-    explicit = select_key(agent_cfg, "preprocess.cameras")
+    explicit = select(agent_cfg, "preprocess.cameras")
     source = explicit
     if source is None and checkpoint_cfg is not None:
-        source = next((v for k in CAMERA_SIZE_KEYS if (v := select_key(checkpoint_cfg, k)) is not None), None)
+        source = next((v for k in CAMERA_SIZE_KEYS if (v := select(checkpoint_cfg, k)) is not None), None)
     if source is None:
         raise ConfigError(
             "the checkpoint does not record its pack-time camera sizes; set agent.preprocess.cameras "
@@ -57,9 +41,9 @@ def resolve_camera_sizes(agent_cfg: Any, checkpoint_cfg: Any = None) -> CameraSi
 
 def resolve_ego_half_extent(agent_cfg: Any, checkpoint_cfg: Any = None) -> float:
     """Ego-point removal box of the LiDAR merge: agent config, else the checkpoint's, else the packer's default."""
-    value = select_key(agent_cfg, "preprocess.lidar_ego_half_extent_m")
+    value = select(agent_cfg, "preprocess.lidar_ego_half_extent_m")
     if value is None and checkpoint_cfg is not None:
-        value = next((v for k in EGO_EXTENT_KEYS if (v := select_key(checkpoint_cfg, k)) is not None), None)
+        value = next((v for k in EGO_EXTENT_KEYS if (v := select(checkpoint_cfg, k)) is not None), None)
     if value is None:
         return float(inspect.signature(merge_lidar).parameters["ego_half_extent_m"].default)
     return float(value)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from lad_drive.config import select
 from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS
 from lad_drive.data.frames import wrap_angle
 from lad_drive.errors import ConfigError
@@ -37,14 +38,6 @@ def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.nd
         return np.zeros((0, EGO_STATUS_DIM), dtype=np.float32)
     dyaw = np.asarray(wrap_angle(yaw - yaw[0]), dtype=np.float64).reshape(-1)
     return np.stack([speed, np.sin(dyaw), np.cos(dyaw)], axis=-1).astype(np.float32)
-
-
-def _cfg_get(cfg: Any, key: str, default: Any = None) -> Any:
-    if cfg is None:
-        return default
-    if isinstance(cfg, Mapping):
-        return cfg.get(key, default)
-    return getattr(cfg, key, default)
 
 
 def _stable_seed(*parts: object) -> int:
@@ -81,24 +74,24 @@ class ClipFeatureBuilder:
     """
 
     def __init__(self, cfg: Any, tokenizer: Any = None, train: bool = False):
-        self.cameras: tuple[str, ...] = tuple(_cfg_get(cfg, "cameras", CAMERA_VIEWS))
+        self.cameras: tuple[str, ...] = tuple(select(cfg, "cameras", CAMERA_VIEWS))
         unknown = [c for c in self.cameras if c not in CAMERA_VIEWS]
         if unknown:
             raise ConfigError(f"data.features.cameras: unknown view(s) {unknown}; choose from {list(CAMERA_VIEWS)}")
-        sizes = _cfg_get(cfg, "image_sizes", {}) or {}
+        sizes = select(cfg, "image_sizes", {}) or {}
         self.image_sizes: dict[str, tuple[int, int] | None] = {}
         for view in self.cameras:
-            size = _cfg_get(sizes, view)
+            size = select(sizes, view)
             self.image_sizes[view] = None if size is None else (int(size[0]), int(size[1]))
-        self.lidar_max_points = int(_cfg_get(cfg, "lidar_max_points", 40000))
-        self.use_lidar = bool(_cfg_get(cfg, "use_lidar", True)) and self.lidar_max_points > 0
-        self.max_instruction_tokens = int(_cfg_get(cfg, "max_instruction_tokens", 64))
-        self.max_frames = int(_cfg_get(cfg, "max_frames", 40))
-        self.seed = int(_cfg_get(cfg, "seed", 0))
-        augment = _cfg_get(cfg, "augment", {}) or {}
-        jitter = _cfg_get(augment, "scale_jitter")
+        self.lidar_max_points = int(select(cfg, "lidar_max_points", 40000))
+        self.use_lidar = bool(select(cfg, "use_lidar", True)) and self.lidar_max_points > 0
+        self.max_instruction_tokens = int(select(cfg, "max_instruction_tokens", 64))
+        self.max_frames = int(select(cfg, "max_frames", 40))
+        self.seed = int(select(cfg, "seed", 0))
+        augment = select(cfg, "augment", {}) or {}
+        jitter = select(augment, "scale_jitter")
         self.scale_jitter: tuple[float, float] | None = None
-        if bool(_cfg_get(augment, "enabled", False)) and jitter is not None:
+        if bool(select(augment, "enabled", False)) and jitter is not None:
             lo, hi = float(jitter[0]), float(jitter[1])
             if not 0 < lo <= hi:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
