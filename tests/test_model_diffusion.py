@@ -160,7 +160,7 @@ def test_decoder_conditioning_is_reused_across_steps_without_changing_the_result
     hook.remove()
     assert len(calls) == 1  # the bottleneck (and z_si, attention values) run once for both denoising steps
     model.eval()  # no dropout, so the two calls below are comparable
-    readout, context, ego = model._rows(features)
+    readout, context, ego = model.rows(features)
     decoder = model.diffusion_decoder
     state = model._state_intent(ego, model.action_decoder(readout))
     points = model.anchors[None].expand(readout.shape[0], -1, -1, -1)

@@ -176,7 +176,9 @@ class LADDriveModel(nn.Module):
     def _denormalise(self, z: torch.Tensor) -> torch.Tensor:
         return self._from_decoder_frame(self.normaliser.denormalise(z))
 
-    def _rows(self, features):
+    def rows(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per valid frame: the LLM readout [N, H], the decoder context [N, M, H] and the ego status [N, E], in
+        float32 — what :meth:`heads_from_rows` takes (frames in ``frame_mask`` order)."""
         readout, query_states = self._backbone(features)
         valid = features["frame_mask"]
         readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
@@ -186,7 +188,7 @@ class LADDriveModel(nn.Module):
 
     def training_loss(self, features: dict, targets: dict, lambda_action: float) -> dict[str, torch.Tensor]:
         """Weighted loss terms over valid frames (masked frames and waypoints contribute nothing); ``loss`` = sum."""
-        readout, context, ego = self._rows(features)
+        readout, context, ego = self.rows(features)
         valid = features["frame_mask"]
         actions = self.action_decoder(readout)
         gt, wp_mask = targets["waypoints"][valid].float(), targets["waypoint_mask"][valid]
@@ -237,7 +239,7 @@ class LADDriveModel(nn.Module):
 
     def _predict(self, features: dict, generator: torch.Generator | None, last_frame_only: bool = False,
                  lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        readout, context, ego = self._rows(features)
+        readout, context, ego = self.rows(features)
         valid = features["frame_mask"]
         if last_frame_only:
             pick = _last_valid(valid)[valid]  # one row per clip among the valid-frame rows
