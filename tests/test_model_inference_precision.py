@@ -78,13 +78,15 @@ def test_heads_get_their_dtypes_and_the_backbone_is_untouched():
 
 
 @needs_onednn
-@pytest.mark.parametrize("head_dtype, decoder_dtype, pack, tolerance", [
-    (F32, F32, True, 1e-4),     # packing alone: same fp32 math, another kernel
-    (F32, BF16, True, 0.5),     # bf16 modes: bounded drift (random tiny weights)
-    (BF16, BF16, True, 0.5),
+@pytest.mark.parametrize("head_dtype, decoder_dtype, pack, tolerance, overrides", [
+    (F32, F32, True, 1e-4, []),     # packing alone: same fp32 math, another kernel
+    (F32, BF16, True, 0.05, []),    # bf16 modes: ~5 mm on ~18 m trajectories here
+    (BF16, BF16, True, 0.05, []),
+    (F32, BF16, True, 0.05, ["model.diffusion.context=query_tokens"]),  # real attention, fp32 kv / bf16 queries
+    (BF16, F32, True, 0.05, ["model.diffusion.bottleneck=bypass"]),      # no bottleneck weights to take a dtype from
 ])
-def test_predictions_stay_close_to_fp32_and_come_back_float32(head_dtype, decoder_dtype, pack, tolerance):
-    reference = tiny_model().eval()
+def test_predictions_stay_close_to_fp32_and_come_back_float32(head_dtype, decoder_dtype, pack, tolerance, overrides):
+    reference = tiny_model(overrides).eval()
     model = copy.deepcopy(reference)
     apply_inference_precision(model, head_dtype, decoder_dtype, pack)
     features, _ = random_batch(reference)
