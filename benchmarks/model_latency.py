@@ -100,40 +100,38 @@ def main() -> None:
         if args.device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    def tick() -> dict[str, float]:
-        """One agent tick, stage by stage (ms)."""
-        times, out = {}, {}
+    def tick(older_tokens: torch.Tensor) -> dict[str, float]:
+        """One agent tick, stage by stage (ms); ``older_tokens`` are the buffered frames' vision tokens."""
         sync()
         t0 = time.perf_counter()
         with autocast:
             tokens = model.encode_frames(newest_frame(window))  # the agent encodes only the newest frame
         sync()
         t1 = time.perf_counter()
-        cached = torch.cat([cached_tokens, tokens.to(cached_tokens.dtype)], dim=1)
-        features = {**window, "vision_tokens": cached}
+        features = {**window, "vision_tokens": torch.cat([older_tokens, tokens.to(older_tokens.dtype)], dim=1)}
         with autocast:
             readout, context, ego = model.rows(features)
         sync()
         t2 = time.perf_counter()
         generator.manual_seed(0)
-        out["lad"] = model.heads_from_rows(readout[-1:], context[-1:], ego[-1:], generator)
+        model.heads_from_rows(readout[-1:], context[-1:], ego[-1:], generator)
         sync()
         t3 = time.perf_counter()
-        out["lmdrive"] = regression(readout[-1:])
+        regression(readout[-1:])
         sync()
         t4 = time.perf_counter()
-        times.update(encode=t1 - t0, backbone=t2 - t1, lad_heads=t3 - t2, lmdrive_heads=t4 - t3)
-        return {k: 1000 * v for k, v in times.items()}
+        return {"encode": 1000 * (t1 - t0), "backbone": 1000 * (t2 - t1), "lad_heads": 1000 * (t3 - t2),
+                "lmdrive_heads": 1000 * (t4 - t3)}
 
     with torch.inference_mode():
         with autocast:  # the window's older frames, as the agent's buffer holds them
-            cached_tokens = model.encode_frames({**window, "frame_mask": window["frame_mask"].clone()})[:, :-1]
+            older = model.encode_frames(window)[:, :-1]
         for _ in range(2):
-            tick()
+            tick(older)
         samples: list[dict[str, float]] = []
         deadline = time.perf_counter() + args.seconds
         while time.perf_counter() < deadline or len(samples) < 5:
-            samples.append(tick())
+            samples.append(tick(older))
 
     med = {k: statistics.median(s[k] for s in samples) for k in samples[0]}
     lad_total = med["encode"] + med["backbone"] + med["lad_heads"]

@@ -146,7 +146,8 @@ def test_single_key_shortcut_equals_real_attention():
     attention = torch.nn.MultiheadAttention(16, 4, batch_first=True).eval()
     query, kv = torch.randn(3, 7, 16), torch.randn(3, 1, 16)
     expected = attention(query, kv, kv, need_weights=False)[0]
-    torch.testing.assert_close(cross_attend(attention, query, kv), expected)
+    torch.testing.assert_close(cross_attend(attention, query, kv, single_key_value(attention, kv)), expected)
+    torch.testing.assert_close(cross_attend(attention, query, kv), expected)  # no value given: real attention
     assert single_key_value(attention, torch.randn(3, 2, 16)) is None  # two keys: real attention
     assert single_key_value(attention.train(), kv) is None  # training: dropout inside attention
 

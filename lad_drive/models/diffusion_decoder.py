@@ -139,10 +139,8 @@ def single_key_value(attention: nn.MultiheadAttention, kv: torch.Tensor) -> torc
 
 def cross_attend(attention: nn.MultiheadAttention, query: torch.Tensor, kv: torch.Tensor,
                  value: torch.Tensor | None = None) -> torch.Tensor:
-    """MHCA(query, kv, kv) in the query's dtype; ``value`` is :func:`single_key_value`'s precomputed result where
-    it applies."""
-    if value is None:
-        value = single_key_value(attention, kv)
+    """MHCA(query, kv, kv) in the query's dtype; ``value`` is :func:`single_key_value`'s result, precomputed once
+    per frame by :meth:`DiffusionDecoder.condition` (``None``: run the attention)."""
     if value is not None:
         return value.to(query.dtype).expand(-1, query.shape[1], -1)
     dtype = attention.in_proj_weight.dtype
@@ -188,13 +186,9 @@ class RefinementLayer(nn.Module):
     def attention_values(self, context: torch.Tensor, z_si: torch.Tensor | None):
         """The step-independent attention outputs (see :func:`single_key_value`) for this layer, in the per-mode
         dtype."""
-        dtype = self.norm1.weight.dtype
-        values = [single_key_value(self.context_attention, context)]
-        if self.state_intent_attention is not None:
-            values.append(single_key_value(self.state_intent_attention, z_si))
-        else:
-            values.append(None)
-        return tuple(None if v is None else v.to(dtype) for v in values)
+        state = None if self.state_intent_attention is None else single_key_value(self.state_intent_attention, z_si)
+        values = (single_key_value(self.context_attention, context), state)
+        return tuple(None if v is None else v.to(self.norm1.weight.dtype) for v in values)
 
     def forward(self, z_a, context, z_si, t_emb, points, with_confidence: bool = True, values=(None, None)):
         context_value, state_value = values
@@ -239,8 +233,8 @@ class DiffusionDecoder(nn.Module):
                 state_intent: torch.Tensor | None = None,
                 confidence: str = "all") -> list[tuple[torch.Tensor, torch.Tensor]]:
         """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N] (or [1]: one timestep for every frame),
-        ``context`` [N, M, H_llm] (or its
-        :meth:`condition`), ``state_intent`` [N, c] → per layer (refined points [N, K, T, 2], logits [N, K]).
+        ``context`` [N, M, H_llm] (or its :meth:`condition`), ``state_intent`` [N, c] → per layer (refined points
+        [N, K, T, 2], logits [N, K]).
 
         ``confidence`` = "all" | "last" | "none": which layers evaluate the confidence head (inference only needs
         the last layer of the last step); skipped layers return ``None`` logits."""

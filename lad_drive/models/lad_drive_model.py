@@ -163,8 +163,8 @@ class LADDriveModel(nn.Module):
         return [(self._from_decoder_frame(p), None if c is None else c.float()) for p, c in outs]
 
     def _to_decoder_frame(self, points_ego: torch.Tensor) -> torch.Tensor:
-        """Ego frame → the decoder's frame, in float32 (the identity unless upstream_parity: skipped, it is
-        most of the sampler's small ops)."""
+        """Ego frame → the decoder's frame, in float32 (the identity unless upstream_parity, so skipped: its
+        elementwise form costs ~10 small ops per call)."""
         return _in_frame(points_ego, self.to_decoder_frame) if self.upstream_parity else points_ego.float()
 
     def _from_decoder_frame(self, points: torch.Tensor) -> torch.Tensor:
