@@ -10,6 +10,7 @@ tunables; they are constants here (source: ``leaderboard/utils/statistics_manage
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterable, Mapping
@@ -251,7 +252,24 @@ class ResultsFile:
         return bool(self.problems)
 
 
-_REQUIRED_SCORES = ("score_route", "score_penalty", "score_composed")
+# The range leaderboard 1.0 defines for each route score: RC and DS in percent, IS a product of factors in [0, 1].
+SCORE_RANGES: dict[str, tuple[float, float]] = {
+    "score_route": (0.0, 100.0),
+    "score_penalty": (0.0, 1.0),
+    "score_composed": (0.0, 100.0),
+}
+# Absolute slack on those bounds, so a score written as 100.00000000001 by float arithmetic is still accepted.
+SCORE_RANGE_SLACK = 1e-6
+
+
+def _is_number(value: object) -> bool:
+    """A finite JSON number; booleans are ints in Python but never scores (``true`` would count as 1)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_count(value: object) -> bool:
+    """A JSON integer that is not a boolean (``[true, true]`` is no progress)."""
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _check_record(record: object, position: int, where: str) -> dict:
@@ -259,11 +277,20 @@ def _check_record(record: object, position: int, where: str) -> dict:
     if not isinstance(record, dict):
         raise CommandError(f"{where}: _checkpoint.records[{position}] is not an object")
     scores = record.get("scores")
-    if not isinstance(scores, dict) or any(not isinstance(scores.get(k), (int, float)) for k in _REQUIRED_SCORES):
-        raise CommandError(f"{where}: records[{position}] lacks numeric scores.{'/'.join(_REQUIRED_SCORES)}")
+    if not isinstance(scores, dict):
+        raise CommandError(f"{where}: records[{position}] lacks the scores object")
+    for key, (low, high) in SCORE_RANGES.items():
+        value = scores.get(key)
+        if not _is_number(value):
+            raise CommandError(f"{where}: records[{position}].scores.{key} = {value!r} is not a finite number")
+        if not low - SCORE_RANGE_SLACK <= value <= high + SCORE_RANGE_SLACK:
+            raise CommandError(f"{where}: records[{position}].scores.{key} = {value!r} is outside [{low:g}, {high:g}]")
     meta = record.get("meta")
-    if not isinstance(meta, dict) or not isinstance(meta.get("route_length"), (int, float)):
-        raise CommandError(f"{where}: records[{position}] lacks a numeric meta.route_length")
+    length = meta.get("route_length") if isinstance(meta, dict) else None
+    if not _is_number(length):
+        raise CommandError(f"{where}: records[{position}].meta.route_length = {length!r} is not a finite number")
+    if length < 0:
+        raise CommandError(f"{where}: records[{position}].meta.route_length = {length!r} m is negative")
     infractions = record.get("infractions")
     if not isinstance(infractions, dict):
         raise CommandError(f"{where}: records[{position}] lacks the infractions object")
@@ -296,7 +323,7 @@ def read_results(path: str | Path) -> ResultsFile:
 
     progress = checkpoint.get("progress")
     parsed_progress: tuple[int, int] | None = None
-    if isinstance(progress, list) and len(progress) == 2 and all(isinstance(p, int) for p in progress):
+    if isinstance(progress, list) and len(progress) == 2 and all(_is_count(p) for p in progress):
         parsed_progress = (progress[0], progress[1])
         done, total = parsed_progress
         if done != total:
