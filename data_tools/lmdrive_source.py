@@ -13,11 +13,12 @@ import tarfile
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import zstandard
 
 from data_tools.errors import CommandError
+from data_tools.shard_writer import file_stamp
 
 NAVIGATION_LIST = "navigation_instruction_list.txt"
 NOTICE_LIST = "notice_instruction_list.json"
@@ -52,14 +53,15 @@ def town_and_weather(name: str) -> tuple[int, int]:
     return (int(town.group(1)) if town else -1, int(weather.group(1)) if weather else -1)
 
 
-def _relative_member(name: str) -> str | None:
-    """Archive member path relative to its route folder (archives may or may not carry a leading folder)."""
-    parts = Path(name).parts
-    for i, part in enumerate(parts):
-        if part in ROUTE_FOLDERS and i + 1 < len(parts):
-            return "/".join(parts[i:])
-        if part == MEASUREMENTS_ALL and i == len(parts) - 1:
-            return MEASUREMENTS_ALL
+def _relative_member(name: str, route: str) -> str | None:
+    """Archive member path relative to its route folder, or None for anything but ``[<route>/]<folder>/<file>``
+    and ``[<route>/]measurements_all.json``: a look-alike member elsewhere in the archive (a backup copy,
+    another route, a nested folder) must never stand in for a frame."""
+    parts = PurePosixPath(name).parts
+    if parts and parts[0] == route:
+        parts = parts[1:]
+    if parts == (MEASUREMENTS_ALL,) or (len(parts) == 2 and parts[0] in ROUTE_FOLDERS):
+        return "/".join(parts)
     return None
 
 
@@ -153,7 +155,7 @@ class ArchiveRoute(RouteFiles):
                     for member in tar:
                         if not member.isfile():
                             continue
-                        rel = _relative_member(member.name)
+                        rel = _relative_member(member.name, self.name)
                         if rel is None or not wanted(rel):
                             continue
                         handle = tar.extractfile(member)
@@ -183,10 +185,44 @@ def wanted_members(frames: Iterable[int], measurements: bool = True) -> Callable
     def accept(rel: str) -> bool:
         if rel == MEASUREMENTS_ALL or rel.startswith(("measurements_full/", "measurements/")):
             return measurements
-        stem = Path(rel).stem
+        stem = os.path.splitext(os.path.basename(rel))[0]  # Path(rel).stem without pathlib: called per file
         return stem.isdigit() and int(stem) in frame_set
 
     return accept
+
+
+def route_stamps(location: Path, frames: Iterable[int]) -> dict[str, list[int]]:
+    """Stamps of the source files that packing ``frames`` of a route reads: for a folder every measurement file
+    plus the per-frame files of ``frames`` (relative path -> stamp; a file that appears or goes away changes
+    the mapping); an archive is streamed as a whole, so it is one file."""
+    location = Path(location)
+    if not location.is_dir():
+        stamp = file_stamp(location)
+        return {location.name: stamp} if stamp is not None else {}
+    wanted = wanted_members(frames)
+    stamps = {}
+    if (stamp := file_stamp(location / MEASUREMENTS_ALL)) is not None:
+        stamps[MEASUREMENTS_ALL] = stamp
+    for folder in ROUTE_FOLDERS:
+        try:
+            listing = os.scandir(location / folder)
+        except (FileNotFoundError, NotADirectoryError):
+            continue
+        with listing:
+            for entry in listing:
+                rel = f"{folder}/{entry.name}"
+                if wanted(rel) and entry.is_file() and (stamp := file_stamp(entry.path)) is not None:
+                    stamps[rel] = stamp
+    return stamps
+
+
+def escapes_root(route_path: str) -> bool:
+    """Whether a navigation ``route_path`` leaves the dataset root: absolute, or ``..`` past the top.
+
+    Judged on the text, not on resolved links, so a route folder symlinked into the root stays allowed.
+    """
+    path = PurePosixPath(route_path)
+    return path.is_absolute() or PurePosixPath(os.path.normpath(path)).parts[:1] == ("..",)
 
 
 def load_measurements(route: RouteFiles, num_frames_hint: int | None = None) -> list[dict]:
@@ -259,6 +295,7 @@ class DatasetRoot:
 
     path: Path
     warnings: list[str] = field(default_factory=list)
+    allow_outside_root: bool = False
     _index: dict[str, Path] | None = None
 
     def __post_init__(self):
@@ -283,6 +320,17 @@ class DatasetRoot:
                 except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
                     malformed.append(MalformedEntry(line_no, f"{NAVIGATION_LIST}:{line_no + 1}: {exc}"))
         return entries, malformed
+
+    def check_route_paths(self, entries: Iterable[NavigationEntry]) -> None:
+        """Refuse a navigation list that sends the packer outside the root, unless ``allow_outside_root``."""
+        if self.allow_outside_root:
+            return
+        for entry in entries:
+            if escapes_root(entry.route_path):
+                raise CommandError(
+                    f"{NAVIGATION_LIST}:{entry.line + 1}: route_path {entry.route_path!r} points outside the dataset "
+                    f"root {self.path}; fix the line or pass --allow-outside-root to follow it"
+                )
 
     @staticmethod
     def _parse_entry(line_no: int, data: dict) -> NavigationEntry:
@@ -339,10 +387,12 @@ class DatasetRoot:
     # --- routes -------------------------------------------------------------------------------------------
 
     def locate(self, route_path: str) -> Path | None:
-        """Folder or archive of a route: ``root/route_path`` first, then a search of the root by name."""
-        for candidate in (self.path / route_path, self.path / f"{route_path.rstrip('/')}{ARCHIVE_SUFFIX}"):
-            if candidate.exists():
-                return candidate
+        """Folder or archive of a route: ``root/route_path`` first (only inside the root unless
+        ``allow_outside_root``), then a search of the root by name."""
+        if self.allow_outside_root or not escapes_root(route_path):
+            for candidate in (self.path / route_path, self.path / f"{route_path.rstrip('/')}{ARCHIVE_SUFFIX}"):
+                if candidate.exists():
+                    return candidate
         return self.route_index().get(route_name(route_path))
 
     def route_index(self, max_depth: int = 4) -> dict[str, Path]:

@@ -3,22 +3,26 @@
 Planning (clip windows, instruction text, split, shard assignment) happens up front and only depends on the
 config and the side files, so the result does not depend on the number of workers. Each shard is one job:
 a worker reads the routes of its clips once, builds the samples and writes the shard atomically, then leaves
-a small record in ``OUT/.pack/``. A re-run reuses every shard whose record matches (resume), and the
-manifest accounts for every navigation line: written, or skipped with a reason.
+a small record in ``OUT/.pack/``. A re-run reuses a shard only when its record's fingerprint (config, the
+shard's clip specs, and the size and mtime of every source file it read) still matches and the shard on disk
+is the one the record describes; anything else is re-packed. One writer at a time holds ``OUT/.pack.lock``.
+The manifest accounts for every navigation line: written, or skipped with a reason.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import math
 import multiprocessing as mp
 import os
+import re
 import shutil
 import time
 from collections import Counter
-from collections.abc import Mapping
-from contextlib import nullcontext
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +31,9 @@ from omegaconf import DictConfig, OmegaConf
 from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
 from data_tools.errors import CommandError
 from data_tools.labeling import LabelingConfig
-from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route
+from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
-from data_tools.shard_writer import ShardWriter, sha256_file
+from data_tools.shard_writer import ShardWriter, file_stamp
 from lad_drive.config import CONF_DIR
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
@@ -37,6 +41,9 @@ from lad_drive.errors import ConfigError
 
 MANIFEST = "manifest.json"
 STATE_DIR = ".pack"
+LOCK_FILE = ".pack.lock"  # beside STATE_DIR, not in it: --overwrite deletes STATE_DIR while the lock is held
+SPLITS = ("train", "val")
+_SHARD_NAME = re.compile(rf"(?:{'|'.join(SPLITS)})-\d{{6}}\.tar")  # what _shard_name writes
 MANIFEST_SCHEMA = "lad-drive-clip-shards/1"
 LABEL_SOURCES = ("geometric", "gt_command")
 
@@ -95,9 +102,13 @@ def _resolve_config(config) -> dict:
     return load_pack_config(overrides=cfg, labeling=cfg["labeling"])
 
 
+def _digest(data) -> str:
+    """Short stable hash of JSON-able data (key order does not matter)."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _fingerprint(cfg: dict, src: Path) -> str:
-    text = json.dumps({"config": cfg, "source": str(src.resolve())}, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return _digest({"config": cfg, "source": str(src.resolve())})
 
 
 def _validate(cfg: dict) -> None:
@@ -126,14 +137,18 @@ def _assign_shards(specs: list[ClipSpec], cfg: dict, seed: int) -> list[dict]:
         routes = [routes[i] for i in order]
     rank = {r: i for i, r in enumerate(routes)}
     jobs = []
-    for split in ("train", "val"):
+    for split in SPLITS:
         clips = sorted((s for s in specs if s.split == split), key=lambda s: (rank[s.route], s.line))
         fixed = (shards_cfg.get("num_shards") or {}).get(split)
         count = int(fixed) if fixed else math.ceil(len(clips) / int(shards_cfg["clips_per_shard"]))
         for i, chunk in enumerate(np.array_split(np.arange(len(clips)), count) if count else []):
-            jobs.append({"name": f"{split}-{i:06d}.tar", "split": split,
+            jobs.append({"name": _shard_name(split, i), "split": split,
                          "clips": [clips[j].to_dict() for j in chunk]})
     return jobs
+
+
+def _shard_name(split: str, index: int) -> str:
+    return f"{split}-{index:06d}.tar"
 
 
 # --- the per-shard job (runs in worker processes) -------------------------------------------------------
@@ -149,37 +164,85 @@ def _init_worker(counter) -> None:
     cv2.setNumThreads(1)
 
 
-def _tick() -> None:
+def _tick(clips: int = 1) -> None:
     if _PROGRESS is not None:
         with _PROGRESS.get_lock():
-            _PROGRESS.value += 1
+            _PROGRESS.value += clips
 
 
 def _skip_record(clip: ClipSpec, reason: str, detail: str) -> dict:
     return {"key": clip.key, "line": clip.line, "route": clip.route, "reason": reason, "detail": detail}
 
 
-def _pack_shard(job: dict) -> dict:
-    """Write one shard; returns its record (samples, skips with reasons, sha256)."""
-    cfg = job["config"]
-    opts = SampleOptions(CameraSizes.from_config(cfg.get("cameras")), int(cfg["jpeg_quality"]),
-                         float(cfg["lidar"]["ego_half_extent_m"]), cfg["label_source"])
-    labeling = LabelingConfig.from_config(cfg.get("labeling"))
+def _frames_read(route_clips: list[ClipSpec]) -> set[int]:
+    """Source frames a route's clips read: each clip frame and the one before it (``lidar_odd``)."""
+    frames = set()
+    for c in route_clips:
+        frames.update(c.frames)
+        frames.update(f - 1 for f in c.frames if f > 0)
+    return frames
+
+
+def _shard_inputs(job: dict, frames: dict[str, set[int]]) -> dict:
+    """What a shard is made from, hashed: its clip specs (the navigation entries after planning, with notices,
+    route lengths and instruction text) and, per route, its location plus the stamps of the files it reads."""
+    routes = {}
+    for name, route_frames in frames.items():
+        location = job["locations"][name]
+        routes[name] = _digest({"location": location, "files": route_stamps(Path(location), route_frames)})
+    return {"clips": _digest(job["clips"]), "routes": routes}
+
+
+def _changes(old: dict | None, inputs: dict, shard_stamp: list[int] | None) -> list[str]:
+    """Why an earlier record of this shard no longer holds (empty when there is none)."""
+    if old is None:
+        return []
+    old_inputs = old.get("inputs") or {}
+    changed = ["clip plan"] if old_inputs.get("clips") != inputs["clips"] else []
+    old_routes = old_inputs.get("routes") or {}
+    changed += sorted(r for r, digest in inputs["routes"].items() if old_routes.get(r) != digest)
+    if shard_stamp != _record_stamp(old):
+        changed.append("shard file")
+    return changed
+
+
+def _record_stamp(record: dict) -> list[int]:
+    return [record.get("size_bytes"), record.get("mtime_ns")]
+
+
+def _pack_shard(job: dict) -> tuple[dict, dict]:
+    """Resume or write one shard; returns its record and what happened to it (``action``, ``changed``)."""
     out = Path(job["out"]) / job["name"]
     clips = [ClipSpec.from_dict(c) for c in job["clips"]]
     by_route: dict[str, list[ClipSpec]] = {}
     for clip in clips:
         by_route.setdefault(clip.route, []).append(clip)
+    frames = {name: _frames_read(route_clips) for name, route_clips in by_route.items()}
+    inputs = _shard_inputs(job, frames)
+    fingerprint = _digest({"config": job["fingerprint"], "inputs": inputs})
+    old = _read_record(Path(job["out"]), job["name"])
+    shard_stamp = file_stamp(out)
+    if old is not None and old.get("fingerprint") == fingerprint and shard_stamp == _record_stamp(old):
+        _tick(len(clips))
+        return old, {"name": job["name"], "action": "resumed", "changed": []}
+    record = _write_shard(job, out, by_route, frames, fingerprint, inputs)
+    changed = _changes(old, inputs, shard_stamp)
+    return record, {"name": job["name"], "action": "repacked" if old is not None else "packed", "changed": changed}
+
+
+def _write_shard(job: dict, out: Path, by_route: dict[str, list[ClipSpec]], frames: dict[str, set[int]],
+                 fingerprint: str, inputs: dict) -> dict:
+    """Build the samples of one shard, write it atomically and leave its record; returns the record."""
+    cfg = job["config"]
+    opts = SampleOptions(CameraSizes.from_config(cfg.get("cameras")), int(cfg["jpeg_quality"]),
+                         float(cfg["lidar"]["ego_half_extent_m"]), cfg["label_source"])
+    labeling = LabelingConfig.from_config(cfg.get("labeling"))
     written, skipped = [], []
     notes: Counter = Counter()
     with ShardWriter(out) as writer:
         for route_name_, route_clips in by_route.items():
-            frames = set()
-            for c in route_clips:
-                frames.update(c.frames)
-                frames.update(f - 1 for f in c.frames if f > 0)
             try:
-                route = open_route(Path(job["locations"][route_name_]), frames)
+                route = open_route(Path(job["locations"][route_name_]), frames[route_name_])
                 measurements = load_measurements(route, route_clips[0].route_frames)
                 arrays = RouteArrays(measurements, labeling)
             except SourceError as exc:
@@ -206,10 +269,11 @@ def _pack_shard(job: dict) -> dict:
                     notes.update(clip_notes)
                 _tick()
             del route
+    size, mtime_ns = writer.stamp
     record = {"name": job["name"], "split": job["split"], "num_samples": len(written), "samples": written,
-              "skipped": skipped, "sha256": sha256_file(out), "size_bytes": out.stat().st_size,
+              "skipped": skipped, "sha256": writer.sha256, "size_bytes": size, "mtime_ns": mtime_ns,
               "frames": int(notes["frames"]), "frames_without_actors": int(notes["frames_without_actors"]),
-              "lidar_points": int(notes["lidar_points"]), "fingerprint": job["fingerprint"]}
+              "lidar_points": int(notes["lidar_points"]), "fingerprint": fingerprint, "inputs": inputs}
     _write_json_atomic(Path(job["out"]) / STATE_DIR / f"{job['name']}.json", record)
     return record
 
@@ -221,19 +285,12 @@ def _write_json_atomic(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def _complete_record(out: Path, name: str, fingerprint: str) -> dict | None:
-    """The record of a finished shard from an earlier run with the same config, else None."""
-    rec_path = out / STATE_DIR / f"{name}.json"
-    shard = out / name
-    if not rec_path.is_file() or not shard.is_file():
-        return None
+def _read_record(out: Path, name: str) -> dict | None:
+    """The record an earlier run left for shard ``name`` (None when absent or unreadable)."""
     try:
-        record = json.loads(rec_path.read_text())
-    except json.JSONDecodeError:
+        return json.loads((out / STATE_DIR / f"{name}.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
         return None
-    if record.get("fingerprint") != fingerprint or record.get("size_bytes") != shard.stat().st_size:
-        return None
-    return record
 
 
 # --- orchestration ----------------------------------------------------------------------------------------
@@ -249,7 +306,9 @@ class _LocalCounter:
         return nullcontext()
 
 
-def _run_jobs(jobs: list[dict], workers: int, total_clips: int, progress: bool, context: str) -> list[dict]:
+def _run_jobs(jobs: list[dict], workers: int, total_clips: int, progress: bool,
+              context: str) -> list[tuple[dict, dict]]:
+    """``_pack_shard`` over the jobs, in job order: (record, outcome) per shard."""
     from tqdm import tqdm
 
     bar = tqdm(total=total_clips, unit="clip", desc="pack", disable=not progress, dynamic_ncols=True)
@@ -283,62 +342,99 @@ def _run_jobs(jobs: list[dict], workers: int, total_clips: int, progress: bool, 
     return records
 
 
-def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True, overwrite: bool = False) -> dict:
+def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True, overwrite: bool = False,
+                 allow_outside_root: bool = False) -> dict:
     """Pack the dataset root ``src`` into shards under ``out``; returns (and writes) the manifest.
 
     ``config``: None (``conf/pack/default.yaml``), a config name/path, or a mapping merged over the default.
-    Re-running with the same config resumes (complete shards are kept); a different config needs
-    ``overwrite=True`` (discard what OUT holds and start over) or a new ``out``. With ``workers > 1`` the
-    calling script needs the usual ``if __name__ == "__main__":`` guard (spawned worker processes).
+    Re-running with the same config resumes: a shard is kept when neither its clip specs nor the files it was
+    made from changed, and re-packed otherwise (``run.repacked_shards`` says why). A different config needs
+    ``overwrite=True`` (discard what OUT holds and start over) or a new ``out``. A ``route_path`` outside
+    ``src`` is refused unless ``allow_outside_root``. With ``workers > 1`` the calling script needs the usual
+    ``if __name__ == "__main__":`` guard (spawned worker processes).
     """
     t0 = time.perf_counter()
     src, out = Path(src), Path(out)
     cfg = _resolve_config(config)
     _validate(cfg)
     seed = int(cfg["seed"])
-    root = DatasetRoot(src)
+    root = DatasetRoot(src, allow_outside_root=allow_outside_root)
     fingerprint = _fingerprint(cfg, src)
-    _prepare_out(out, fingerprint, overwrite)
-
-    table = InstructionTable.load(cfg.get("instruction_table"))
     entries, malformed = root.navigation_entries()
-    notices = root.notices()
-    lengths = root.dataset_index()
-    clip_cfg = ClipConfig.from_config(cfg.get("clips"))
-    split_cfg = cfg["split"]
-    specs, plan_skips = plan_clips(entries, notices, lengths, table, clip_cfg, seed,
-                                   set(split_cfg.get("val_weathers") or []), set(split_cfg.get("val_towns") or []))
-    locations, located = {}, []
-    for spec in specs:
-        if spec.route not in locations:
-            loc = root.locate(spec.route_path)
-            locations[spec.route] = str(loc) if loc is not None else None
-        if locations[spec.route] is None:
-            plan_skips.append(PlanSkip(spec.line, spec.route, "route_not_found", spec.route_path, spec.key))
-        else:
-            located.append(spec)
-    jobs = _assign_shards(located, cfg, seed)
-    records, todo = {}, []
-    for job in jobs:
-        job.update(config=cfg, out=str(out), locations=locations, fingerprint=fingerprint)
-        done = _complete_record(out, job["name"], fingerprint)
-        if done is not None:
-            records[job["name"]] = done
-        else:
-            todo.append(job)
-    resumed = len(records)
-    context = str(cfg.get("multiprocessing_context", "spawn"))
-    for rec in _run_jobs(todo, workers, sum(len(j["clips"]) for j in todo), progress, context):
-        records[rec["name"]] = rec
-    manifest = _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, len(entries) + len(malformed),
-                         root.warnings, resumed, time.perf_counter() - t0, workers)
-    _write_json_atomic(out / MANIFEST, manifest)
+    root.check_route_paths(entries)
+    _make_out(out)
+    with _exclusive_writer(out):
+        _prepare_out(out, fingerprint, overwrite)
+        table = InstructionTable.load(cfg.get("instruction_table"))
+        notices = root.notices()
+        lengths = root.dataset_index()
+        clip_cfg = ClipConfig.from_config(cfg.get("clips"))
+        split_cfg = cfg["split"]
+        specs, plan_skips = plan_clips(entries, notices, lengths, table, clip_cfg, seed,
+                                       set(split_cfg.get("val_weathers") or []), set(split_cfg.get("val_towns") or []))
+        locations, located = {}, []
+        for spec in specs:
+            if spec.route not in locations:
+                loc = root.locate(spec.route_path)
+                locations[spec.route] = str(loc) if loc is not None else None
+            if locations[spec.route] is None:
+                plan_skips.append(PlanSkip(spec.line, spec.route, "route_not_found", spec.route_path, spec.key))
+            else:
+                located.append(spec)
+        jobs = _assign_shards(located, cfg, seed)
+        removed = _remove_stale_shards(out, {job["name"] for job in jobs})
+        for job in jobs:
+            job.update(config=cfg, out=str(out), locations=locations, fingerprint=fingerprint)
+        context = str(cfg.get("multiprocessing_context", "spawn"))
+        records, outcomes = {}, []
+        for rec, outcome in _run_jobs(jobs, workers, sum(len(j["clips"]) for j in jobs), progress, context):
+            records[rec["name"]] = rec
+            outcomes.append(outcome)
+        _check_on_disk(out, records)
+        run = {"workers": workers, "resumed_shards": sum(o["action"] == "resumed" for o in outcomes),
+               "repacked_shards": [{"name": o["name"], "changed": o["changed"]} for o in outcomes
+                                   if o["action"] == "repacked"],
+               "removed_shards": removed, "seconds": round(time.perf_counter() - t0, 2)}
+        manifest = _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips,
+                             len(entries) + len(malformed), root.warnings, run)
+        _write_json_atomic(out / MANIFEST, manifest)
     return manifest
 
 
+def _make_out(out: Path) -> None:
+    """Create OUT, or say in one line why it cannot be a folder."""
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"OUT {out} is a file, not a folder; pass a folder path as OUT")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CommandError(f"cannot create the OUT folder {out} ({exc.strerror}); pass another OUT") from exc
+
+
+@contextmanager
+def _exclusive_writer(out: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``OUT/.pack.lock`` while packing: a second writer would delete the first's
+    temporary shards and mix two runs' records. The kernel drops the lock when the process ends, so a crashed
+    run never leaves OUT locked; the file itself stays (unlinking a lock file races with the next taker)."""
+    path = out / LOCK_FILE
+    with open(path, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            raise CommandError(
+                f"OUT {out} is being written by another `lad-data pack` (pid {holder}, lock {path}); "
+                "wait for it to finish or pass another OUT"
+            ) from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield
+
+
 def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
-    """Create OUT; refuse shards of another config/source unless ``overwrite`` (which always starts over)."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Refuse shards of another config/source unless ``overwrite`` (which always starts over); clear leftovers."""
     plan = out / STATE_DIR / "plan.json"
     if overwrite:
         for p in list(out.glob("*.tar")) + [out / MANIFEST]:
@@ -348,13 +444,32 @@ def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
         raise CommandError(
             f"{out} holds shards packed with a different config or source; pass --overwrite or a new OUT"
         )
-    for stale in out.glob(".*.tmp"):
+    for stale in out.glob(".*.tmp"):  # only a crashed run leaves these: we hold the lock
         stale.unlink()
     _write_json_atomic(plan, {"fingerprint": fingerprint})
 
 
-def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, source_clips, warnings, resumed,
-              seconds, workers) -> dict:
+def _remove_stale_shards(out: Path, planned: set[str]) -> list[str]:
+    """Delete the shards and records an earlier plan wrote that this plan no longer has, so neither ``verify``
+    nor a reader globbing ``*.tar`` meets them; returns the names of the deleted shards."""
+    names = {p.name for p in out.glob("*.tar")} | {p.stem for p in (out / STATE_DIR).glob("*.tar.json")}
+    removed = []
+    for name in sorted(n for n in names if n not in planned and _SHARD_NAME.fullmatch(n)):
+        (out / STATE_DIR / f"{name}.json").unlink(missing_ok=True)
+        if (out / name).is_file():
+            (out / name).unlink()
+            removed.append(name)
+    return removed
+
+
+def _check_on_disk(out: Path, records: dict[str, dict]) -> None:
+    """The manifest describes the shards as they lie on disk: refuse to write it if one changed meanwhile."""
+    for name, record in records.items():
+        if file_stamp(out / name) != _record_stamp(record):
+            raise CommandError(f"{out / name} changed on disk while packing; run `lad-data pack` again")
+
+
+def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, source_clips, warnings, run) -> dict:
     skipped = [{"key": "", "line": m.line, "route": "", "reason": "malformed_navigation_entry", "detail": m.detail}
                for m in malformed]
     skipped += [{"key": s.key, "line": s.line, "route": s.route, "reason": s.reason, "detail": s.detail}
@@ -369,7 +484,7 @@ def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, sourc
     if written + len(skipped) != source_clips:
         raise RuntimeError(f"accounting mismatch: {written} written + {len(skipped)} skipped != {source_clips}")
     splits = {}
-    for split in ("train", "val"):
+    for split in SPLITS:
         names = [s["name"] for s in shards if s["split"] == split]
         splits[split] = {"shards": names, "num_samples": sum(s["num_samples"] for s in shards if s["split"] == split)}
     return {
@@ -386,5 +501,5 @@ def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, sourc
         "skipped": skipped,
         "frames_without_actors": sum(records[j["name"]].get("frames_without_actors", 0) for j in jobs),
         "warnings": list(warnings),
-        "run": {"workers": workers, "resumed_shards": resumed, "seconds": round(seconds, 2)},
+        "run": run,
     }

@@ -2,7 +2,8 @@
 
 Members carry fixed metadata (mtime 0, uid 0, mode 0644) so the same samples give byte-identical shards and
 the same sha256 on every run; the tar is written under a temporary name and renamed when complete, so a
-crash never leaves a half shard under the final name.
+crash never leaves a half shard under the final name. The writer reports the sha256, size and mtime of the
+file as it lies on disk, read back after the fsync, never a figure kept in memory.
 """
 
 from __future__ import annotations
@@ -26,13 +27,28 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
     return digest.hexdigest()
 
 
+def file_stamp(path: Path) -> list[int] | None:
+    """``[size, mtime_ns]`` of a file (None when absent): the cheap identity a resume check compares.
+
+    A list, not a tuple, so a stamp read back from a JSON record compares equal to a fresh one.
+    """
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    return [st.st_size, st.st_mtime_ns]
+
+
 class ShardWriter:
-    """``with ShardWriter(path) as w: w.write(key, {ext: bytes})``; renamed into place on a clean exit."""
+    """``with ShardWriter(path) as w: w.write(key, {ext: bytes})``; renamed into place on a clean exit, after
+    which ``sha256`` and ``stamp`` (``[size, mtime_ns]``) describe the file on disk."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self.tmp = tmp_name(self.path)
         self.count = 0
+        self.sha256: str | None = None
+        self.stamp: list[int] | None = None
         self._tar: tarfile.TarFile | None = None
 
     def __enter__(self) -> ShardWriter:
@@ -58,6 +74,8 @@ class ShardWriter:
         if exc_type is None:
             with open(self.tmp, "rb+") as f:
                 os.fsync(f.fileno())
+            self.sha256 = sha256_file(self.tmp)
+            self.stamp = file_stamp(self.tmp)  # a rename keeps size and mtime
             os.replace(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)

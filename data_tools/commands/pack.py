@@ -7,6 +7,8 @@ import argparse
 from data_tools.errors import CommandError
 from lad_drive.errors import ConfigError
 
+CHANGES_SHOWN = 3  # per re-packed shard, name at most this many changed inputs
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("src", help="dataset root (route folders and/or <route>.tar.zst archives + side files)")
@@ -20,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--instruction-table", default=None, help="an LMDrive instruction_dict.json to use instead")
     parser.add_argument("--clips-per-shard", type=int, default=None, help="override `shards.clips_per_shard`")
     parser.add_argument("--overwrite", action="store_true", help="discard whatever OUT holds and pack from scratch")
+    parser.add_argument("--allow-outside-root", action="store_true",
+                        help="follow navigation route_paths that are absolute or lead out of SRC with ..")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -42,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = load_pack_config(args.config, overrides, labeling=args.labeling)
         manifest = pack_dataset(args.src, args.out, cfg, workers=args.workers, progress=not args.no_progress,
-                                overwrite=args.overwrite)
+                                overwrite=args.overwrite, allow_outside_root=args.allow_outside_root)
     except ConfigError as exc:
         raise CommandError(str(exc)) from exc
     console = Console()
@@ -51,6 +55,14 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"source clips {manifest['source_clips']} = written {manifest['written_clips']} "
                   f"+ skipped {manifest['skipped_clips']} ({manifest['run']['seconds']} s, "
                   f"{manifest['run']['resumed_shards']} shards resumed)")
+    for shard in manifest["run"]["repacked_shards"]:
+        changed = shard["changed"]
+        more = f" and {len(changed) - CHANGES_SHOWN} more" if len(changed) > CHANGES_SHOWN else ""
+        console.print(f"re-packed {shard['name']}, its source changed: {', '.join(changed[:CHANGES_SHOWN])}{more}",
+                      soft_wrap=True)
+    if manifest["run"]["removed_shards"]:
+        console.print(f"removed shards the new plan no longer has: {', '.join(manifest['run']['removed_shards'])}",
+                      soft_wrap=True)
     for reason, count in manifest["skip_reasons"].items():
         console.print(f"  skipped {count:6d}  {reason}")
     for warning in manifest["warnings"]:
