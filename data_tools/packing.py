@@ -417,7 +417,11 @@ def _exclusive_writer(out: Path) -> Iterator[None]:
     temporary shards and mix two runs' records. The kernel drops the lock when the process ends, so a crashed
     run never leaves OUT locked; the file itself stays (unlinking a lock file races with the next taker)."""
     path = out / LOCK_FILE
-    with open(path, "a+") as handle:
+    try:
+        handle = open(path, "a+")  # closed by the with below; opened apart so an OSError is one line
+    except OSError as exc:
+        raise CommandError(f"cannot write {path} ({exc.strerror}); pass a writable OUT") from exc
+    with handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
