@@ -10,3 +10,10 @@ class ConfigError(ValueError):
 
 class CommandError(RuntimeError):
     """A user-facing CLI failure: printed as one line, exit code 2, no traceback."""
+
+
+class DamagedShardError(CommandError):
+    """A clip shard that cannot be read mid-epoch (truncated tar, missing or malformed member).
+
+    One line naming the shard and the check to run (`lad-data verify`), instead of the reader's traceback.
+    """

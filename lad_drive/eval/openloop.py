@@ -44,8 +44,12 @@ def evaluate_checkpoint(
     num_panels: int = 4,
     progress: bool = True,
 ) -> dict:
-    """Run the model over every clip of ``urls`` (default: the checkpoint's validation shards) and report."""
+    """Run the model over every clip of ``urls`` (default: the checkpoint's validation shards) and report.
+
+    An unusable checkpoint or a damaged shard is a one-line error naming the file (exit code 2 in ``lad-eval``).
+    """
     from lad_drive.data.datamodule import ClipDataModule
+    from lad_drive.data.reader import damaged_shards_as_errors
     from lad_drive.training.checkpoint import load_system
 
     system = load_system(ckpt)
@@ -59,18 +63,20 @@ def evaluate_checkpoint(
     example = None
     batches = 0
     loader = datamodule.val_dataloader()
-    for batch in tqdm(loader, desc="open-loop", unit="batch", disable=not progress):
-        generator = torch.Generator().manual_seed(seed + batches)
-        with torch.no_grad():
-            prediction = system.model.predict(batch["features"], generator=generator)
-        accumulator.update(prediction, batch["targets"], batch["features"]["frame_mask"])
-        if example is None:
-            example = {"keys": batch["keys"], "instructions": batch.get("instructions", []),
-                       "prediction": {k: v.float() for k, v in prediction.items()}, "targets": batch["targets"],
-                       "frame_mask": batch["features"]["frame_mask"], "rgb_front": batch["features"].get("rgb_front")}
-        batches += 1
-        if max_batches is not None and batches >= int(max_batches):
-            break
+    with damaged_shards_as_errors():
+        for batch in tqdm(loader, desc="open-loop", unit="batch", disable=not progress):
+            generator = torch.Generator().manual_seed(seed + batches)
+            with torch.no_grad():
+                prediction = system.model.predict(batch["features"], generator=generator)
+            accumulator.update(prediction, batch["targets"], batch["features"]["frame_mask"])
+            if example is None:
+                example = {"keys": batch["keys"], "instructions": batch.get("instructions", []),
+                           "prediction": {k: v.float() for k, v in prediction.items()}, "targets": batch["targets"],
+                           "frame_mask": batch["features"]["frame_mask"],
+                           "rgb_front": batch["features"].get("rgb_front")}
+            batches += 1
+            if max_batches is not None and batches >= int(max_batches):
+                break
     if batches == 0:
         raise ConfigError(f"no clips in {data_cfg.val_urls}: nothing to evaluate")
     metrics = accumulator.compute()

@@ -8,8 +8,12 @@ default: a missing, unexpected or mis-shaped key raises :class:`ConfigError` wit
 from __future__ import annotations
 
 import json
+import pickle
+import re
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -64,13 +68,55 @@ def load_into(module: nn.Module, state: dict[str, torch.Tensor], report: LoadRep
     report.loaded = len(usable)
 
 
-def read_state_dict(source, inner_key: str | None = None) -> dict[str, torch.Tensor]:
-    """A state dict from a path (``torch.load(weights_only=True)``) or a dict; ``inner_key`` picks a sub-dict."""
+# --- reading checkpoint files ----------------------------------------------------------------------------------
+
+# What torch.load raises on a file that is not a checkpoint: truncated zip (RuntimeError), empty or cut legacy
+# pickle (EOFError), random bytes (KeyError / UnpicklingError), a pickle the weights-only unpickler refuses.
+_UNREADABLE = (RuntimeError, EOFError, KeyError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile, OSError)
+# Lines of torch's error text that advise loading with ``weights_only=False``: never repeated to the user.
+_TORCH_ADVICE = ("weights_only", "Weights only", "Check the documentation", "file an issue")
+_BLOCKED_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")
+
+
+def _torch_reason(exc: BaseException) -> str:
+    """The first sentence of torch's error that says what is wrong (not how to load the file anyway)."""
+    lines = [line.strip() for line in str(exc).splitlines()]
+    kept = [line for line in lines if line and not any(advice in line for advice in _TORCH_ADVICE)]
+    reason = kept[0].split(". ")[0].rstrip(".") if kept else ""
+    return f"{type(exc).__name__}: {reason}" if reason else type(exc).__name__
+
+
+def load_weights_only(path: str | Path, config_key: str | None = None) -> Any:
+    """``torch.load(path, weights_only=True)`` on CPU, every failure one :class:`ConfigError` line naming the file.
+
+    Explicit ``weights_only=True`` is what keeps a crafted pickle from running code: it holds whatever the torch
+    default or ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` say. A refused file is reported as refused, never with torch's
+    advice to retry with ``weights_only=False``. Zip checkpoints (all ``torch.save`` writes) are memory-mapped,
+    so checking a large one costs no extra memory.
+    """
+    path = Path(path)
+    key = f" ({config_key})" if config_key else ""
+    if not path.is_file():
+        raise ConfigError(f"checkpoint {str(path)!r} not found{key}")
+    if path.stat().st_size == 0:
+        raise ConfigError(f"{path}: empty file, not a checkpoint{key}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True, mmap=zipfile.is_zipfile(path))
+    except pickle.UnpicklingError as exc:
+        blocked = _BLOCKED_GLOBAL.search(str(exc))
+        if blocked is None:
+            raise ConfigError(f"{path}: not a readable PyTorch checkpoint ({_torch_reason(exc)}){key}") from None
+        raise ConfigError(f"{path}: refused: it pickles {blocked.group(1)}, not only tensors and plain data, and "
+                          f"unpickling such a file can run code{key}") from None
+    except _UNREADABLE as exc:
+        raise ConfigError(f"{path}: not a readable PyTorch checkpoint, truncated or damaged "
+                          f"({_torch_reason(exc)}){key}") from None
+
+
+def read_state_dict(source, inner_key: str | None = None, config_key: str | None = None) -> dict[str, torch.Tensor]:
+    """A state dict from a path (:func:`load_weights_only`) or a dict; ``inner_key`` picks a sub-dict."""
     if isinstance(source, (str, Path)):
-        path = Path(source)
-        if not path.is_file():
-            raise ConfigError(f"checkpoint {str(path)!r} not found")
-        source = torch.load(path, map_location="cpu", weights_only=True)
+        source = load_weights_only(source, config_key)
     if inner_key is not None and inner_key in source:
         source = source[inner_key]
     return dict(source)

@@ -3,7 +3,7 @@ left out of it come back from the files it names)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +11,30 @@ import torch
 from omegaconf import OmegaConf
 
 from lad_drive.errors import ConfigError
+from lad_drive.models.checkpoints import load_weights_only
+
+# How the user names a checkpoint to evaluate (`lad-eval --ckpt`) or to resume (`lad-train ckpt_path=`).
+CKPT_KEY = "--ckpt / ckpt_path"
+RESUME_KEY = "ckpt_path"
+# What a lad-train checkpoint must hold to be loaded as a model, and what resuming its run needs on top.
+MODEL_KEYS = ("state_dict", "hyper_parameters")
+RESUME_KEYS = ("state_dict", "hyper_parameters", "epoch", "global_step", "optimizer_states", "loops")
+
+
+def read_checkpoint(path: str | Path, required: Sequence[str] = MODEL_KEYS, config_key: str = CKPT_KEY) -> dict:
+    """The checkpoint dict at ``path``, checked before anything else touches the file.
+
+    Loaded with ``weights_only=True`` (a pickle that would run code is refused, whatever the torch default or
+    ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` say); a missing, empty, truncated or foreign file, or one without the
+    ``required`` entries, is a one-line ConfigError naming the file and ``config_key``.
+    """
+    blob = load_weights_only(path, config_key)
+    if not isinstance(blob, dict):
+        raise ConfigError(f"{path}: holds a {type(blob).__name__}, not a lad-train checkpoint ({config_key})")
+    missing = [key for key in required if key not in blob]
+    if missing:
+        raise ConfigError(f"{path}: not a lad-train checkpoint (it has no {', '.join(missing)}) ({config_key})")
+    return blob
 
 
 def load_system(path: str | Path, map_location: str | torch.device = "cpu",
@@ -25,9 +49,8 @@ def load_system(path: str | Path, map_location: str | torch.device = "cpu",
     from lad_drive.training.system import LADDriveSystem
 
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"checkpoint {str(path)!r} not found (--ckpt / ckpt_path)")
-    overrides = _relocated_sources(path, frozen_paths) if frozen_paths else {}
+    blob = read_checkpoint(path)
+    overrides = _relocated_sources(path, blob, frozen_paths) if frozen_paths else {}
     try:
         system = LADDriveSystem.load_from_checkpoint(str(path), map_location=map_location, weights_only=True,
                                                      **overrides)
@@ -37,10 +60,9 @@ def load_system(path: str | Path, map_location: str | torch.device = "cpu",
     return system
 
 
-def _relocated_sources(path: Path, frozen_paths: Mapping[str, str]) -> dict:
-    """``frozen_sources`` of the checkpoint with the given config keys pointing at new paths (read memory-mapped:
-    the weights are not loaded twice)."""
-    blob = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+def _relocated_sources(path: Path, blob: Mapping[str, Any], frozen_paths: Mapping[str, str]) -> dict:
+    """``frozen_sources`` of the checkpoint ``blob`` (read from ``path``) with the given config keys pointing at new
+    paths."""
     sources = {k: dict(v) for k, v in ((blob.get("hyper_parameters") or {}).get("frozen_sources") or {}).items()}
     by_key = {source["config_key"]: source for source in sources.values()}
     for key, new_path in frozen_paths.items():

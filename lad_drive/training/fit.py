@@ -7,6 +7,7 @@ stages (stage 1, stage 2, the combined ``train``) and the tests call :func:`fit`
 from __future__ import annotations
 
 import hashlib
+import inspect
 from pathlib import Path
 from typing import Any
 
@@ -85,11 +86,24 @@ def build_trainer(cfg: DictConfig, **overrides: Any) -> tuple[pl.Trainer, list]:
     return trainer, loggers
 
 
+def _lightning_weights_only(trainer: pl.Trainer) -> dict[str, Any]:
+    """``weights_only=True`` for Lightning's own load of ``ckpt_path``, where its ``fit`` takes the argument (older
+    Lightning does not and uses torch's default; :func:`fit` has checked the file with ``weights_only=True`` anyway)."""
+    return {"weights_only": True} if "weights_only" in inspect.signature(trainer.fit).parameters else {}
+
+
 def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = None) -> dict[str, Any]:
-    """Train (or continue from ``ckpt_path``) up to ``max_epochs``; returns checkpoint paths and final metrics."""
+    """Train (or continue from ``ckpt_path``) up to ``max_epochs``; returns checkpoint paths and final metrics.
+
+    A damaged shard met mid-epoch stops the run with a one-line DamagedShardError (lad_drive.data.reader).
+    """
     from lad_drive.data.datamodule import ClipDataModule
+    from lad_drive.data.reader import damaged_shards_as_errors
+    from lad_drive.training.checkpoint import RESUME_KEY, RESUME_KEYS, read_checkpoint
     from lad_drive.training.tracking import dashboard_location, log_metadata, run_metadata
 
+    if ckpt_path is not None:  # checked before anything is built (and before Lightning unpickles it)
+        read_checkpoint(ckpt_path, RESUME_KEYS, RESUME_KEY)
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     system = build_system(cfg)
     system.schedule_max_epochs = int(cfg.trainer.max_epochs)
@@ -99,7 +113,8 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     trainer, loggers = build_trainer(cfg, **overrides)
     if trainer.is_global_zero:
         log_metadata(loggers, run_metadata(cfg, Path(str(cfg.data.shards_dir)) / "manifest.json"))
-    trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
+    with damaged_shards_as_errors():
+        trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1}
     return {
