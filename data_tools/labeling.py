@@ -1,30 +1,33 @@
 """Meta-action labels from the expert trajectory (not from the route planner's ``gt_command``).
 
+A label says what the expert's path does *within the planning horizon*, and it means the manoeuvre, not the
+piece of it under the car: the approach to a left turn, the turn itself and the junction passage all read LEFT,
+so one instruction ("turn left at the next intersection") maps to one label over its whole manoeuvre.
+
 Lateral (per frame t, along the driven path; distances are arc lengths of the path):
 
-1. Turn window end e = first frame whose travelled distance from t reaches ``turn_horizon_m`` (capped at
+1. Horizon end e = first frame whose travelled distance from t reaches ``turn_horizon_m`` (capped at
    ``max_horizon_frames`` and at the route end). Less than ``min_distance_m`` travelled -> -1 (standing; the
    future says nothing about the intended manoeuvre).
-2. TURN: heading change over the turn window |Δψ| >= ``turn_heading_deg`` *and* the window touches a junction
-   (``is_junction``) -> LEFT (Δψ > 0) / RIGHT. Heading changes without a junction are road curvature -> LANEFOLLOW.
-3. LANE CHANGE, over the window from a (``lane_change_behind_m`` back) to b (``lane_change_ahead_m`` ahead):
-   * the headings at a and b agree within ``lane_change_max_heading_deg`` (a lane change ends parallel to where
-     it started; a turn does not), and each end is settled: its heading differs by at most
-     ``lane_change_settle_deg`` from the heading ``lane_change_settle_m`` further out (an end inside another
-     lane change is tilted; between two changes to the same side the tilted ends are parallel too);
-   * b is displaced sideways from a by D >= the lane-change offset (``lane_change_offset_fraction`` x
-     ``lane_width_m``, or ``lane_change_offset_m`` when set) across the mean heading of a and b, to the same
-     side seen along the heading at a and along the heading at b (a curve entry or exit, which also ends with
-     a small net heading change, gives opposite signs);
-   * the *remaining* displacement R from t to b, on that side, is still >= ``lane_change_remaining_fraction``
-     x ``lane_width_m`` (the manoeuvre is not over yet);
-   -> CHANGELANELEFT (left +) / CHANGELANERIGHT. Looking back lets a frame late in a change see the whole
-   change although only a little of it lies ahead; looking ahead labels the frames just before it (CARLA's
-   route planner switches its current node to the lane-change node ~7.5 m early; the embedded world marks the
-   change itself). With ``lane_change_outside_junctions`` a window touching a junction is never a lane change
-   (planners do not change lanes inside one; roundabout curves can end parallel to where they started). A slow
-   S-curve moves the path by much less than half a lane within the window, so it stays LANEFOLLOW.
-4. STRAIGHT when the turn window touches a junction, else LANEFOLLOW.
+2. JUNCTION: the path's junction passages are the runs of ``is_junction`` frames (runs closer than
+   ``junction_merge_gap_m`` are one passage: CARLA's flag flickers). Each passage has one manoeuvre, from the net
+   heading change between the frame before it and the frame after it: LEFT (Δψ >= ``turn_heading_deg``),
+   RIGHT (Δψ <= -``turn_heading_deg``), else STRAIGHT (through the junction; a roundabout's second exit).
+   Frame t takes the manoeuvre of the first passage that it is inside, that starts within the horizon, or that
+   it left less than ``junction_exit_m`` ago. Heading changes without a junction are road curvature.
+3. LANE CHANGE: the path's lane changes are its *unsettled* stretches, where the heading turns by more than
+   ``lane_change_settle_deg`` over ``lane_change_settle_m`` centred on the frame (unsettled runs closer than
+   ``lane_change_merge_m`` are one stretch: the middle of a change runs straight, at an angle). A stretch is a
+   lane change when it ends parallel to where it started (net heading within ``lane_change_max_heading_deg``;
+   a turn or a curve does not) and displaced sideways by D >= the lane-change offset (``lane_change_offset_fraction``
+   x ``lane_width_m``, or ``lane_change_offset_m`` when set) across the mean heading, to the same side seen
+   along the heading at either end (a curve entry or exit gives opposite signs). With
+   ``lane_change_outside_junctions`` a stretch touching a junction is never a lane change (planners do not change
+   lanes inside one; roundabout curves can end parallel to where they started). Frame t is CHANGELANELEFT (left
+   +) / CHANGELANERIGHT while the change starts within the horizon or is under way. A slow S-curve turns by less
+   than the settle angle per window, so it stays LANEFOLLOW; a change inside a road curve reads LANEFOLLOW.
+   When a lane change and a junction both lie within the horizon, the first one along the path wins.
+4. Else LANEFOLLOW.
 
 Longitudinal (ablation head), from the speed ``longitudinal_horizon_frames`` ahead (v_h) vs now (v_0):
 STOP if v_h < ``stop_speed_mps``; ACCELERATE if v_h - v_0 >= ``accelerate_delta_mps``; DECELERATE if
@@ -55,15 +58,15 @@ class LabelingConfig:
     max_horizon_frames: int = 100
     min_distance_m: float = 2.0
     turn_heading_deg: float = 30.0
+    junction_merge_gap_m: float = 3.0
+    junction_exit_m: float = 0.0
     lane_width_m: float = 3.5
-    lane_change_ahead_m: float = 25.0
-    lane_change_behind_m: float = 25.0
     lane_change_offset_fraction: float = 0.5
     lane_change_offset_m: float | None = None
-    lane_change_remaining_fraction: float = 0.03
     lane_change_max_heading_deg: float = 8.0
     lane_change_settle_m: float = 5.0
     lane_change_settle_deg: float = 3.0
+    lane_change_merge_m: float = 13.0
     lane_change_outside_junctions: bool = True
     longitudinal_horizon_frames: int = 25
     stop_speed_mps: float = 0.5
@@ -88,45 +91,75 @@ def _window_end(s: np.ndarray, t: int, horizon_m: float, max_frames: int) -> int
     return int(min(t + reached, last))
 
 
-def _window_start(s: np.ndarray, t: int, horizon_m: float, max_frames: int, first_allowed: int) -> int:
-    """Latest frame at least ``horizon_m`` behind t (not before ``first_allowed`` nor ``max_frames`` back)."""
-    first = max(first_allowed, t - max_frames)
-    reached = np.searchsorted(s[first : t + 1], s[t] - horizon_m, side="right")
-    return int(max(first + reached - 1, first))
+def _arc_index(s: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Index of the frame at each travelled distance in ``targets`` (clipped to the path)."""
+    return np.clip(np.searchsorted(s, targets, side="left"), 0, len(s) - 1)
 
 
-def _lane_change(gps: np.ndarray, theta: np.ndarray, ends: tuple[int, int, int, int], t: int,
-                 cfg: LabelingConfig) -> int | None:
-    """CHANGELANELEFT / CHANGELANERIGHT when the path a -> b is a lane change still under way at t, else None.
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive (first, last) frames of the runs of True in ``mask``."""
+    frames = np.flatnonzero(mask)
+    if len(frames) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(frames) > 1)
+    return list(zip(np.concatenate([[frames[0]], frames[breaks + 1]]).tolist(),
+                    np.concatenate([frames[breaks], [frames[-1]]]).tolist()))
 
-    ``ends`` = (a_out, a, b, b_out): the window's ends and the frames ``lane_change_settle_m`` beyond them.
-    """
-    a_out, a, b, b_out = ends
-    net_heading = float(relative_yaw(theta[b], theta[a]))
-    if abs(net_heading) > math.radians(cfg.lane_change_max_heading_deg):
-        return None
-    settle = math.radians(cfg.lane_change_settle_deg)
-    if abs(relative_yaw(theta[a], theta[a_out])) > settle or abs(relative_yaw(theta[b_out], theta[b])) > settle:
-        return None
-    lanes_theta = float(theta[a]) - 0.5 * net_heading  # compass of the mean heading (relative_yaw flips the sign)
-    across = float(gps_to_ego(gps[b], gps[a], lanes_theta)[1])
-    side_at_a = float(gps_to_ego(gps[b], gps[a], theta[a])[1])
-    side_at_b = float(gps_to_ego(gps[b], gps[a], theta[b])[1])
-    remaining = float(gps_to_ego(gps[b], gps[t], lanes_theta)[1])
-    if min(across * side_at_a, across * side_at_b, across * remaining) <= 0.0:
-        return None
-    if abs(across) < cfg.lane_change_threshold_m:
-        return None
-    if abs(remaining) < cfg.lane_change_remaining_fraction * cfg.lane_width_m:
-        return None
-    return CHANGELANELEFT if across > 0 else CHANGELANERIGHT
+
+def lane_change_segments(gps: np.ndarray, theta: np.ndarray, s: np.ndarray, valid: np.ndarray,
+                         junction: np.ndarray, cfg: LabelingConfig) -> list[tuple[int, int, int]]:
+    """``(first, last, CHANGELANELEFT | CHANGELANERIGHT)`` of every lane change of the path (rule 3)."""
+    half = 0.5 * cfg.lane_change_settle_m
+    ahead, behind = _arc_index(s, s + half), _arc_index(s, s - half)
+    turning = np.abs(np.nan_to_num(relative_yaw(theta[ahead], theta[behind]), nan=0.0))
+    unsettled = (turning > math.radians(cfg.lane_change_settle_deg)) & valid & valid[ahead] & valid[behind]
+    out = []
+    for first, last in merged_runs(unsettled, s, cfg.lane_change_merge_m):
+        a, b = max(first - 1, 0), min(last + 1, len(s) - 1)
+        if not (valid[a] and valid[b]):
+            continue
+        if cfg.lane_change_outside_junctions and junction[a : b + 1].any():
+            continue
+        net_heading = float(relative_yaw(theta[b], theta[a]))
+        if abs(net_heading) > math.radians(cfg.lane_change_max_heading_deg):
+            continue
+        lanes_theta = float(theta[a]) - 0.5 * net_heading  # compass of the mean heading (relative_yaw flips the sign)
+        across = float(gps_to_ego(gps[b], gps[a], lanes_theta)[1])
+        side_at_a = float(gps_to_ego(gps[b], gps[a], theta[a])[1])
+        side_at_b = float(gps_to_ego(gps[b], gps[a], theta[b])[1])
+        if min(across * side_at_a, across * side_at_b) <= 0.0 or abs(across) < cfg.lane_change_threshold_m:
+            continue
+        out.append((first, last, CHANGELANELEFT if across > 0 else CHANGELANERIGHT))
+    return out
+
+
+def merged_runs(mask: np.ndarray, s: np.ndarray, merge_gap_m: float) -> list[tuple[int, int]]:
+    """Inclusive (first, last) frames of the runs of True in ``mask``, runs less than ``merge_gap_m`` of travel
+    apart merged into one (a flickering junction flag, the straight middle of a lane change)."""
+    merged: list[list[int]] = []
+    for first, last in _runs(mask):
+        if merged and s[first] - s[merged[-1][1]] < merge_gap_m:
+            merged[-1][1] = last
+        else:
+            merged.append([first, last])
+    return [(a, b) for a, b in merged]
+
+
+def passage_manoeuvre(theta: np.ndarray, passage: tuple[int, int], cfg: LabelingConfig) -> int:
+    """LEFT / RIGHT / STRAIGHT from the net heading change across a junction passage (the frame before it to the
+    frame after it); -1 when either heading is missing."""
+    first, last = passage
+    before, after = max(first - 1, 0), min(last + 1, len(theta) - 1)
+    change = float(relative_yaw(theta[after], theta[before]))
+    if not math.isfinite(change):
+        return UNKNOWN
+    if abs(change) < math.radians(cfg.turn_heading_deg):
+        return STRAIGHT
+    return LEFT if change > 0 else RIGHT
 
 
 def lateral_labels(gps: np.ndarray, theta: np.ndarray, is_junction: np.ndarray, cfg: LabelingConfig) -> np.ndarray:
-    """Lateral meta-action per frame (int64, -1 unknown); frames whose look-ahead contains NaN poses are -1.
-
-    A NaN pose behind t only shortens the lane-change look-back (it starts after the broken frame).
-    """
+    """Lateral meta-action per frame (int64, -1 unknown); frames whose horizon contains NaN poses are -1."""
     gps = np.asarray(gps, dtype=np.float64).reshape(-1, 2)
     theta = np.asarray(theta, dtype=np.float64).reshape(-1)
     junction = np.asarray(is_junction, dtype=bool).reshape(-1)
@@ -138,35 +171,19 @@ def lateral_labels(gps: np.ndarray, theta: np.ndarray, is_junction: np.ndarray, 
     step = np.linalg.norm(np.diff(gps, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(step), step, 0.0))])
     bad_prefix = np.concatenate([[0], np.cumsum(~valid)])
-    # first_valid[t]: the earliest frame of the run of valid frames that ends at t.
-    first_valid = np.maximum.accumulate(np.where(valid, 0, np.arange(n) + 1))
-    junction_prefix = np.concatenate([[0], np.cumsum(junction)])
-    turn_thr = math.radians(cfg.turn_heading_deg)
+    passages = merged_runs(junction, s, cfg.junction_merge_gap_m)
+    # Manoeuvres along the path as (first frame, last frame while it still counts, label), in path order.
+    events = [(first, max(last, int(_arc_index(s, s[last] + cfg.junction_exit_m))),
+               passage_manoeuvre(theta, (first, last), cfg)) for first, last in passages]
+    events += lane_change_segments(gps, theta, s, valid, junction, cfg)
+    events.sort()
     for t in range(n):
-        e_turn = _window_end(s, t, cfg.turn_horizon_m, cfg.max_horizon_frames)
-        e_lc = _window_end(s, t, cfg.lane_change_ahead_m, cfg.max_horizon_frames)
-        if bad_prefix[max(e_turn, e_lc) + 1] - bad_prefix[t] > 0:
+        e = _window_end(s, t, cfg.turn_horizon_m, cfg.max_horizon_frames)
+        if bad_prefix[e + 1] - bad_prefix[t] > 0:
             continue
-        if s[e_turn] - s[t] < cfg.min_distance_m:
+        if s[e] - s[t] < cfg.min_distance_m:
             continue
-        touches_junction = junction_prefix[e_turn + 1] - junction_prefix[t] > 0
-        d_turn = float(relative_yaw(theta[e_turn], theta[t]))
-        if abs(d_turn) >= turn_thr and touches_junction:
-            labels[t] = LEFT if d_turn > 0 else RIGHT
-            continue
-        a = _window_start(s, t, cfg.lane_change_behind_m, cfg.max_horizon_frames, int(first_valid[t]))
-        in_junction = cfg.lane_change_outside_junctions and junction_prefix[e_lc + 1] - junction_prefix[a] > 0
-        change = None
-        if not in_junction:
-            a_out = _window_start(s, a, cfg.lane_change_settle_m, cfg.max_horizon_frames, int(first_valid[a]))
-            b_out = _window_end(s, e_lc, cfg.lane_change_settle_m, cfg.max_horizon_frames)
-            if bad_prefix[b_out + 1] - bad_prefix[e_lc] > 0:
-                b_out = e_lc
-            change = _lane_change(gps, theta, (a_out, a, e_lc, b_out), t, cfg)
-        if change is not None:
-            labels[t] = change
-            continue
-        labels[t] = STRAIGHT if touches_junction else LANEFOLLOW
+        labels[t] = next((label for first, last, label in events if last >= t and s[first] <= s[e]), LANEFOLLOW)
     return labels
 
 

@@ -15,6 +15,7 @@ from data_tools.labeling import (
     LabelingConfig,
     confusion_matrix,
     gt_command_labels,
+    lane_change_segments,
     lateral_labels,
     longitudinal_labels,
     plot_confusion,
@@ -28,27 +29,94 @@ def _labels(maneuver: str, seed: int = 0):
     return kin, lateral_labels(kin["gps"], kin["theta"], kin["is_junction"], LabelingConfig())
 
 
+def _travelled(gps: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gps, axis=0), axis=1))])
+
+
 @pytest.mark.parametrize(
     ("maneuver", "action"),
     [("turn_left", "LEFT"), ("turn_right", "RIGHT"), ("straight_junction", "STRAIGHT")],
 )
-def test_junction_manoeuvres(maneuver, action):
+def test_junction_manoeuvres_label_the_approach_the_junction_and_nothing_after(maneuver, action):
     kin, labels = _labels(maneuver)
-    start = kin["maneuver_start_frame"]
-    # Entering the junction core, the expert's future is the manoeuvre itself.
-    assert (labels[start - 5 : start + 5] == A[action]).all()
-    assert (labels[:10] == A["LANEFOLLOW"]).all()  # 35 m of straight road before it
+    cfg = LabelingConfig()
+    s = _travelled(kin["gps"])
+    junction = np.flatnonzero(kin["is_junction"])
+    first, last = junction[0], junction[-1]
+    # One manoeuvre, one label: from the moment the junction is within the planning horizon, through the whole
+    # passage (the frames at the junction entry used to read STRAIGHT before a turn's heading change showed) ...
+    approach = (s >= s[first] - cfg.turn_horizon_m + 1.0) & (np.arange(len(s)) <= last)
+    assert (labels[approach] == A[action]).all()
+    # ... lane following before the horizon reaches it and once the car has left it.
+    before = s < s[first] - cfg.turn_horizon_m - 1.0
+    assert before.sum() > 10 and (labels[before] == A["LANEFOLLOW"]).all()
+    after = np.arange(len(s)) > last
+    known = labels[after] >= 0
+    assert known.sum() > 10 and (labels[after][known] == A["LANEFOLLOW"]).all()
+
+
+def test_a_turn_changing_heading_late_in_the_junction_is_still_a_turn_on_entry():
+    # The first metres of a turn are nearly straight: a look-ahead window that ends there sees < 30 deg of
+    # heading change. The passage's net heading change labels every frame of it.
+    kin, _ = _labels("turn_left")
+    short = LabelingConfig(turn_horizon_m=4.0)
+    labels = lateral_labels(kin["gps"], kin["theta"], kin["is_junction"], short)
+    junction = np.flatnonzero(kin["is_junction"])
+    assert (labels[junction] == A["LEFT"]).all()
+
+
+def test_a_flickering_junction_flag_is_one_passage():
+    kin, reference = _labels("turn_right")
+    flicker = kin["is_junction"].copy()
+    junction = np.flatnonzero(flicker)
+    flicker[junction[len(junction) // 2]] = False  # one frame mid-junction reads "not a junction"
+    labels = lateral_labels(kin["gps"], kin["theta"], flicker, LabelingConfig())
+    np.testing.assert_array_equal(labels, reference)
+    # Split in two, each half of the 90 deg turn would turn by less than a 60 deg threshold: STRAIGHT twice.
+    whole = lateral_labels(kin["gps"], kin["theta"], flicker, LabelingConfig(turn_heading_deg=60.0))
+    split = lateral_labels(kin["gps"], kin["theta"], flicker,
+                           LabelingConfig(turn_heading_deg=60.0, junction_merge_gap_m=0.0))
+    assert (whole[junction] == A["RIGHT"]).all() and (split[junction] == A["STRAIGHT"]).any()
+
+
+def _path_from_turns(segments: list[tuple[float, float]], ds: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Local path (x, y) of consecutive (length m, heading change deg) segments, each of constant curvature."""
+    rates = np.concatenate([np.full(int(length / ds), np.radians(turn) / length * ds) for length, turn in segments])
+    yaw = np.concatenate([[0.0], np.cumsum(rates)])
+    return (np.concatenate([[0.0], np.cumsum(np.cos(yaw[:-1]) * ds)]),
+            np.concatenate([[0.0], np.cumsum(np.sin(yaw[:-1]) * ds)]))
+
+
+@pytest.mark.parametrize(("exit_number", "action"), [(1, "RIGHT"), (2, "STRAIGHT"), (3, "LEFT")])
+def test_roundabout_exits_read_as_the_turn_they_make(exit_number, action):
+    # Right onto the ring (50 deg), counter-clockwise around it, right off it: net -90 / 0 / +90 deg for the
+    # first / second / third exit, although every one of them turns right twice.
+    net = 90.0 * (exit_number - 2)
+    x, y = _path_from_turns([(50.0, 0.0), (10.0, -50.0), (14.0 * exit_number + 6.0, net + 100.0), (10.0, -50.0),
+                             (50.0, 0.0)])
+    gps, theta = _drive(x, y)
+    s = _travelled(gps)
+    inside = (s >= 50.0) & (s <= s[-1] - 50.0)
+    labels = lateral_labels(gps, theta, inside, LabelingConfig())
+    approach = s >= 50.0 - LabelingConfig().turn_horizon_m + 1.0
+    assert (labels[approach & (np.arange(len(s)) <= np.flatnonzero(inside)[-1])] == A[action]).all()
 
 
 @pytest.mark.parametrize(("maneuver", "action"), [("lane_change_left", "CHANGELANELEFT"),
                                                   ("lane_change_right", "CHANGELANERIGHT")])
 def test_lane_changes(maneuver, action):
     kin, labels = _labels(maneuver, seed=1)
+    cfg = LabelingConfig()
+    s = _travelled(kin["gps"])
     start, end = kin["maneuver_start_frame"], kin["maneuver_end_frame"]
-    # gt_command marks the change itself (30 m here): its frames are the lane change, start to finish ...
+    # gt_command marks the change itself (30 m here): its frames are the lane change, start to finish, and so
+    # are the frames from which it lies within the planning horizon ...
     assert (labels[start + 10 : end - 10] == A[action]).all()
+    ahead = (s >= s[start] - cfg.turn_horizon_m + 3.0) & (np.arange(len(s)) < start)
+    assert ahead.sum() > 10 and (labels[ahead] == A[action]).all()
     # ... while the straight road well before and well after it is lane following.
-    assert (labels[: start - 20] == A["LANEFOLLOW"]).all()
+    before = s < s[start] - cfg.turn_horizon_m - 3.0
+    assert before.sum() > 10 and (labels[before] == A["LANEFOLLOW"]).all()
     assert (labels[end + 20 : len(labels) - 10] == A["LANEFOLLOW"]).all()
     other = A["CHANGELANERIGHT"] if action == "CHANGELANELEFT" else A["CHANGELANELEFT"]
     assert not (labels == other).any()
@@ -75,21 +143,21 @@ def _lane_change_road(length_m: float = 24.0, offset_m: float = 3.5, lead_m: flo
     return x, offset_m * (0.5 - 0.5 * np.cos(np.pi * u))
 
 
-def test_frames_late_in_a_lane_change_still_see_the_whole_change():
+def test_every_frame_of_a_lane_change_and_its_horizon_is_the_change():
     x, y = _lane_change_road()
     gps, theta = _drive(x, y)
     junction = np.zeros(len(gps), dtype=bool)
-    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gps, axis=0), axis=1))])
-    frame_at = {u: int(np.searchsorted(travelled, 60.0 + 24.0 * u)) for u in (0.1, 0.5, 0.7, 0.85, 1.0)}
+    travelled = _travelled(gps)
+    frame_at = {u: int(np.searchsorted(travelled, 60.0 + 24.0 * u)) for u in (-0.8, 0.1, 0.5, 0.7, 0.95, 1.1)}
     labels = lateral_labels(gps, theta, junction, LabelingConfig())
-    # At 70 % of the change only 0.7 m of sideways travel is left ahead (less than half a lane), but the
-    # look-back window still holds the whole change: the frame is part of the lane change.
-    assert all(labels[frame_at[u]] == A["CHANGELANELEFT"] for u in (0.1, 0.5, 0.7, 0.85))
-    # Once (almost) nothing is left ahead the change is over: the car follows its new lane.
-    assert labels[frame_at[1.0]] == A["LANEFOLLOW"] and labels[frame_at[1.0] + 15] == A["LANEFOLLOW"]
-    # Looking only ahead, the remaining displacement alone is too small late in the change.
-    ahead_only = lateral_labels(gps, theta, junction, LabelingConfig(lane_change_behind_m=0.0))
-    assert ahead_only[frame_at[0.7]] == A["LANEFOLLOW"]
+    # 19 m before it (within the 20 m horizon), at its start, its straight middle and 95 % of the way across:
+    # the same label, although little sideways travel is left ahead late in the change.
+    assert all(labels[frame_at[u]] == A["CHANGELANELEFT"] for u in (-0.8, 0.1, 0.5, 0.7, 0.95))
+    # Once it is over the car follows its new lane.
+    assert labels[frame_at[1.1]] == A["LANEFOLLOW"] and labels[frame_at[1.1] + 15] == A["LANEFOLLOW"]
+    # Without merging across the change's straight middle, each half ends tilted: no lane change at all.
+    unmerged = lateral_labels(gps, theta, junction, LabelingConfig(lane_change_merge_m=0.0))
+    assert not (unmerged == A["CHANGELANELEFT"]).any()
 
 
 def test_two_lane_changes_to_the_same_side_never_look_like_a_change_back():
@@ -99,16 +167,15 @@ def test_two_lane_changes_to_the_same_side_never_look_like_a_change_back():
     gps, theta = _drive(x, first + second)
     junction = np.zeros(len(gps), dtype=bool)
     labels = lateral_labels(gps, theta, junction, LabelingConfig())
-    # Around the middle lane, both window ends lie inside the two changes, tilted alike: read naively, the
-    # straight piece between them is a change to the right. The settled-ends rule rejects that reading ...
     assert not (labels == A["CHANGELANERIGHT"]).any()
-    unsettled = lateral_labels(gps, theta, junction, LabelingConfig(lane_change_settle_deg=180.0))
-    assert (unsettled == A["CHANGELANERIGHT"]).any()
-    # ... and both changes (24 m = 40 frames each) keep most of their frames.
-    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gps, axis=0), axis=1))])
+    # Both changes (24 m = 40 frames each) keep all their frames.
+    travelled = _travelled(gps)
     for start_m in (60.0, 104.0):
-        change = slice(*np.searchsorted(travelled, [start_m, start_m + 24.0]))
-        assert (labels[change] == A["CHANGELANELEFT"]).mean() > 0.5
+        change = slice(*np.searchsorted(travelled, [start_m + 1.0, start_m + 23.0]))
+        assert (labels[change] == A["CHANGELANELEFT"]).all()
+    # Merged into one stretch (a merge distance longer than the 20 m between them), they would be one change.
+    merged = lateral_labels(gps, theta, junction, LabelingConfig(lane_change_merge_m=30.0))
+    assert (merged[np.searchsorted(travelled, 94.0)] == A["CHANGELANELEFT"])
 
 
 def test_a_slow_s_curve_is_lane_follow_not_a_lane_change():
@@ -145,8 +212,10 @@ def test_no_lane_change_inside_a_junction():
     junction = np.ones(len(gps), dtype=bool)  # e.g. a roundabout's curves that happen to end parallel
     labels = lateral_labels(gps, theta, junction, LabelingConfig())
     assert not (labels >= A["CHANGELANELEFT"]).any()
-    allowed = lateral_labels(gps, theta, junction, LabelingConfig(lane_change_outside_junctions=False))
-    assert (allowed == A["CHANGELANELEFT"]).any()
+    s, valid = _travelled(gps), np.ones(len(gps), dtype=bool)
+    assert lane_change_segments(gps, theta, s, valid, junction, LabelingConfig()) == []
+    allowed = lane_change_segments(gps, theta, s, valid, junction, LabelingConfig(lane_change_outside_junctions=False))
+    assert [label for _, _, label in allowed] == [A["CHANGELANELEFT"]]
 
 
 def test_a_curve_without_junction_is_lane_follow():

@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
 
     from data_tools.cli_support import load_group_config
     from data_tools.labeling import LabelingConfig
-    from data_tools.route_labels import label_routes
+    from data_tools.route_labels import agreement_table, label_routes
     from lad_drive.constants import LATERAL_ACTION_SHORT
 
     cfg = load_group_config("labeling", args.config, {"turn_heading_deg": args.turn_heading_deg,
@@ -43,5 +43,9 @@ def run(args: argparse.Namespace) -> int:
     agreement = summary["agreement"]
     console.print(f"{summary['routes']} routes, {summary['frames']} frames; agreement "
                   f"{'n/a' if agreement is None else f'{agreement:.1%}'}; skipped routes: {len(summary['skipped_routes'])}")
+    plan = agreement_table(summary)
+    if plan:
+        console.print("agreement with the route plan's manoeuvre (embedded world), per planned class:")
+        console.print(plan, markup=False, highlight=False)
     console.print(f"wrote {args.out}/labels.jsonl, confusion.json, confusion.png")
     return 0
