@@ -89,7 +89,7 @@ def _instantiate_logger(node: DictConfig) -> Logger:
     """One logger of ``cfg.logger``; a wandb logger without an explicit ``id`` gets its run folder's id."""
     target = node.get("_target_")
     if target and issubclass(get_class(target), WandbLogger) and not node.get("id"):
-        return instantiate(node, id=persistent_run_id(node.save_dir))
+        return instantiate(node, id=persistent_run_id(node.get("save_dir") or "."))
     return instantiate(node)
 
 
