@@ -27,7 +27,10 @@ pipeline:
   # Closed-loop suite run by the `closed_loop` stage (lad_drive.eval.closed_loop.run_suite).
   closed_loop_suite: tiny
   closed_loop_max_routes: null
+  closed_loop_workers: 1          # routes driven in parallel processes (lad-eval closed-loop --workers)
   openloop_max_batches: null      # null: every validation clip
+  junction_radius_m: 20.0         # the `intent` stage's counterfactual spread is taken within this distance of a junction
+  feature_cache_dir: ${paths.run_dir}/features   # the `cache_features` stage writes the frozen encoder's tokens here
 
 # Training behaviour (lad_drive/training/system.py); model sizes live in conf/model/.
 training:
@@ -61,7 +64,8 @@ pretrain:
   occupancy_pos_weight: 4.0       # occupied cells are rare
   bev: {range_lo: [-8.0, -16.0], range_hi: [24.0, 16.0], cells: 8}   # ego frame x forward, y left (m)
   head: {num_heads: 4, ffn_dim: 128, init_std: 0.02}
-  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1}
+  junction_bins_m: [0.5, 10.0, 20.0, 30.0]   # junction-distance classes: inside, < 10, < 20, < 30 m, farther / none
+  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5}
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 

@@ -28,7 +28,7 @@ SCHEMA = "lad-drive-clip/1"
 REQUIRED_KEYS = ("gps_x", "gps_y", "theta", "speed", "x_command", "y_command")
 PER_CLIP_ARRAYS = (
     "waypoints", "waypoint_mask", "lateral_action", "longitudinal_action", "gt_command", "is_junction",
-    "speed", "yaw", "yaw_rate", "target_point", "light_state",
+    "speed", "yaw", "yaw_rate", "target_point", "light_state", "junction_distance",
 )
 _JPEG_SOI, _JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
 
@@ -79,6 +79,7 @@ class RouteArrays:
         self.command_point = self.command_point.reshape(n, 2)
         self.is_junction = np.array([bool(m.get("is_junction", False)) for m in measurements], dtype=bool)
         self.gt_command = np.array([_road_option(m.get("gt_command")) for m in measurements], dtype=np.int64)
+        self.junction_distance = distance_to_next_junction(self.gps, self.is_junction)
         self.geometric = lateral_labels(self.gps, self.theta, self.is_junction, labeling)
         self.longitudinal = longitudinal_labels(self.speed, labeling)
 
@@ -90,6 +91,20 @@ class RouteArrays:
             values = (*self.gps[t], self.theta[t], self.speed[t], *self.command_point[t])
             if not all(math.isfinite(v) for v in values):
                 raise SkipClip("nan_measurement", f"frame {t}: non-finite position/heading/speed/target")
+
+
+def distance_to_next_junction(gps: np.ndarray, is_junction: np.ndarray) -> np.ndarray:
+    """Metres travelled along the driven path from each frame to the next junction frame (0 inside a junction,
+    inf when no junction follows): where the manoeuvre is, for the perception targets and the evaluation."""
+    step = np.linalg.norm(np.diff(np.asarray(gps, dtype=np.float64), axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(step), step, 0.0))])
+    next_s = np.full(len(s), np.inf)
+    frames = np.flatnonzero(is_junction)
+    if len(frames):
+        upcoming = np.searchsorted(frames, np.arange(len(s)), side="left")
+        has = upcoming < len(frames)
+        next_s[has] = s[frames[upcoming[has]]]
+    return next_s - s
 
 
 def _road_option(value) -> int:
@@ -217,6 +232,7 @@ def build_sample(clip: ClipSpec, route: RouteFiles, arrays: RouteArrays, opts: S
         "yaw_rate": yaw_rate.astype(np.float32),
         "target_point": target.astype(np.float32),
         "light_state": lights,
+        "junction_distance": arrays.junction_distance[idx].astype(np.float32),
     }
     meta = {
         "schema": SCHEMA,

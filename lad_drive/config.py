@@ -26,9 +26,25 @@ def wandb_offline() -> bool:
     return not os.environ.get("WANDB_API_KEY")
 
 
+# CPU flags of a native bf16 matrix unit (Intel AMX, AVX512-BF16): without one, bf16 autocast is emulated and
+# several times *slower* than float32 (measured 6x on a 2-core Xeon with AVX512 only, small GEMMs).
+NATIVE_BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def cpu_precision(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
+    """Lightning precision for CPU training: ``bf16-mixed`` where the CPU does bf16 natively, else ``32-true``."""
+    try:
+        flags = set(Path(cpuinfo).read_text(errors="replace").split())
+    except OSError:
+        return "32-true"
+    return "bf16-mixed" if flags & set(NATIVE_BF16_CPU_FLAGS) else "32-true"
+
+
 def _register_resolvers() -> None:
     if not OmegaConf.has_resolver("lad_wandb_offline"):
         OmegaConf.register_new_resolver("lad_wandb_offline", wandb_offline)
+    if not OmegaConf.has_resolver("lad_cpu_precision"):
+        OmegaConf.register_new_resolver("lad_cpu_precision", cpu_precision)
 
 
 _register_resolvers()

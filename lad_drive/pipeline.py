@@ -23,7 +23,8 @@ from lad_drive.errors import CommandError, ConfigError
 
 StageFn = Callable[[DictConfig, dict], dict | None]
 # Training metrics shown per stage and in the summary (all of them are in the CSV / wandb run).
-SUMMARY_METRICS = ("train/loss_epoch", "val/loss", "val/ade", "val/fde", "val/min_ade", "val/action_accuracy", "val/ece")
+SUMMARY_METRICS = ("train/loss_epoch", "val/loss", "val/ade", "val/fde", "val/min_ade", "val/action_accuracy",
+                   "val/action_macro_recall", "val/ece")
 
 
 def _console():
@@ -137,14 +138,34 @@ def _stage_pretrain_encoder(cfg: DictConfig, context: dict) -> dict:
     return {"encoder_checkpoint": result["checkpoint"], "pretrain": result["metrics"]}
 
 
+def _stage_cache_features(cfg: DictConfig, context: dict) -> dict:
+    """Encode every clip once with the frozen encoder (``lad-data cache-features``): training then reads encoder
+    tokens instead of decoding cameras and LiDAR and running the encoder at every step."""
+    from lad_drive.training.feature_cache import build_feature_cache
+
+    out = Path(str(cfg.pipeline.feature_cache_dir))
+    manifest = out / "manifest.json"
+    inputs = [Path(str(cfg.data.shards_dir)) / "manifest.json"]
+    if context.get("encoder_checkpoint"):
+        inputs.append(Path(context["encoder_checkpoint"]))
+    if _skip(cfg) and _up_to_date([manifest], inputs):
+        return {"features_dir": str(out), "feature_cache": "up to date"}
+    build_feature_cache(_with_encoder(cfg, {k: v for k, v in context.items() if k != "features_dir"}), out)
+    return {"features_dir": str(out), "feature_cache": str(out)}
+
+
 def _with_encoder(cfg: DictConfig, context: dict) -> DictConfig:
-    """The config with ``model.vision_encoder.checkpoint`` pointing at this run's pretrained encoder, if any."""
-    ckpt = context.get("encoder_checkpoint")
-    if not ckpt:
+    """The config with ``model.vision_encoder.checkpoint`` pointing at this run's pretrained encoder, if any, and
+    ``data.features_dir`` at the feature cache the pipeline built, if any."""
+    ckpt, features = context.get("encoder_checkpoint"), context.get("features_dir")
+    if not ckpt and not features:
         return cfg
     cfg = cfg.copy()
     with open_dict(cfg):
-        cfg.model.vision_encoder.checkpoint = ckpt
+        if ckpt:
+            cfg.model.vision_encoder.checkpoint = ckpt
+        if features:
+            cfg.data.features_dir = features
     return cfg
 
 
@@ -210,7 +231,8 @@ def _stage_openloop(cfg: DictConfig, context: dict) -> dict:
         report = evaluate_checkpoint(ckpt, out_dir=out_dir, max_batches=cfg.pipeline.get("openloop_max_batches"))
     m = report["metrics"]
     return {"openloop": {"ADE": m["ade"], "FDE": m["fde"], "minADE": m["min_ade"], "L2@avg": m["l2_avg"],
-                         "action_acc": m["action_accuracy"], "ECE": m["ece"]},
+                         "action_acc": m["action_accuracy"], "macro_recall": m.get("action_macro_recall"),
+                         "ECE": m["ece"]},
             "openloop_report": report["paths"]["markdown"]}
 
 
@@ -231,8 +253,42 @@ def _stage_closed_loop(cfg: DictConfig, context: dict) -> dict:
     agent = OmegaConf.merge({"buffer": {"max_frames": int(cfg.data.max_frames)}}, cfg.get("agent") or {})
     agent_cfg = {"agent": OmegaConf.to_container(agent, resolve=True)}
     results = run_suite(str(ckpt), suite=str(cfg.pipeline.closed_loop_suite), seed=int(cfg.seed), cfg=agent_cfg,
-                        out_dir=str(out_dir), max_routes=cfg.pipeline.get("closed_loop_max_routes"))
+                        out_dir=str(out_dir), max_routes=cfg.pipeline.get("closed_loop_max_routes"),
+                        workers=int(cfg.pipeline.get("closed_loop_workers", 1)))
     return {"closed_loop": _closed_loop_summary(results), "closed_loop_results": str(results_file)}
+
+
+def _stage_expert(cfg: DictConfig, context: dict) -> dict:
+    """The privileged expert on the closed-loop stage's routes, through the same scorer: the ceiling."""
+    try:
+        from lad_drive.eval.expert import run_expert_suite
+    except ImportError as exc:
+        return {"expert": f"skipped (embedded world unavailable: {exc})"}
+    suite = str(cfg.pipeline.closed_loop_suite)
+    results_file = Path(str(cfg.paths.run_dir)) / "eval" / "expert" / f"{suite}_seed{int(cfg.seed)}.json"
+    if _skip(cfg) and results_file.is_file():
+        results = json.loads(results_file.read_text())
+    else:
+        results = run_expert_suite(suite, seed=int(cfg.seed), out_path=results_file,
+                                   max_routes=cfg.pipeline.get("closed_loop_max_routes"))
+    return {"expert": _closed_loop_summary(results), "expert_results": str(results_file)}
+
+
+def _stage_intent(cfg: DictConfig, context: dict) -> dict:
+    """Counterfactual spread and instruction-flip rate of the last checkpoint (lad_drive/eval/intent.py)."""
+    from lad_drive.eval.intent import evaluate_intent
+
+    ckpt = Path(context.get("last_ckpt") or Path(str(cfg.paths.run_dir)) / "checkpoints" / "last.ckpt")
+    out = Path(str(cfg.paths.run_dir)) / "eval" / "intent.json"
+    if _skip(cfg) and _up_to_date([out], [ckpt]):
+        metrics = json.loads(out.read_text())
+    else:
+        metrics = evaluate_intent(ckpt, float(cfg.pipeline.get("junction_radius_m", 20.0)),
+                                  max_batches=cfg.pipeline.get("openloop_max_batches"))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(metrics, indent=1))
+    return {"intent": {"spread_m": metrics["counterfactual_spread_m"], "flip_rate": metrics["instruction_flip_rate"]},
+            "intent_metrics": metrics}
 
 
 def _closed_loop_summary(results) -> dict | str:
@@ -262,7 +318,7 @@ def _stage_summary(cfg: DictConfig, context: dict) -> dict:
     table = Table(title=f"LAD-Drive run '{cfg.run_name}'", show_lines=False)
     table.add_column("stage")
     table.add_column("result", overflow="fold")
-    for name in ("data", "pretrain", "stage1", "stage2", "train", "openloop", "closed_loop"):
+    for name in ("data", "pretrain", "feature_cache", "stage1", "stage2", "train", "openloop", "intent", "closed_loop", "expert"):
         if name not in context:
             continue
         value = context[name]
@@ -277,19 +333,81 @@ def _stage_summary(cfg: DictConfig, context: dict) -> dict:
         table.add_row("closed-loop results", str(context["closed_loop_results"]))
     if context.get("openloop_report"):
         table.add_row("open-loop report", str(context["openloop_report"]))
+    summary_path = write_summary_json(cfg, context)
+    table.add_row("summary.json", str(summary_path))
     _console().print(table)
-    return {"summary": "printed"}
+    return {"summary": str(summary_path)}
+
+
+def _scores(document: dict | None) -> dict:
+    """Routes driven and DS / RC / IS (0-100, as LB1.0 prints them) of a results document."""
+    if not isinstance(document, dict):
+        return {}
+    record = document.get("_checkpoint", {}).get("global_record", {})
+    scores = record.get("scores", {}) if isinstance(record, dict) else {}
+    if not scores:
+        return {}
+    routes = len(document.get("_checkpoint", {}).get("records", []))
+    return {"routes": routes, "DS": float(scores["score_composed"]), "RC": float(scores["score_route"]),
+            "IS": float(scores["score_penalty"])}
+
+
+def _git_commit() -> str | None:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                             text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def write_summary_json(cfg: DictConfig, context: dict) -> Path:
+    """``<run>/summary.json``: the run's decisive numbers in one file (schema in docs/training.md)."""
+    run_dir = Path(str(cfg.paths.run_dir))
+    summary: dict = {"run_name": str(cfg.run_name), "seed": int(cfg.seed), "commit": _git_commit()}
+    report = None
+    report_path = run_dir / "eval" / "openloop" / "openloop.json"
+    if report_path.is_file():
+        report = json.loads(report_path.read_text())
+    if report is not None:
+        m = report["metrics"]
+        summary["openloop"] = {"ade_m": m["ade"], "fde_m": m["fde"], "min_ade_m": m["min_ade"], "l2_avg_m": m["l2_avg"],
+                               "action_accuracy": m["action_accuracy"],
+                               "action_macro_recall": m.get("action_macro_recall"),
+                               "action_recall": m["action_recall"], "confusion": m["confusion"], "ece": m["ece"],
+                               "frames": m["num_frames"]}
+    for key, results_key in (("closed_loop", "closed_loop_results"), ("expert", "expert_results")):
+        path = context.get(results_key)
+        if path and Path(path).is_file():
+            scores = _scores(json.loads(Path(path).read_text()))
+            if scores:
+                summary[key] = {"suite": str(cfg.pipeline.closed_loop_suite), **scores}
+    intent = context.get("intent_metrics")
+    if intent is None and (run_dir / "eval" / "intent.json").is_file():
+        intent = json.loads((run_dir / "eval" / "intent.json").read_text())
+    if intent is not None:
+        summary["counterfactual_spread_m"] = intent["counterfactual_spread_m"]
+        summary["instruction_flip_rate"] = intent["instruction_flip_rate"]
+        summary["intent"] = intent
+    path = run_dir / "summary.json"
+    path.write_text(json.dumps(summary, indent=1, allow_nan=True))
+    return path
 
 
 STAGES: dict[str, StageFn] = {
     "config": _write_config,
     "data": _stage_data,
     "pretrain_encoder": _stage_pretrain_encoder,
+    "cache_features": _stage_cache_features,
     "stage1": _stage_1,
     "stage2": _stage_2,
     "train": _stage_train,
     "openloop": _stage_openloop,
     "closed_loop": _stage_closed_loop,
+    "expert": _stage_expert,
+    "intent": _stage_intent,
     "summary": _stage_summary,
 }
 

@@ -1,5 +1,6 @@
 """`make train` at micro size: every stage of the embedded pipeline runs (generate → pack → anchors → encoder
-pretraining → stage 1 → stage 2 → open-loop → closed-loop → summary), and a re-run skips what is up to date."""
+pretraining → feature cache → stage 1 → stage 2 → open-loop → intent → closed-loop → expert → summary), its ``summary.json`` holds
+the decisive numbers in the documented schema, and a re-run skips what is up to date."""
 
 from __future__ import annotations
 
@@ -20,14 +21,15 @@ MICRO = [
     "training.curriculum.stages=[{name: spatial_grounding, start_epoch: 0, lambda_action: 0.0},"
     "{name: semantic_alignment, start_epoch: 1, lambda_action: 1.0}]",
     "training.figures.num_panels=1", "pipeline.openloop_max_batches=2", "pipeline.closed_loop_max_routes=1",
+    "pipeline.closed_loop_workers=1",
     "+agent.closed_loop.max_ticks=120",  # 6 s of driving: enough for a leaderboard record
 ]
 
 
 def test_make_train_pipeline_end_to_end(lad_env, capsys):
     cfg = compose(MICRO)
-    assert list(cfg.pipeline.stages) == ["data", "pretrain_encoder", "stage1", "stage2", "openloop", "closed_loop",
-                                         "summary"]
+    assert list(cfg.pipeline.stages) == ["data", "pretrain_encoder", "cache_features", "stage1", "stage2", "openloop",
+                                         "intent", "closed_loop", "expert", "summary"]
     run_pipeline(cfg)
     out = capsys.readouterr().out
     run_dir = Path(cfg.paths.run_dir)
@@ -39,15 +41,36 @@ def test_make_train_pipeline_end_to_end(lad_env, capsys):
     assert report["metrics"]["num_frames"] > 0
     closed = list((run_dir / "eval" / "closed_loop").glob("tiny_seed*.json"))
     assert closed and json.loads(closed[0].read_text())["_checkpoint"]["records"]
-    for name in ("stage1", "stage2", "openloop", "closed_loop", "run folder", "dashboard"):
+    for name in ("stage1", "stage2", "openloop", "intent", "closed_loop", "expert", "run folder", "dashboard",
+                 "summary.json"):
         assert name in out, f"summary table lacks {name!r}"
+    _check_summary_schema(json.loads((run_dir / "summary.json").read_text()), int(cfg.seed))
 
     # A re-run finds every output up to date and redoes nothing.
     run_pipeline(cfg)
     out = capsys.readouterr().out
     for phrase in ("routes up to date", "shards up to date", "anchors up to date", "'pretrain': 'up to date'",
-                   "up to date (2 epochs)"):
+                   "'feature_cache': 'up to date'", "up to date (2 epochs)"):
         assert phrase in out, phrase
+
+
+def _check_summary_schema(summary: dict, seed: int) -> None:
+    """The keys checks read (docs/training.md, "summary.json"): plain numbers, DS/RC in 0-100."""
+    from lad_drive.constants import LATERAL_ACTIONS
+
+    number = (int, float)
+    openloop = summary["openloop"]
+    for key in ("ade_m", "fde_m", "action_accuracy", "action_macro_recall", "ece"):
+        assert isinstance(openloop[key], number) and not isinstance(openloop[key], bool), key
+    assert set(openloop["action_recall"]) == set(LATERAL_ACTIONS)
+    assert 0.0 <= openloop["action_accuracy"] <= 1.0
+    for key in ("closed_loop", "expert"):
+        block = summary[key]
+        assert block["routes"] >= 1 and 0.0 <= block["DS"] <= 100.0 and 0.0 <= block["RC"] <= 100.0
+        assert 0.0 <= block["IS"] <= 1.0
+    assert summary["closed_loop"]["suite"] == "tiny"
+    assert isinstance(summary["counterfactual_spread_m"], float) and isinstance(summary["instruction_flip_rate"], float)
+    assert summary["seed"] == seed and "commit" in summary
 
 
 def test_data_stage_is_what_make_data_runs(lad_env):

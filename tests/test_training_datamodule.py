@@ -108,7 +108,8 @@ def test_training_epoch_has_a_fixed_batch_count_and_padding_masks(shards):
         f = b["features"]
         assert f["rgb_front"].shape[:2] == f["frame_mask"].shape and f["frame_mask"].shape[0] == 2
         lengths = f["frame_mask"].sum(1).tolist()
-        assert set(lengths) <= {3, 5} and f["frame_mask"].shape[1] == max(lengths)
+        # Training windows end at a drawn frame of their 3- or 5-frame clip (tests/test_training_windows.py).
+        assert all(1 <= n <= 5 for n in lengths) and f["frame_mask"].shape[1] == max(lengths)
         assert (b["targets"]["lateral_action"][~f["frame_mask"]] == -1).all()
 
 

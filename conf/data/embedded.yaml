@@ -40,6 +40,8 @@ features:
   lidar_max_points: 4096    # points per frame after shuffling (paper: 40000)
   max_instruction_tokens: 64
   max_frames: ${..max_frames}
+  train_window: random_end  # which frames make a sample: random_end (a window ending anywhere) | head (first frames)
+  eval_window: chunks       # chunks (every frame once, windows ending at the clip's end) | head
   seed: ${seed}
   augment:
     enabled: false          # LMDrive configured RandomResize [0.95, 1.05] but never applied it

@@ -29,6 +29,8 @@ features:
   lidar_max_points: 40000
   max_instruction_tokens: 64
   max_frames: ${..max_frames}
+  train_window: random_end  # which frames make a sample: random_end (a window ending anywhere) | head (first frames)
+  eval_window: chunks       # chunks (every frame once, windows ending at the clip's end) | head
   seed: ${seed}
   augment:
     enabled: true

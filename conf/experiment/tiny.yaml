@@ -8,8 +8,10 @@ defaults:
   - override /trainer: cpu
 experiment_name: tiny
 pipeline:
-  stages: [data, pretrain_encoder, stage1, stage2, openloop, closed_loop, summary]
-  closed_loop_max_routes: 4
+  stages: [data, pretrain_encoder, cache_features, stage1, stage2, openloop, intent, closed_loop, expert, summary]
+  closed_loop_max_routes: null   # every route of the tiny suite
+  closed_loop_workers: 2         # one route per core
+  feature_cache_dir: ${paths.data_dir}/embedded/features   # shared by every run on this data and encoder
 data:
   generate:
     num_routes: 40

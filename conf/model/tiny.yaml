@@ -63,6 +63,7 @@ tokenizer:
 action_decoder:
   hidden_dim: null           # null = LLM width (4096 -> 4096 -> 6 at paper size)
   longitudinal: false        # Table 3 row "+lat+long+ego"
+  supervised: auto           # auto: the action CE trains the head only where p̂ conditions the decoder (use_lateral)
 
 regression:
   hidden_dim: null
@@ -80,6 +81,7 @@ diffusion:
   confidence_prior: 0.01     # initial sigmoid confidence of every mode
   ego_dim: 3                 # speed, sin dyaw, cos dyaw (contract C2)
   num_modes: 20              # placeholder anchors only; real K comes from anchors.npy
+  intent_film: false         # true: z_si also scales/shifts every mode's features (FiLM) after the attention (not in the paper)
   upstream_parity: false     # reproduce the released forward (FFN w/o residual, fixed box, [50, 0] @ 100 steps)
   deterministic: false       # true = zero noise at inference
   inference_seed: 0          # seed of the default generator when predict() gets none
@@ -117,3 +119,7 @@ loss:
   focal_alpha: 0.25
   regression_lambda_wp: 1.0
   regression_lambda_end: 0.2
+  cls_reduction: mean        # mean over frames x anchors (released code) | sum_anchors (the paper's Σ_i, K x larger)
+  action_class_weights: null # per-class CE weights (6 values, action index order); null = unweighted
+  detach_belief: false       # true: the decoder's p̂ carries no gradient (released code: p̂ is trained by L_wp too)
+  belief_teacher_forcing: 0.0  # share of training frames whose decoder is conditioned on the one-hot label, not p̂

@@ -4,7 +4,7 @@ accelerator: cpu
 devices: 1
 num_nodes: 1
 strategy: auto
-precision: bf16-mixed          # CPU bf16 autocast is ~2x faster here (AMX)
+precision: ${lad_cpu_precision:}   # bf16-mixed where the CPU has native bf16 (AMX: ~2x faster), else 32-true (bf16 emulated: ~6x slower)
 max_epochs: 6
 max_steps: -1
 gradient_clip_val: 0.3

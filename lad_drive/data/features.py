@@ -22,6 +22,11 @@ from lad_drive.data.frames import wrap_angle
 from lad_drive.errors import ConfigError
 
 EGO_STATUS_DIM = 3  # speed, sin Δyaw, cos Δyaw
+# Which frames of a clip make a sample (``data.features.train_window`` / ``eval_window``):
+#   head       the first ``max_frames`` frames (one sample per clip; frames after them are never seen)
+#   random_end one window of up to ``max_frames`` frames ending at a uniformly drawn frame (training)
+#   chunks     consecutive windows of ``max_frames`` frames ending at the last frame (every frame once; eval)
+WINDOW_POLICIES = ("head", "random_end", "chunks")
 
 
 def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -88,6 +93,11 @@ class ClipFeatureBuilder:
         self.max_instruction_tokens = int(select(cfg, "max_instruction_tokens", 64))
         self.max_frames = int(select(cfg, "max_frames", 40))
         self.seed = int(select(cfg, "seed", 0))
+        key = "train_window" if train else "eval_window"
+        self.window = str(select(cfg, key, "random_end" if train else "chunks"))
+        if self.window not in WINDOW_POLICIES or (train and self.window == "chunks"):
+            allowed = [p for p in WINDOW_POLICIES if not (train and p == "chunks")]
+            raise ConfigError(f"data.features.{key} must be one of {allowed}, got {self.window!r}")
         augment = select(cfg, "augment", {}) or {}
         jitter = select(augment, "scale_jitter")
         self.scale_jitter: tuple[float, float] | None = None
@@ -113,6 +123,24 @@ class ClipFeatureBuilder:
 
     def num_frames(self, clip: Mapping[str, Any]) -> int:
         return min(len(clip["speed"]), self.max_frames)
+
+    def windows(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> list[tuple[int, int]]:
+        """``[start, end)`` frame ranges of the samples this clip makes under the builder's window policy.
+
+        The closed-loop agent predicts at *every* frame of an instruction from the window of (up to
+        ``max_frames``) frames that ends there, so training draws windows ending anywhere in the clip and
+        evaluation covers every frame; ``head`` keeps the first frames only (what LMDrive's loader did).
+        """
+        n, w = len(clip["speed"]), self.max_frames
+        if n == 0:
+            raise ValueError(f"clip {clip.get('key', '?')!r} has no frames")
+        if self.window == "head":
+            return [(0, min(n, w))]
+        if self.window == "random_end":
+            end = int(torch.randint(0, n, (1,), generator=generator)) + 1
+            return [(max(0, end - w), end)]
+        ends = range(n, 0, -w)
+        return sorted((max(0, e - w), e) for e in ends)
 
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Model inputs of one clip; keys and shapes of contract C2 without the batch dimension."""
@@ -238,6 +266,17 @@ def features_from_frames(
 ) -> dict[str, torch.Tensor]:
     """Module-level form of :meth:`ClipFeatureBuilder.features_from_frames` (the agent's entry point)."""
     return builder.features_from_frames(frames, instruction)
+
+
+def window_clip(clip: Mapping[str, Any], start: int, end: int) -> dict[str, Any]:
+    """The clip restricted to frames ``[start, end)``: every per-frame array or list is sliced (the rest, e.g.
+    key, instruction and route, is shared); the identity for the whole clip."""
+    n = len(clip["speed"])
+    if (start, end) == (0, n):
+        return dict(clip)
+    if not 0 <= start < end <= n:
+        raise ValueError(f"window [{start}, {end}) outside the clip's {n} frames")
+    return {k: v[start:end] if isinstance(v, (np.ndarray, list)) and len(v) == n else v for k, v in clip.items()}
 
 
 def scale_about_centre(images: torch.Tensor, scale: float) -> torch.Tensor:

@@ -92,6 +92,57 @@ def default_results_path(suite: str, seed: int, out_dir: str | Path | None = Non
     return folder / f"{suite}_seed{int(seed)}.json"
 
 
+def _drive_route(agent, world, route, index: int, seed: int, loop_cfg, suite: str, out_path: Path,
+                 gif: bool) -> dict:
+    """Drive one route with ``agent`` (reset to the route's noise seed) and return its leaderboard record."""
+    noise_seed = route_noise_seed(seed, route.route_id)
+    agent.reset(noise_seed)
+    obs = world.reset(route)
+    cap = int(loop_cfg.max_ticks) if loop_cfg.max_ticks is not None else world.max_ticks()
+    bev = None
+    if gif:
+        from lad_drive.agent.bev import BevRenderer
+
+        bev = BevRenderer(loop_cfg.bev_range_m)
+    frames = []
+    started = time.perf_counter()
+    done, ticks = False, 0
+    while not done and ticks < cap:
+        control = agent.step(obs, timestamp=obs.tick * world.tick_s)
+        if bev is not None and ticks % int(loop_cfg.bev_every) == 0 and agent.last is not None:
+            frames.append(bev.draw(agent.last, title=f"{suite} {route.route_id}"))
+        obs, done = world.step(control)
+        ticks += 1
+    elapsed = time.perf_counter() - started
+    outcome = outcome_from_world_record(world.route_record(), index, elapsed, {"noise_seed": noise_seed})
+    if frames:
+        from lad_drive.agent.bev import save_gif
+
+        fps = float(loop_cfg.gif_speedup) / (world.tick_s * int(loop_cfg.bev_every))
+        save_gif(frames, out_path.parent / f"{out_path.stem}_bev" / f"{route.route_id}.gif", fps)
+    return route_record(outcome)
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(checkpoint: str, agent_cfg: dict, sim_cfg: dict, run_cfg: Any) -> None:
+    """One agent and one world per worker process, built once (one intra-op thread: the workers fill the cores)."""
+    from lad_drive.sim import EmbeddedWorld
+
+    torch.set_num_threads(1)
+    agent_cfg = OmegaConf.create(agent_cfg)
+    _WORKER.update(agent=build_agent(checkpoint, agent_cfg, run_cfg), world=EmbeddedWorld(OmegaConf.create(sim_cfg)),
+                   loop_cfg=agent_cfg.closed_loop)
+
+
+def _worker_drive(route_dict: dict, index: int, seed: int, suite: str, out_path: str, gif: bool) -> dict:
+    from lad_drive.sim.types import RouteSpec
+
+    return _drive_route(_WORKER["agent"], _WORKER["world"], RouteSpec.from_dict(route_dict), index, seed,
+                        _WORKER["loop_cfg"], suite, Path(out_path), gif)
+
+
 def run_suite(
     checkpoint_path_or_model: str | Path | torch.nn.Module,
     suite: str = "tiny",
@@ -103,15 +154,18 @@ def run_suite(
     max_routes: int | None = None,
     progress: bool = True,
     out_dir: str | Path | None = None,
+    workers: int = 1,
 ) -> dict:
     """Drive every route of ``suite`` and return (and write) the leaderboard-1.0 results document.
 
     ``cfg`` may hold ``agent`` and ``sim`` sections (a full run config) or be None (conf/agent + conf/sim
     defaults). ``run_cfg`` is the training config of an in-memory model (a checkpoint carries its own).
     The file goes to ``out_path``, else ``out_dir/<suite>_seed<S>.json`` (``out_dir`` defaults to
-    ``$LAD_OUTPUT_DIR/closed_loop``); ``max_routes`` drives only the first routes of the suite.
+    ``$LAD_OUTPUT_DIR/closed_loop``); ``max_routes`` drives only the first routes of the suite. ``workers`` > 1
+    drives routes in that many processes (one agent and world each, one thread each); every route's noise seed
+    depends on the route only, so the results are the same for any worker count.
     """
-    from lad_drive.sim import EmbeddedWorld, load_suite
+    from lad_drive.sim import load_suite
 
     agent_cfg = as_agent_config(cfg)
     sim_cfg = _sim_config(cfg)
@@ -120,52 +174,51 @@ def run_suite(
         routes = routes[: int(max_routes)]
     if not routes:
         raise ConfigError(f"suite {suite!r} has no routes")
-    agent = build_agent(checkpoint_path_or_model, agent_cfg, run_cfg)
-    world = EmbeddedWorld(sim_cfg)
     out_path = Path(out_path) if out_path is not None else default_results_path(suite, seed, out_dir)
-    loop_cfg = agent_cfg.closed_loop
-    bev = None
-    if gif:
-        from lad_drive.agent.bev import BevRenderer
-
-        bev = BevRenderer(loop_cfg.bev_range_m)
+    in_memory = isinstance(checkpoint_path_or_model, torch.nn.Module)
     extra = {
         "world": "embedded",
         "suite": suite,
         "seed": int(seed),
-        "checkpoint": str(checkpoint_path_or_model) if not isinstance(checkpoint_path_or_model, torch.nn.Module)
-        else "<in-memory model>",
-        "noise_seeds": {},
+        "checkpoint": "<in-memory model>" if in_memory else str(checkpoint_path_or_model),
+        "noise_seeds": {route.route_id: route_noise_seed(seed, route.route_id) for route in routes},
     }
-    records: list[dict] = []
-    bar = tqdm(routes, desc=f"closed loop {suite}", unit="route", disable=not progress)
-    for index, route in enumerate(bar):
-        noise_seed = route_noise_seed(seed, route.route_id)
-        extra["noise_seeds"][route.route_id] = noise_seed
-        agent.reset(noise_seed)
-        obs = world.reset(route)
-        cap = int(loop_cfg.max_ticks) if loop_cfg.max_ticks is not None else world.max_ticks()
-        frames = []
-        started = time.perf_counter()
-        done, ticks = False, 0
-        while not done and ticks < cap:
-            control = agent.step(obs, timestamp=obs.tick * world.tick_s)
-            if bev is not None and ticks % int(loop_cfg.bev_every) == 0 and agent.last is not None:
-                frames.append(bev.draw(agent.last, title=f"{suite} {route.route_id}"))
-            obs, done = world.step(control)
-            ticks += 1
-        elapsed = time.perf_counter() - started
-        outcome = outcome_from_world_record(world.route_record(), index, elapsed, {"noise_seed": noise_seed})
-        records.append(route_record(outcome))
-        if frames:
-            from lad_drive.agent.bev import save_gif
+    workers = max(1, min(int(workers), len(routes)))
+    if workers > 1 and in_memory:
+        raise ConfigError("closed loop with --workers > 1 needs a checkpoint file, not an in-memory model")
+    records: list[dict | None] = [None] * len(routes)
+    bar = tqdm(total=len(routes), desc=f"closed loop {suite}", unit="route", disable=not progress)
 
-            fps = float(loop_cfg.gif_speedup) / (world.tick_s * int(loop_cfg.bev_every))
-            save_gif(frames, out_path.parent / f"{out_path.stem}_bev" / f"{route.route_id}.gif", fps)
-        document = results_document(records, len(routes), list(EMBEDDED_SENSORS), extra)
-        write_results(out_path, document)
-        scores = records[-1]["scores"]
-        bar.set_postfix(DS=f"{scores['score_composed']:.1f}", RC=f"{scores['score_route']:.0f}",
-                        status=records[-1]["status"][:24])
+    def finished(index: int, record: dict) -> None:
+        records[index] = record
+        done = [r for r in records if r is not None]
+        write_results(out_path, results_document(done, len(routes), list(EMBEDDED_SENSORS), extra))
+        bar.update(1)
+        bar.set_postfix(DS=f"{record['scores']['score_composed']:.1f}", RC=f"{record['scores']['score_route']:.0f}",
+                        status=record["status"][:24])
+
+    if workers == 1:
+        from lad_drive.sim import EmbeddedWorld
+
+        agent = build_agent(checkpoint_path_or_model, agent_cfg, run_cfg)
+        world = EmbeddedWorld(sim_cfg)
+        for index, route in enumerate(routes):
+            finished(index, _drive_route(agent, world, route, index, seed, agent_cfg.closed_loop, suite, out_path,
+                                         gif))
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from multiprocessing import get_context
+
+        init = (str(checkpoint_path_or_model), OmegaConf.to_container(agent_cfg, resolve=True),
+                OmegaConf.to_container(sim_cfg, resolve=True),
+                None if run_cfg is None else OmegaConf.to_container(OmegaConf.create(run_cfg), resolve=True))
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init,
+                                 initargs=init) as pool:
+            futures = {pool.submit(_worker_drive, route.to_dict(), index, int(seed), suite, str(out_path), gif): index
+                       for index, route in enumerate(routes)}
+            for future in as_completed(futures):
+                finished(futures[future], future.result())
+    document = results_document(list(records), len(routes), list(EMBEDDED_SENSORS), extra)
+    write_results(out_path, document)
     bar.close()
     return document

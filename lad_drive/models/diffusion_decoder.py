@@ -1,7 +1,8 @@
 """The action-aware diffusion decoder (paper §III-B): refines noisy trajectory anchors given the LLM state and the
 state-intent vector c = ego ⊕ p̂.
 
-Per refinement layer: MHCA(z_a, h′, h′) → MHCA(·, z_si, z_si) → FFN → timestep scale/shift (FiLM) → offset head
+Per refinement layer: MHCA(z_a, h′, h′) → MHCA(·, z_si, z_si) → FFN → timestep scale/shift (FiLM) [→ z_si scale/shift
+with ``intent_film``] → offset head
 (added to the layer's input trajectory) and confidence head. ``num_layers`` such layers, each with its own
 weights, form the cascade (the second refines the first's detached output); the same decoder is reused at every
 denoising step. ``upstream_parity`` reproduces the released FFN without residual; the default is LN(f + FFN(f)).
@@ -95,8 +96,8 @@ class TimeEmbedding(nn.Module):
 
 
 class TimestepFiLM(nn.Module):
-    """f·(1 + scale) + shift, with [scale, shift] = Linear(Mish(t_emb)); ``t_emb`` has one row per frame, or a
-    single row shared by all frames."""
+    """f·(1 + scale) + shift, with [scale, shift] = Linear(Mish(row)); ``row`` (the timestep embedding, or z_si for
+    the intent FiLM) has one row per frame, or a single row shared by all frames."""
 
     def __init__(self, d: int):
         super().__init__()
@@ -175,6 +176,9 @@ class RefinementLayer(nn.Module):
         self.ffn = nn.Sequential(nn.Linear(d, int(cfg.ffn_dim)), nn.ReLU(), nn.Linear(int(cfg.ffn_dim), d))
         self.norm3 = nn.LayerNorm(d)
         self.time_film = TimestepFiLM(d)
+        # ``intent_film``: z_si also scales and shifts every mode's features. Attention over z_si's single token
+        # only *adds* one vector to all modes, which the decoder can learn to ignore; a product cannot be ignored.
+        self.intent_film = TimestepFiLM(d) if use_state_intent and bool(cfg.get("intent_film", False)) else None
         self.confidence_head = ConfidenceHead(d, float(cfg.confidence_prior))
         self.offset_head = OffsetHead(d)
 
@@ -197,6 +201,8 @@ class RefinementLayer(nn.Module):
             f = self.norm2(f + self.dropout(cross_attend(self.state_intent_attention, f, z_si, state_value)))
         f = self.norm3(f + self.ffn(f) if self.ffn_residual else self.ffn(f))
         f = self.time_film(f, t_emb)
+        if self.intent_film is not None:
+            f = self.intent_film(f, z_si[:, 0])
         return points + self.offset_head(f), self.confidence_head(f) if with_confidence else None
 
 

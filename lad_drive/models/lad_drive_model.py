@@ -194,9 +194,10 @@ class LADDriveModel(nn.Module):
         gt, wp_mask = targets["waypoints"][valid].float(), targets["waypoint_mask"][valid]
         lcfg = self.cfg.loss
         out: dict[str, torch.Tensor] = {}
+        labels = targets["lateral_action"][valid]
         if self.kind == "diffusion":
             keep = wp_mask.any(dim=-1)
-            state = self._state_intent(ego, actions)
+            state = self._state_intent(ego, actions, self._training_belief(actions, labels))
             positive = losses.closest_anchor(self.anchors, gt[keep], wp_mask[keep])
             n = int(keep.sum())
             t = self.schedule.sample_training_timesteps(n, gt.device)
@@ -210,13 +211,49 @@ class LADDriveModel(nn.Module):
             out["loss_wp"] = float(lcfg.regression_lambda_wp) * losses.masked_l1(reg["waypoints"].float(), gt, wp_mask)
             out["loss_end"] = float(lcfg.regression_lambda_end) * losses.action_cross_entropy(
                 reg["end_logits"], targets["end_flag"][valid].long())
-        out["loss_action"] = float(lambda_action) * losses.action_cross_entropy(
-            actions["lateral_logits"], targets["lateral_action"][valid])
+        action_weight = float(lambda_action) if self.supervises_action_head else 0.0
+        out["loss_action"] = action_weight * losses.action_cross_entropy(
+            actions["lateral_logits"], labels, self.action_class_weights)
         if "longitudinal_logits" in actions:
             out["loss_longitudinal"] = float(lambda_action) * losses.action_cross_entropy(
                 actions["longitudinal_logits"], targets["longitudinal_action"][valid])
         out["loss"] = sum(out.values())
         return out
+
+    def _training_belief(self, actions: dict[str, torch.Tensor], labels: torch.Tensor) -> torch.Tensor:
+        """The p̂ the decoder is conditioned on in training (``model.loss``): the action decoder's softmax, without
+        gradient under ``detach_belief`` (the trajectory loss then cannot shape the action head into a free latent),
+        and, on a ``belief_teacher_forcing`` share of the frames with a known label, the label's one-hot vector
+        (the decoder learns what each intent means even while p̂ is still uninformative)."""
+        lcfg = self.cfg.loss
+        probs = actions["lateral_logits"].float().softmax(-1)
+        if bool(lcfg.get("detach_belief", False)):
+            probs = probs.detach()
+        share = float(lcfg.get("belief_teacher_forcing", 0.0))
+        if share > 0.0:
+            known = labels >= 0
+            forced = known & (torch.rand(labels.shape, device=labels.device) < share)
+            one_hot = torch.nn.functional.one_hot(labels.clamp(min=0), probs.shape[-1]).to(probs.dtype)
+            probs = torch.where(forced[:, None], one_hot, probs)
+        return probs
+
+    @property
+    def supervises_action_head(self) -> bool:
+        """Whether the action CE trains the action decoder: ``model.action_decoder.supervised`` (auto: only where
+        p̂ conditions the decoder; a row without "Lat. Act." has no use for it and must not train it)."""
+        setting = self.cfg.action_decoder.get("supervised", "auto")
+        if setting == "auto":
+            return self.kind == "diffusion" and bool(self.cfg.diffusion.state_intent.use_lateral)
+        return bool(setting)
+
+    @property
+    def action_class_weights(self) -> torch.Tensor | None:
+        weights = self.cfg.loss.get("action_class_weights")
+        if weights is None:
+            return None
+        if len(weights) != NUM_LATERAL_ACTIONS:
+            raise ConfigError(f"model.loss.action_class_weights needs {NUM_LATERAL_ACTIONS} values, got {list(weights)}")
+        return torch.tensor([float(w) for w in weights])
 
     @torch.no_grad()
     def predict(self, features: dict, generator: torch.Generator | None = None,

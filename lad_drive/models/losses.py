@@ -33,11 +33,18 @@ def focal_bce(logits: torch.Tensor, target: torch.Tensor, gamma: float, alpha: f
 
 
 def mode_classification(logits: torch.Tensor, positive: torch.Tensor, cfg) -> torch.Tensor:
-    """BCE (or focal BCE) of the confidence logits [N, K] against the one-hot positive anchor."""
+    """BCE (or focal BCE) of the confidence logits [N, K] against the one-hot positive anchor, averaged over frames
+    and, with ``cls_reduction: mean`` (the released code), over the K anchors too; ``sum_anchors`` sums over the
+    anchors as the paper's L_plan writes it (K times larger)."""
     target = F.one_hot(positive, logits.shape[-1]).to(logits.dtype)
     if cfg.focal:
-        return focal_bce(logits, target, float(cfg.focal_gamma), float(cfg.focal_alpha))
-    return F.binary_cross_entropy_with_logits(logits, target)
+        loss = focal_bce(logits, target, float(cfg.focal_gamma), float(cfg.focal_alpha))
+    else:
+        loss = F.binary_cross_entropy_with_logits(logits, target)
+    reduction = cfg.get("cls_reduction", "mean")
+    if reduction not in ("mean", "sum_anchors"):
+        raise ValueError(f"model.loss.cls_reduction must be 'mean' or 'sum_anchors', got {reduction!r}")
+    return loss * logits.shape[-1] if reduction == "sum_anchors" else loss
 
 
 def planning_loss(layer_outputs, positive: torch.Tensor, gt: torch.Tensor, waypoint_mask: torch.Tensor,
@@ -54,9 +61,12 @@ def planning_loss(layer_outputs, positive: torch.Tensor, gt: torch.Tensor, waypo
     return {"loss_wp": float(cfg.lambda_wp) * wp, "loss_cls": float(cfg.lambda_cls) * cls}
 
 
-def action_cross_entropy(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """CE over frames with a known label (−1 ignored); 0 (with a graph) when none is known."""
+def action_cross_entropy(logits: torch.Tensor, labels: torch.Tensor,
+                         class_weights: torch.Tensor | None = None) -> torch.Tensor:
+    """CE over frames with a known label (−1 ignored; ``class_weights`` per class, weighted mean); 0 (with a graph)
+    when none is known."""
     known = labels >= 0
     if not known.any():
         return logits.sum() * 0
-    return F.cross_entropy(logits[known].float(), labels[known])
+    weight = None if class_weights is None else class_weights.to(logits.device, torch.float32)
+    return F.cross_entropy(logits[known].float(), labels[known], weight=weight)

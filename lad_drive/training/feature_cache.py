@@ -28,6 +28,7 @@ TOKENS_MEMBER = "vision_tokens.npy"
 MANIFEST_NAME = "manifest.json"
 # Members of a clip sample that the cache replaces by the encoder tokens.
 DROPPED_MEMBER_PREFIXES = ("rgb_", "lidar_")
+ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
 
 
 def encoder_weights_sha256(encoder: nn.Module) -> str:
@@ -52,7 +53,7 @@ def read_cache_manifest(features_dir: str | Path) -> dict:
 
 def decode_feature_clip(sample: dict) -> dict:
     """Raw feature-shard sample -> a C1-shaped dict with ``vision_tokens`` instead of cameras and LiDAR."""
-    from lad_drive.data.reader import PER_CLIP_ARRAYS
+    from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
 
     meta = json.loads(sample["meta.json"])
     clip: dict[str, Any] = {
@@ -62,7 +63,7 @@ def decode_feature_clip(sample: dict) -> dict:
         "instruction_id": int(meta.get("instruction_id", -1)),
         "frame_ids": list(meta.get("frame_ids", [])),
     }
-    for name, dtype in PER_CLIP_ARRAYS.items():
+    for name, dtype in {**PER_CLIP_ARRAYS, **OPTIONAL_PER_CLIP_ARRAYS}.items():
         member = sample.get(f"{name}.npy")
         if member is not None:
             clip[name] = np.load(io.BytesIO(member), allow_pickle=False).astype(dtype, copy=False)
@@ -171,7 +172,9 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     out_dir = Path(out_dir)
     encoder = build_encoder(cfg.model)
     model = EncoderOnly(encoder, int(cfg.model.vision_encoder.get("chunk_size", 64)))
-    builder = ClipFeatureBuilder(cfg.data.features, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False)
+    # Every frame of a clip is cached: training cuts its windows from the whole clip (data.features.train_window).
+    features_cfg = OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES})
+    builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False)
     sha = encoder_weights_sha256(encoder)
     entries = []
     urls_by_split = {split: expand_shards(cfg.data.get(f"{split}_urls"), f"data.{split}_urls") for split in splits}

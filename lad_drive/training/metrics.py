@@ -102,6 +102,10 @@ class OpenLoopAccumulator:
         total = cm.sum()
         out["action_accuracy"] = ratio(cm.diag().sum(), total)
         out["action_recall"] = {name: ratio(cm[i, i], cm[i].sum()) for i, name in enumerate(LATERAL_ACTIONS)}
+        present = [r for i, r in enumerate(out["action_recall"].values()) if float(cm[i].sum()) > 0]
+        # Mean recall over the classes present in the ground truth: a head that always answers the majority
+        # class scores 1 / (number of classes) here, whatever the class shares.
+        out["action_macro_recall"] = sum(present) / len(present) if present else float("nan")
         out["confusion"] = cm.long().tolist()
         counts = s["bin_count"]
         out["ece"] = float((counts * (s["bin_conf"] - s["bin_correct"]).abs() / counts.clamp(min=1)).sum() / total) \
@@ -118,7 +122,8 @@ class OpenLoopAccumulator:
 def flat_scalars(metrics: Mapping, prefix: str) -> dict[str, float]:
     """The scalar entries of :meth:`OpenLoopAccumulator.compute` as ``{prefix/name: value}`` for loggers."""
     flat: dict[str, float] = {}
-    for key in ("ade", "fde", "min_ade", "min_fde", "mode_diversity", "l2_avg", "action_accuracy", "ece"):
+    for key in ("ade", "fde", "min_ade", "min_fde", "mode_diversity", "l2_avg", "action_accuracy",
+                "action_macro_recall", "ece"):
         value = metrics.get(key)
         if value is not None and value == value:  # skip NaN
             flat[f"{prefix}/{key}"] = float(value)

@@ -1,8 +1,10 @@
 """Perception pretraining of the vision encoder (LMDrive's first stage) for users without LMDrive's weights.
 
-The encoder learns from three privileged targets of every frame: a BEV occupancy grid of the other agents
-(rasterised from the clip's ``actors`` boxes), the expert waypoints, and the state of the affecting traffic light
-(``light_state``). A small query decoder reads them out of the encoder tokens; only the encoder is kept. The
+The encoder learns from four privileged targets of every frame: a BEV occupancy grid of the other agents
+(rasterised from the clip's ``actors`` boxes), the expert waypoints, the state of the affecting traffic light
+(``light_state``, as LMDrive's encoder pretraining) and how far ahead the next junction is (``junction_distance``
+in bins, LMDrive's ``is_junction`` made graded): the frozen encoder must tell "a manoeuvre is near" for the action
+decoder to time its meta-action. A small query decoder reads them out of the encoder tokens; only the encoder is kept. The
 embedded default runs this before instruction finetuning and then freezes the encoder, as the paper does.
 """
 
@@ -34,7 +36,9 @@ class PerceptionTargets:
     occupied when its centre lies inside an actor's oriented box or the actor's centre falls into it.
     """
 
-    def __init__(self, range_lo: Sequence[float], range_hi: Sequence[float], cells: int):
+    def __init__(self, range_lo: Sequence[float], range_hi: Sequence[float], cells: int,
+                 junction_bins_m: Sequence[float] = ()):
+        self.junction_edges = np.asarray(junction_bins_m, dtype=np.float64)
         self.lo = np.asarray(range_lo, dtype=np.float64)
         self.hi = np.asarray(range_hi, dtype=np.float64)
         self.cells = int(cells)
@@ -62,22 +66,32 @@ class PerceptionTargets:
         actors = clip.get("actors") or [np.zeros((0, 7), np.float32)] * num_frames
         occ = np.stack([self.occupancy(a) for a in list(actors)[:num_frames]])
         light = np.asarray(clip.get("light_state", np.full(num_frames, -1))[:num_frames], dtype=np.int64)
-        return {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light)}
+        distance = np.asarray(clip.get("junction_distance", np.full(num_frames, np.nan))[:num_frames], np.float64)
+        junction = np.where(np.isnan(distance), -1, np.digitize(distance, self.junction_edges)).astype(np.int64)
+        return {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light),
+                "junction_bin": torch.from_numpy(junction)}
+
+    @property
+    def num_junction_classes(self) -> int:
+        """Junction-distance classes: one more than the bin edges (the last: farther or none ahead)."""
+        return len(self.junction_edges) + 1
 
 
 class PerceptionHeads(nn.Module):
-    """Learned queries (G² BEV cells, 5 waypoints, 1 light) cross-attend to the encoder tokens."""
+    """Learned queries (G² BEV cells, 5 waypoints, 1 light, 1 junction) cross-attend to the encoder tokens."""
 
-    def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float):
+    def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float,
+                 junction_classes: int):
         super().__init__()
         self.cells = cells
-        self.num_queries = cells * cells + NUM_WAYPOINTS + 1
+        self.num_queries = cells * cells + NUM_WAYPOINTS + 2
         self.queries = nn.Parameter(torch.randn(self.num_queries, embed_dim) * init_std)
         self.decoder = nn.TransformerDecoderLayer(embed_dim, num_heads, ffn_dim, dropout=0.0, batch_first=True,
                                                   norm_first=True)
         self.occupancy = nn.Linear(embed_dim, 1)
         self.waypoint = nn.Linear(embed_dim, 2)
         self.light = nn.Linear(embed_dim, NUM_LIGHT_CLASSES)
+        self.junction = nn.Linear(embed_dim, junction_classes)
 
     def forward(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
         q = self.decoder(self.queries.expand(tokens.shape[0], -1, -1).to(tokens.dtype), tokens)
@@ -85,7 +99,8 @@ class PerceptionHeads(nn.Module):
         return {
             "occupancy": self.occupancy(q[:, :g2]).squeeze(-1).view(-1, self.cells, self.cells),
             "waypoints": self.waypoint(q[:, g2 : g2 + NUM_WAYPOINTS]),
-            "light": self.light(q[:, -1]),
+            "light": self.light(q[:, -2]),
+            "junction": self.junction(q[:, -1]),
         }
 
 
@@ -113,7 +128,8 @@ class EncoderPretrainSystem(pl.LightningModule):
         self.cfg = cfg
         self.encoder = build_vision_encoder(OmegaConf.create(dict(encoder_cfg)))
         self.heads = PerceptionHeads(int(self.encoder.embed_dim), int(cfg.bev.cells), int(cfg.head.num_heads),
-                                     int(cfg.head.ffn_dim), float(cfg.head.init_std))
+                                     int(cfg.head.ffn_dim), float(cfg.head.init_std),
+                                     len(cfg.get("junction_bins_m", [])) + 1)
         self.views = list(self.encoder.views)
 
     def _frame_inputs(self, features: Mapping[str, torch.Tensor], chosen: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -138,14 +154,20 @@ class EncoderPretrainSystem(pl.LightningModule):
         l_occ = F.binary_cross_entropy_with_logits(out["occupancy"].float(), occ, pos_weight=pos_weight)
         l_wp = ((out["waypoints"].float() - wp).abs() * wp_mask).sum() / (wp_mask.sum() * 2).clamp(min=1)
         l_light = F.cross_entropy(out["light"].float(), light)
+        junction = targets["junction_bin"].flatten(0, 1)[flat]
+        known = junction >= 0
+        l_junction = F.cross_entropy(out["junction"].float()[known], junction[known]) if known.any() \
+            else out["junction"].sum() * 0
         pred_occ = out["occupancy"] > 0
         inter = (pred_occ & (occ > 0.5)).sum().float()
         union = (pred_occ | (occ > 0.5)).sum().float().clamp(min=1)
+        terms = {"loss_occupancy": float(w.occupancy) * l_occ, "loss_waypoints": float(w.waypoints) * l_wp,
+                 "loss_light": float(w.light) * l_light, "loss_junction": float(w.get("junction", 0.0)) * l_junction}
+        junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
-            "loss_occupancy": float(w.occupancy) * l_occ,
-            "loss_waypoints": float(w.waypoints) * l_wp,
-            "loss_light": float(w.light) * l_light,
-            "loss": float(w.occupancy) * l_occ + float(w.waypoints) * l_wp + float(w.light) * l_light,
+            **terms,
+            "loss": sum(terms.values()),
+            "junction_accuracy": junction_hit.mean().detach() if known.any() else junction_hit.sum().detach(),
             "occupancy_iou": (inter / union).detach(),
             "light_accuracy": (out["light"].argmax(-1) == light).float().mean().detach(),
         }
@@ -206,7 +228,8 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     tokenizer = build_tokenizer(cfg.model.tokenizer, cfg.model.llm)
     bev = pcfg.bev
     datamodule = ClipDataModule(data_cfg, tokenizer, seed=int(cfg.seed),
-                                extra_targets=PerceptionTargets(bev.range_lo, bev.range_hi, bev.cells))
+                                extra_targets=PerceptionTargets(bev.range_lo, bev.range_hi, bev.cells,
+                                                                pcfg.get("junction_bins_m", [])))
     run_dir = Path(str(cfg.paths.run_dir)) / "pretrain_encoder"
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), max_epochs=int(pcfg.epochs),
                           logger=CSVLogger(save_dir=str(run_dir), name="csv", version=""),

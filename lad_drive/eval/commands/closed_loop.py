@@ -18,6 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gif", action="store_true", help="also write a bird's-eye GIF per route")
     parser.add_argument("--agent-config", default="default", help="conf/agent/<NAME>.yaml delta over default.yaml")
     parser.add_argument("--max-routes", type=int, default=None, help="drive only the first N routes of the suite")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="drive routes in N processes (same results for any N; one thread each)")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="agent config overrides, e.g. controller.steer_scale=0.9")
 
@@ -27,12 +29,14 @@ def run(args: argparse.Namespace) -> int:
     from lad_drive.errors import CommandError
     from lad_drive.eval.closed_loop import default_results_path, run_suite
 
+    if args.workers < 1:
+        raise CommandError(f"--workers must be >= 1, got {args.workers}")
     if not args.ckpt.is_file():
         raise CommandError(f"checkpoint {args.ckpt} not found (--ckpt)")
     agent_cfg = load_agent_config(args.agent_config, args.overrides)
     out = args.out if args.out is not None else default_results_path(args.suite, args.seed)
     document = run_suite(args.ckpt, suite=args.suite, seed=args.seed, out_path=out, cfg={"agent": agent_cfg},
-                         gif=args.gif, max_routes=args.max_routes)
+                         gif=args.gif, max_routes=args.max_routes, workers=args.workers)
     values = dict(zip(document["labels"], document["values"]))
     print(f"{out}: DS {values['Avg. driving score']}  RC {values['Avg. route completion']}  "
           f"IS {values['Avg. infraction penalty']}  ({document['entry_status']})")
