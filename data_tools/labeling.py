@@ -6,9 +6,9 @@ so one instruction ("turn left at the next intersection") maps to one label over
 
 Lateral (per frame t, along the driven path; distances are arc lengths of the path):
 
-1. Horizon end e = first frame whose travelled distance from t reaches ``turn_horizon_m`` (capped at
-   ``max_horizon_frames`` and at the route end). Less than ``min_distance_m`` travelled -> -1 (standing; the
-   future says nothing about the intended manoeuvre).
+1. The horizon is ``turn_horizon_m`` of the path ahead of t. A frame with no manoeuvre in it and less than
+   ``min_distance_m`` travelled within ``max_horizon_frames`` -> -1 (standing; the future says nothing about the
+   intended manoeuvre); a manoeuvre ahead labels a standing car too (waiting at a red light before its turn).
 2. JUNCTION: the path's junction passages are the runs of ``is_junction`` frames (runs closer than
    ``junction_merge_gap_m`` are one passage: CARLA's flag flickers). Each passage has one manoeuvre, from the net
    heading change between the frame before it and the frame after it: LEFT (Δψ >= ``turn_heading_deg``),
@@ -181,9 +181,13 @@ def lateral_labels(gps: np.ndarray, theta: np.ndarray, is_junction: np.ndarray, 
         e = _window_end(s, t, cfg.turn_horizon_m, cfg.max_horizon_frames)
         if bad_prefix[e + 1] - bad_prefix[t] > 0:
             continue
-        if s[e] - s[t] < cfg.min_distance_m:
-            continue
-        labels[t] = next((label for first, last, label in events if last >= t and s[first] <= s[e]), LANEFOLLOW)
+        # The horizon is a distance along the path: a car waiting at a red light 10 m before its turn is turning.
+        ahead = next((label for first, last, label in events if last >= t and s[first] <= s[t] + cfg.turn_horizon_m),
+                     None)
+        if ahead is not None:
+            labels[t] = ahead
+        elif s[e] - s[t] >= cfg.min_distance_m:
+            labels[t] = LANEFOLLOW
     return labels
 
 
