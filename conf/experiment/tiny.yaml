@@ -1,7 +1,9 @@
 # @package _global_
-# The embedded default: what `make train` runs on a CPU (<= 10 minutes on 2 cores). Data from the embedded world
-# (`data.source=testgen` uses the data tools' generator instead), a perception-pretrained small encoder that is then
-# frozen, the two-stage curriculum (3 + 3 epochs), open-loop evaluation and a closed-loop tiny suite.
+# The embedded default: what `make train` runs on a CPU. Data from the embedded world (`data.source=testgen` uses the
+# data tools' generator instead), a perception-pretrained small encoder that is then frozen (its tokens cached once),
+# the two-stage curriculum (8 + 16 epochs), open-loop and intent evaluation, the closed-loop tiny suite (every route)
+# and the expert on the same routes. The recipe and the measurements behind it: docs/results.md, "Why the action head
+# collapsed"; deviations from the paper: docs/model.md, "How p̂ is trained".
 defaults:
   - override /data: embedded
   - override /model: tiny
@@ -14,19 +16,26 @@ pipeline:
   feature_cache_dir: ${paths.data_dir}/embedded/features   # shared by every run on this data and encoder
 data:
   generate:
-    num_routes: 40
+    num_routes: 80            # 40 routes left ~15 validation clips: too few to tell 0.8 from 0.9 accuracy
   batch_size: 4
   max_frames: 16            # frugal clips on a CPU (paper: 40)
   features:
     lidar_max_points: 2048
+model:
+  llm:
+    frozen: false           # a random-initialised LLM has no language to keep; frozen it cannot pass the direction on
+  diffusion:
+    intent_film: true       # z_si scales/shifts every mode (single-key attention only adds one vector to all modes)
+  loss:
+    belief_teacher_forcing: 0.5   # half the training frames condition the decoder on the label: it learns what p̂ means
 trainer:
-  max_epochs: 6
+  max_epochs: 24            # 3 + 3 epochs stopped with the action CE still falling (train CE 0.6-0.8)
   log_every_n_steps: 2
 training:
   curriculum:
-    stages:
+    stages:                 # the paper's split (one third spatial grounding), on a longer schedule
       - {name: spatial_grounding, start_epoch: 0, lambda_action: 0.0}
-      - {name: semantic_alignment, start_epoch: 3, lambda_action: 1.0}
+      - {name: semantic_alignment, start_epoch: 8, lambda_action: 1.0}
 optim:
   lr: 1.0e-3                # a small model learns in minutes with a larger peak LR than the paper's 2e-5
   init_lr: 1.0e-5

@@ -8,6 +8,10 @@ cameras:
   side_crop: 32
   center_fraction: 0.16
   center_size: 32
+split:
+  # A third of LMDrive's weathers (12, 13 and 20 are its own validation set): the embedded data set is small, and a
+  # validation set of ~15 clips cannot tell 0.8 from 0.9 accuracy.
+  val_weathers: [2, 6, 9, 12, 13, 16, 20]
 shards:
   clips_per_shard: 64
   num_shards:

@@ -15,6 +15,12 @@ long:
   length_m: [500.0, 1000.0]
   modules: [8, 14]
   traffic_density: [0.4, 1.0]
+# Training routes (`lad-data synth` default): tiny-sized, from a seed stream disjoint from every evaluation suite's.
+train:
+  num_routes: 40
+  length_m: [50.0, 150.0]
+  modules: [1, 2]
+  traffic_density: [0.4, 1.0]
 # Triplets of routes: the same 4-way intersection, same traffic, instructed left / straight / right.
 crossroads:
   num_routes: 9

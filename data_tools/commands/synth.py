@@ -21,7 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--routes", type=int, default=None,
                         help="number of routes (default: the suite's sim.suites.<suite>.num_routes)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the routes, traffic and sensor noise")
-    parser.add_argument("--suite", default="tiny", help="tiny | short | long (route length) or crossroads")
+    parser.add_argument("--suite", default="train",
+                        help="train (default: training routes, never an evaluation route), tiny | short | long "
+                             "(LangAuto-like tracks) or crossroads")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (routes run in parallel)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a conf/sim value, e.g. --set sensors.cameras.width=320 (repeatable)")

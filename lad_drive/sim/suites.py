@@ -18,7 +18,9 @@ from lad_drive.sim.scene import build_piece, compose_pose, piece_footprint
 from lad_drive.sim.types import ModuleSpec, RouteSpec
 
 LENGTH_SUITES = ("tiny", "short", "long")
-SUITES = (*LENGTH_SUITES, "crossroads")
+# ``train``: what `lad-data synth` collects by default. Its routes come from their own seed stream (the suite name
+# is part of every route's seed), so no training route is ever a route of an evaluation suite, whatever the seeds.
+SUITES = (*LENGTH_SUITES, "crossroads", "train")
 FOOTPRINT_CELL_M = 8.0
 
 
