@@ -1,0 +1,25 @@
+"""The two intent checks of summary.json: the counterfactual spread and the instruction-flip rate."""
+
+from __future__ import annotations
+
+import torch
+
+from lad_drive.eval.intent import BOTH_TURNS_RULES, endpoint_spread, mirror_instruction
+
+
+def test_the_mirror_of_an_instruction_is_the_same_template_for_the_other_side():
+    assert mirror_instruction("Turn left at the next intersection.") == "Turn right at the next intersection."
+    assert mirror_instruction("Right turn ahead, then keep left") == "Left turn ahead, then keep right"
+    assert mirror_instruction("Follow the lane, no brightness change") == "Follow the lane, no brightness change"
+
+
+def test_flip_frames_come_from_junctions_where_both_turns_exist():
+    assert BOTH_TURNS_RULES.match("Turn-02-L") and BOTH_TURNS_RULES.match("Turn-03-R-dis")
+    assert BOTH_TURNS_RULES.match("Turn-04-L")  # a T-junction approached on its stem: left and right exist
+    assert not BOTH_TURNS_RULES.match("Turn-05-1") and not BOTH_TURNS_RULES.match("Follow-01-L")
+
+
+def test_spread_is_the_largest_distance_between_the_intents_endpoints():
+    endpoints = torch.tensor([[[10.0, 0.0], [8.0, 6.0], [8.0, -6.0], [10.0, 0.0], [10.0, 1.0], [10.0, -1.0]],
+                              [[5.0, 0.0]] * 6])
+    torch.testing.assert_close(endpoint_spread(endpoints), torch.tensor([12.0, 0.0]))
