@@ -13,6 +13,7 @@ re-run of `make train` only redoes what changed.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -392,8 +393,19 @@ def write_summary_json(cfg: DictConfig, context: dict) -> Path:
         summary["instruction_flip_rate"] = intent["instruction_flip_rate"]
         summary["intent"] = intent
     path = run_dir / "summary.json"
-    path.write_text(json.dumps(summary, indent=1, allow_nan=True))
+    path.write_text(json.dumps(_finite_or_null(summary), indent=1, allow_nan=False))
     return path
+
+
+def _finite_or_null(value):
+    """NaN / inf (e.g. the recall of a class absent from validation) become null: summary.json is strict JSON."""
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_null(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 STAGES: dict[str, StageFn] = {

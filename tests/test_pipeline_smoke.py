@@ -18,6 +18,7 @@ MICRO = [
     "data.generate.testgen_lidar_points=400", "data.max_frames=6", "data.features.lidar_max_points=256",
     "data.train_batches_per_epoch=2", "pretrain.epochs=1", "pretrain.train_batches_per_epoch=2",
     "trainer.max_epochs=2", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false",
+    "trainer.check_val_every_n_epoch=1",
     "training.curriculum.stages=[{name: spatial_grounding, start_epoch: 0, lambda_action: 0.0},"
     "{name: semantic_alignment, start_epoch: 1, lambda_action: 1.0}]",
     "training.figures.num_panels=1", "pipeline.openloop_max_batches=2", "pipeline.closed_loop_max_routes=1",
@@ -69,7 +70,10 @@ def _check_summary_schema(summary: dict, seed: int) -> None:
         assert block["routes"] >= 1 and 0.0 <= block["DS"] <= 100.0 and 0.0 <= block["RC"] <= 100.0
         assert 0.0 <= block["IS"] <= 1.0
     assert summary["closed_loop"]["suite"] == "tiny"
-    assert isinstance(summary["counterfactual_spread_m"], float) and isinstance(summary["instruction_flip_rate"], float)
+    assert isinstance(summary["counterfactual_spread_m"], float)
+    # null (not NaN: summary.json is strict JSON) when no validation frame qualifies, as in this micro data set
+    flip = summary["instruction_flip_rate"]
+    assert flip is None or 0.0 <= flip <= 1.0
     assert summary["seed"] == seed and "commit" in summary
 
 

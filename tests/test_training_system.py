@@ -38,6 +38,7 @@ def micro_config(root: Path, extra: list[str] | None = None, experiment: str = "
         f"experiment={experiment}", "logger=csv", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false",
         "trainer.max_epochs=2", "data.batch_size=2", "data.train_batches_per_epoch=2", "data.features.lidar_max_points=256",
         "trainer.precision=32-true", "trainer.log_every_n_steps=1", "training.figures.num_panels=1",
+        "trainer.check_val_every_n_epoch=1",
         "training.curriculum.stages=[{name: s1, start_epoch: 0, lambda_action: 0.0},"
         "{name: s2, start_epoch: 1, lambda_action: 1.0}]",
         *(extra or []),

@@ -31,6 +31,7 @@ model:
 trainer:
   max_epochs: 24            # 3 + 3 epochs stopped with the action CE still falling (train CE 0.6-0.8)
   log_every_n_steps: 2
+  check_val_every_n_epoch: 8  # validate at the end of each third (a full validation pass costs ~10 s here)
 training:
   curriculum:
     stages:                 # the paper's split (one third spatial grounding), on a longer schedule

@@ -169,6 +169,12 @@ class LADDriveSystem(pl.LightningModule):
         self.val_example = None
 
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        """Validation draws its diffusion noise from a forked RNG: how often a run validates
+        (``trainer.check_val_every_n_epoch``) never changes what it trains on."""
+        with torch.random.fork_rng(devices=[]):
+            self._validation_step(batch, batch_idx)
+
+    def _validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
         features, targets = batch["features"], batch["targets"]
         batch_size = int(targets["waypoints"].shape[0])
         losses = self.model.training_loss(features, targets, self.lambda_action)
