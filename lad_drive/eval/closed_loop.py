@@ -83,6 +83,18 @@ def _sim_config(cfg: Any):
     return load_sim_config()
 
 
+def suite_routes(suite: str, seed: int, sim_cfg, max_routes: int | None = None) -> list:
+    """The routes a closed-loop run drives: ``suite`` for ``seed``, the first ``max_routes`` of them if given."""
+    from lad_drive.sim import load_suite
+
+    routes = list(load_suite(suite, seed, cfg=sim_cfg))
+    if max_routes is not None:
+        routes = routes[: int(max_routes)]
+    if not routes:
+        raise ConfigError(f"suite {suite!r} has no routes")
+    return routes
+
+
 def default_results_path(suite: str, seed: int, out_dir: str | Path | None = None) -> Path:
     """``<out_dir>/<suite>_seed<S>.json`` (default ``$LAD_OUTPUT_DIR/closed_loop``): the suite name in the file name
     lets ``lad-eval summarize`` group it by track."""
@@ -165,15 +177,9 @@ def run_suite(
     drives routes in that many processes (one agent and world each, one thread each); every route's noise seed
     depends on the route only, so the results are the same for any worker count.
     """
-    from lad_drive.sim import load_suite
-
     agent_cfg = as_agent_config(cfg)
     sim_cfg = _sim_config(cfg)
-    routes = list(load_suite(suite, seed, cfg=sim_cfg))
-    if max_routes is not None:
-        routes = routes[: int(max_routes)]
-    if not routes:
-        raise ConfigError(f"suite {suite!r} has no routes")
+    routes = suite_routes(suite, seed, sim_cfg, max_routes)
     out_path = Path(out_path) if out_path is not None else default_results_path(suite, seed, out_dir)
     in_memory = isinstance(checkpoint_path_or_model, torch.nn.Module)
     extra = {

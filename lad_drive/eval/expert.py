@@ -12,22 +12,17 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from lad_drive.errors import ConfigError
-from lad_drive.eval.closed_loop import EMBEDDED_SENSORS, _sim_config, outcome_from_world_record
+from lad_drive.eval.closed_loop import EMBEDDED_SENSORS, _sim_config, outcome_from_world_record, suite_routes
 from lad_drive.eval.leaderboard import results_document, route_record, write_results
 
 
 def run_expert_suite(suite: str = "tiny", seed: int = 0, out_path: str | Path | None = None, cfg: Any = None,
                      max_routes: int | None = None, progress: bool = True) -> dict:
     """Drive ``suite`` (seeded as a model's run) with the expert; return (and write) the results document."""
-    from lad_drive.sim import EmbeddedWorld, load_suite
+    from lad_drive.sim import EmbeddedWorld
 
     sim_cfg = _sim_config(cfg)
-    routes = list(load_suite(suite, seed, cfg=sim_cfg))
-    if max_routes is not None:
-        routes = routes[: int(max_routes)]
-    if not routes:
-        raise ConfigError(f"suite {suite!r} has no routes")
+    routes = suite_routes(suite, seed, sim_cfg, max_routes)
     world = EmbeddedWorld(sim_cfg)
     extra = {"world": "embedded", "suite": suite, "seed": int(seed), "checkpoint": "<privileged expert>"}
     records: list[dict] = []
