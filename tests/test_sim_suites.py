@@ -80,3 +80,16 @@ def test_every_piece_gives_a_continuous_labelled_route(cfg, module):
     assert all(a.end_s <= b.start_s + 1e-9 for a, b in zip(stretches, stretches[1:]))
     expected = {"straight": 34, "intersection": 4, "tjunction": 17, "roundabout": 24}[module.kind]
     assert expected in [st.instruction_id for st in stretches]
+
+
+def test_training_routes_are_never_evaluation_routes():
+    """`lad-data synth` collects the `train` suite: its routes come from their own seed stream, so no seed makes a
+    training route equal to a route of an evaluation suite (the suite name is part of each route's seed)."""
+    from lad_drive.sim.suites import load_suite
+
+    for seed in (0, 42):
+        train, tiny = load_suite("train", seed, num_routes=12), load_suite("tiny", seed)
+        assert not {r.route_id for r in train} & {r.route_id for r in tiny}
+        assert not {r.scene_seed for r in train} & {r.scene_seed for r in tiny}  # traffic and sensor noise differ
+        # ... and so do the road pieces: the first routes of the two suites are not the same drive.
+        assert [r.modules for r in train[:8]] != [r.modules for r in tiny]

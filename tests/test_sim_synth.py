@@ -16,7 +16,8 @@ from lad_drive.data.frames import carla_world_to_gps, carla_yaw_to_compass, gps_
 from lad_drive.data.instructions import InstructionTable
 
 ROUTE_NAME = re.compile(r"^routes_town(\d{2})_(tiny|short|long)_w(\d{1,2})_\d{2}_\d{2}_\d{2}_\d{2}_\d{2}$")
-SMALL = ["--set", "sensors.cameras.width=64", "--set", "sensors.cameras.height=48", "--set", "recorder.preview_routes=1"]
+SMALL = ["--suite", "tiny", "--set", "sensors.cameras.width=64", "--set", "sensors.cameras.height=48",
+         "--set", "recorder.preview_routes=1"]
 MEASUREMENT_KEYS = {
     "gps_x", "gps_y", "x", "y", "theta", "speed", "target_speed", "x_command", "y_command", "command",
     "gt_command", "near_node_x", "near_node_y", "near_command", "far_node_x", "far_node_y", "far_command",

@@ -37,8 +37,10 @@ def _save_encoder(cfg, path: Path, seed: int) -> Path:
 
 
 def _config(root: Path, encoder: Path | None, policy: str = "auto", extra: list[str] | None = None):
+    # No validation (not what is tested here); a frozen LLM, as every model with a pretrained LLM has (the embedded
+    # recipe trains its random tiny one).
     overrides = [f"training.checkpoint.frozen_weights={policy}", "data.train_batches_per_epoch=1",
-                 "+trainer.limit_val_batches=0", *(extra or [])]  # no validation: not what is tested here
+                 "+trainer.limit_val_batches=0", "model.llm.frozen=true", *(extra or [])]
     if encoder is not None:
         overrides.append(f"{ENCODER_KEY}={encoder}")
     return micro_config(root, overrides)

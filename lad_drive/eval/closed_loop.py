@@ -193,6 +193,7 @@ def run_suite(
     if workers > 1 and in_memory:
         raise ConfigError("closed loop with --workers > 1 needs a checkpoint file, not an in-memory model")
     records: list[dict | None] = [None] * len(routes)
+    agent = build_agent(checkpoint_path_or_model, agent_cfg, run_cfg) if workers == 1 else None  # fails early
     bar = tqdm(total=len(routes), desc=f"closed loop {suite}", unit="route", disable=not progress)
 
     def finished(index: int, record: dict) -> None:
@@ -206,7 +207,6 @@ def run_suite(
     if workers == 1:
         from lad_drive.sim import EmbeddedWorld
 
-        agent = build_agent(checkpoint_path_or_model, agent_cfg, run_cfg)
         world = EmbeddedWorld(sim_cfg)
         for index, route in enumerate(routes):
             finished(index, _drive_route(agent, world, route, index, seed, agent_cfg.closed_loop, suite, out_path,
