@@ -292,3 +292,18 @@ def test_stop_and_go_route_gives_decelerate_stop_accelerate_in_order():
     # A standing car still has a lateral label: it moves again within the 10 s look-ahead.
     lateral = lateral_labels(kin["gps"], kin["theta"], kin["is_junction"], LabelingConfig())
     assert (lateral[: len(lateral) - 10] == 3).all()
+
+
+def test_a_car_waiting_before_its_turn_is_turning_not_unknown():
+    # Standing 10 s at a red light 8 m before the junction: no travel within the frame look-ahead, but the turn
+    # lies within the planning horizon along the path, so the waiting frames carry it (the route plan agrees).
+    kin = route_kinematics("turn_left", np.random.default_rng(0))
+    s = _travelled(kin["gps"])
+    first = int(np.flatnonzero(kin["is_junction"])[0])
+    stop = int(np.searchsorted(s, s[first] - 8.0))
+    wait = 100
+    gps = np.concatenate([kin["gps"][:stop], np.repeat(kin["gps"][stop : stop + 1], wait, axis=0), kin["gps"][stop:]])
+    theta = np.concatenate([kin["theta"][:stop], np.repeat(kin["theta"][stop : stop + 1], wait), kin["theta"][stop:]])
+    junction = np.concatenate([kin["is_junction"][:stop], np.zeros(wait, bool), kin["is_junction"][stop:]])
+    labels = lateral_labels(gps, theta, junction, LabelingConfig())
+    assert (labels[stop : stop + wait] == A["LEFT"]).all()
