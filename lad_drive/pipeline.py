@@ -292,14 +292,21 @@ def _stage_intent(cfg: DictConfig, context: dict) -> dict:
             "intent_metrics": metrics}
 
 
+def _global_scores(document) -> dict | None:
+    """DS / RC / IS (DS, RC 0-100 as LB1.0 prints them) of a results document's global record; None without one."""
+    if not isinstance(document, dict):
+        return None
+    record = document.get("_checkpoint", {}).get("global_record", {})
+    scores = record.get("scores", {}) if isinstance(record, dict) else {}
+    if not scores:
+        return None
+    return {"DS": scores.get("score_composed"), "RC": scores.get("score_route"), "IS": scores.get("score_penalty")}
+
+
 def _closed_loop_summary(results) -> dict | str:
     if isinstance(results, dict):
-        record = results.get("_checkpoint", {}).get("global_record", {})
-        scores = record.get("scores", {}) if isinstance(record, dict) else {}
-        if scores:
-            return {"DS": scores.get("score_composed"), "RC": scores.get("score_route"),
-                    "IS": scores.get("score_penalty")}
-        return {k: v for k, v in results.items() if isinstance(v, (int, float, str))}
+        scores = _global_scores(results)
+        return scores if scores else {k: v for k, v in results.items() if isinstance(v, (int, float, str))}
     return str(results)
 
 
@@ -341,33 +348,21 @@ def _stage_summary(cfg: DictConfig, context: dict) -> dict:
 
 
 def _scores(document: dict | None) -> dict:
-    """Routes driven and DS / RC / IS (0-100, as LB1.0 prints them) of a results document."""
-    if not isinstance(document, dict):
-        return {}
-    record = document.get("_checkpoint", {}).get("global_record", {})
-    scores = record.get("scores", {}) if isinstance(record, dict) else {}
-    if not scores:
+    """Routes driven and DS / RC / IS of a results document, as plain floats ({} without a global record)."""
+    scores = _global_scores(document)
+    if scores is None:
         return {}
     routes = len(document.get("_checkpoint", {}).get("records", []))
-    return {"routes": routes, "DS": float(scores["score_composed"]), "RC": float(scores["score_route"]),
-            "IS": float(scores["score_penalty"])}
-
-
-def _git_commit() -> str | None:
-    import subprocess
-
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
-                             text=True, timeout=10, check=False)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
+    return {"routes": routes, **{k: float(v) for k, v in scores.items()}}
 
 
 def write_summary_json(cfg: DictConfig, context: dict) -> Path:
     """``<run>/summary.json``: the run's decisive numbers in one file (schema in docs/training.md)."""
     run_dir = Path(str(cfg.paths.run_dir))
-    summary: dict = {"run_name": str(cfg.run_name), "seed": int(cfg.seed), "commit": _git_commit()}
+    from lad_drive.training.tracking import git_revision
+
+    commit = git_revision(Path(__file__).resolve().parent)
+    summary: dict = {"run_name": str(cfg.run_name), "seed": int(cfg.seed), "commit": commit}
     report = None
     report_path = run_dir / "eval" / "openloop" / "openloop.json"
     if report_path.is_file():

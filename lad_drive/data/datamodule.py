@@ -28,7 +28,7 @@ import webdataset as wds
 from omegaconf import DictConfig
 
 from lad_drive.data.collate import ClipCollator
-from lad_drive.data.features import ClipFeatureBuilder, _stable_seed, window_clip
+from lad_drive.data.features import ClipFeatureBuilder, _stable_seed
 from lad_drive.errors import ConfigError
 
 
@@ -113,8 +113,7 @@ class _SampleStage:
         gen.manual_seed(_stable_seed("augment", self.seed, self.epoch, rank, worker))
         for raw in samples:
             clip = self.decode(raw)
-            for start, end in self.builder.windows(clip, gen if self.builder.train else None):
-                window = window_clip(clip, start, end)
+            for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
                 sample = self.builder.sample(window, generator=gen if self.builder.train else None)
                 sample["key"] = sample["key"] or str(raw.get("__key__", ""))
                 if start:  # a window that does not start the clip is a sample of its own

@@ -142,6 +142,12 @@ class ClipFeatureBuilder:
         ends = range(n, 0, -w)
         return sorted((max(0, e - w), e) for e in ends)
 
+    def window_clips(self, clip: Mapping[str, Any], generator: torch.Generator | None = None):
+        """``(start, window clip)`` for every window of :meth:`windows` (what the data module and the evaluation
+        turn into samples)."""
+        for start, end in self.windows(clip, generator):
+            yield start, window_clip(clip, start, end)
+
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Model inputs of one clip; keys and shapes of contract C2 without the batch dimension."""
         t = self.num_frames(clip)

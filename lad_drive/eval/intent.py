@@ -48,7 +48,6 @@ def _batches(data_cfg, builder, batch_size: int, table) -> Iterator[tuple[dict, 
 
     from lad_drive.data.collate import collate_clips
     from lad_drive.data.datamodule import ClipDataModule
-    from lad_drive.data.features import window_clip
 
     datamodule = ClipDataModule(data_cfg, builder.tokenizer)  # the clip or feature-cache shards, as evaluated
     datamodule.setup("validate")
@@ -56,8 +55,7 @@ def _batches(data_cfg, builder, batch_size: int, table) -> Iterator[tuple[dict, 
     for raw in wds.WebDataset(datamodule.val_urls, shardshuffle=False, empty_check=False):
         clip = datamodule.decode(raw)
         rule = table.rule(int(clip["instruction_id"])) if clip["instruction_id"] >= 0 else ""
-        for start, end in builder.windows(clip):
-            window = window_clip(clip, start, end)
+        for _, window in builder.window_clips(clip):
             mirrored = dict(window, instruction=mirror_instruction(str(window["instruction"])))
             samples.append((builder.sample(window), builder.sample(mirrored)))
             infos.append({"rule": rule, "junction_distance": np.asarray(window["junction_distance"], np.float64)})
