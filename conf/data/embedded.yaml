@@ -21,7 +21,8 @@ generate:
   seed: ${seed}
   workers: 2               # `lad-data synth --workers`
   synth_suite: null         # null: the `synth` default suite (conf/sim)
-  synth_set: {}             # extra conf/sim overrides for `lad-data synth --set KEY=VALUE`
+  synth_set: {}             # extra conf/sim overrides for `lad-data synth --set KEY=VALUE`, e.g.
+                            # {recorder.perturbation.enabled: true}: recovery demonstrations (docs/embedded_world.md)
   testgen_image_size: [200, 150]
   testgen_lidar_points: 1500
 pack:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -18,8 +19,9 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from lad_drive.sim.config import as_sim_config
+from lad_drive.sim.perturbation import SteeringPerturbation
 from lad_drive.sim.recorder import RouteRecorder, route_folder_name
-from lad_drive.sim.types import RouteSpec
+from lad_drive.sim.types import Control, RouteSpec
 
 NAVIGATION_LIST = "navigation_instruction_list.txt"
 NOTICE_LIST = "notice_instruction_list.json"
@@ -60,10 +62,17 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
     name = route_folder_name(spec, world.scene.route.length, seed, index, cfg.recorder)
     recorder = RouteRecorder(Path(root), name, spec, int(cfg.sensors.cameras.jpeg_quality))
     max_ticks = world.max_ticks()
+    perturbation = SteeringPerturbation(cfg.recorder.get("perturbation", {}), world.tick_s,
+                                        zlib.crc32(f"perturbation|{seed}|{spec.route_id}".encode()))
     driven = [world.ego.position.copy()]
     while True:
         control = world.expert_control()
-        recorder.add(obs, world.measurements(), world.actors_data(), world.progress)
+        measurements = world.measurements()
+        if perturbation.enabled:
+            offset = perturbation.offset(world.tick)
+            measurements["perturbed"] = offset != 0.0
+            control = Control(control.steer + offset, control.throttle, control.brake).clipped()
+        recorder.add(obs, measurements, world.actors_data(), world.progress)
         obs, done = world.step(control)
         driven.append(world.ego.position.copy())
         if done or world.tick >= max_ticks:
