@@ -28,8 +28,9 @@ import webdataset as wds
 from omegaconf import DictConfig
 
 from lad_drive.data.collate import ClipCollator
-from lad_drive.data.features import ClipFeatureBuilder, _stable_seed
+from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
+from lad_drive.seeding import stable_seed
 
 
 def expand_shards(urls: str | Sequence[str], config_key: str) -> list[str]:
@@ -110,7 +111,7 @@ class _SampleStage:
     def __call__(self, samples: Iterator[dict]) -> Iterator[dict]:
         rank, _, worker, _ = wds.utils.pytorch_worker_info()
         gen = torch.Generator()
-        gen.manual_seed(_stable_seed("augment", self.seed, self.epoch, rank, worker))
+        gen.manual_seed(stable_seed("augment", self.seed, self.epoch, rank, worker))
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
@@ -193,9 +194,9 @@ class ClipDataModule(pl.LightningDataModule):
             self.setup("fit")
         epoch = self._current_epoch()
         shards = shards_for_rank(self.train_urls, self.rank, self.world_size)
-        shuffle_seed = _stable_seed("shuffle", self.seed, epoch, self.rank)
+        shuffle_seed = stable_seed("shuffle", self.seed, epoch, self.rank)
         pipeline = wds.DataPipeline(
-            wds.ResampledShards(shards, seed=_stable_seed("shards", self.seed, epoch), deterministic=True),
+            wds.ResampledShards(shards, seed=stable_seed("shards", self.seed, epoch), deterministic=True),
             wds.tarfile_to_samples(),
             wds.shuffle(self.shuffle_buffer, initial=min(self.shuffle_buffer, 10), rng=random.Random(shuffle_seed)),
             _SampleStage(self.train_builder, self.seed, epoch, self.decode, self.extra_targets),

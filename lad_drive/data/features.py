@@ -8,7 +8,6 @@ dict (``lad_drive.data.read_clips``); the agent turns its frame buffer into the 
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -20,6 +19,7 @@ from lad_drive.config import select
 from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS
 from lad_drive.data.frames import wrap_angle
 from lad_drive.errors import ConfigError
+from lad_drive.seeding import stable_seed
 
 EGO_STATUS_DIM = 3  # speed, sin Δyaw, cos Δyaw
 # Which frames of a clip make a sample (``data.features.train_window`` / ``eval_window``):
@@ -43,11 +43,6 @@ def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.nd
         return np.zeros((0, EGO_STATUS_DIM), dtype=np.float32)
     dyaw = np.asarray(wrap_angle(yaw - yaw[0]), dtype=np.float64).reshape(-1)
     return np.stack([speed, np.sin(dyaw), np.cos(dyaw)], axis=-1).astype(np.float32)
-
-
-def _stable_seed(*parts: object) -> int:
-    """A seed that is the same in every process (``hash()`` of str is salted per interpreter)."""
-    return zlib.crc32("|".join(str(p) for p in parts).encode()) & 0x7FFFFFFF
 
 
 def tokenize_instruction(tokenizer: Any, text: str, max_tokens: int) -> list[int]:
@@ -202,7 +197,7 @@ class ClipFeatureBuilder:
         counts = np.zeros(len(clouds), dtype=np.int64)
         for i, cloud in enumerate(clouds):
             pts = np.asarray(cloud, dtype=np.float32).reshape(-1, 4)
-            rng = np.random.default_rng(_stable_seed(self.seed, key, i))
+            rng = np.random.default_rng(stable_seed(self.seed, key, i))
             pts = pts[rng.permutation(len(pts))[:p]]
             out[i, : len(pts)] = pts
             counts[i] = len(pts)

@@ -9,7 +9,6 @@ after each route, as the leaderboard does, so an interrupted run leaves a valid 
 from __future__ import annotations
 
 import time
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ from lad_drive.eval.leaderboard import (
     route_record,
     write_results,
 )
+from lad_drive.seeding import stable_seed
 
 # What the embedded world's rig reports as sensors (the results file's ``sensors`` list).
 EMBEDDED_SENSORS = ("embedded.camera.front", "embedded.camera.left", "embedded.camera.right", "embedded.camera.rear",
@@ -37,7 +37,7 @@ EMBEDDED_SENSORS = ("embedded.camera.front", "embedded.camera.left", "embedded.c
 
 def route_noise_seed(seed: int, route_id: str) -> int:
     """The per-route diffusion seed: stable across processes (``hash`` of a str is salted)."""
-    return zlib.crc32(f"{int(seed)}|{route_id}".encode()) & 0x7FFFFFFF
+    return stable_seed(int(seed), route_id)
 
 
 def outcome_from_world_record(raw: dict, index: int, duration_system: float, extra_meta: dict | None = None

@@ -8,11 +8,11 @@ of (suite, seed, index), so the same call gives the same routes on every machine
 from __future__ import annotations
 
 import math
-import zlib
 
 import numpy as np
 
 from lad_drive.errors import ConfigError
+from lad_drive.seeding import stable_seed
 from lad_drive.sim.config import as_sim_config
 from lad_drive.sim.scene import build_piece, compose_pose, piece_footprint
 from lad_drive.sim.types import ModuleSpec, RouteSpec
@@ -25,7 +25,7 @@ FOOTPRINT_CELL_M = 8.0
 
 
 def _rng(*parts) -> np.random.Generator:
-    return np.random.default_rng(zlib.crc32(repr(parts).encode()) & 0x7FFFFFFF)
+    return np.random.default_rng(stable_seed(repr(parts)))
 
 
 def _suite_cfg(cfg, name: str):
@@ -121,7 +121,7 @@ def _finish(suite, seed, index, modules, sc, cfg, rng, family, scene_seed=None) 
         route_id=f"{suite}_{seed}_{index:04d}",
         suite=suite,
         modules=modules,
-        scene_seed=int(scene_seed if scene_seed is not None else zlib.crc32(f"{suite}/{seed}/{index}".encode())),
+        scene_seed=int(scene_seed if scene_seed is not None else stable_seed(suite, seed, index, sep="/", mask=0xFFFFFFFF)),
         town_id=towns[int(rng.integers(len(towns)))],
         weather_id=int(rng.integers(w_lo, w_hi + 1)),
         traffic_density=round(float(rng.uniform(d_lo, d_hi)), 3),
@@ -137,7 +137,7 @@ def _crossroads_route(sc, cfg, seed: int, index: int) -> RouteSpec:
                                        "lane_in": 0, "lane_out": 0, "change_at": 0.0})
     modules = (approach, ModuleSpec("intersection", {"turn": "LSR"[turn]}))
     spec = _finish("crossroads", seed, scene, modules, sc, cfg, rng, family="crossroads",
-                   scene_seed=zlib.crc32(f"crossroads/{seed}/{scene}".encode()))
+                   scene_seed=stable_seed("crossroads", seed, scene, sep="/", mask=0xFFFFFFFF))
     return RouteSpec(f"crossroads_{seed}_{scene:03d}_{'LSR'[turn]}", spec.suite, spec.modules, spec.scene_seed,
                      spec.town_id, spec.weather_id, spec.traffic_density, spec.family)
 

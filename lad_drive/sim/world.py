@@ -8,13 +8,13 @@ Coordinates: CARLA world (x, y, yaw) = highway-env (x, y, heading); GNSS and com
 from __future__ import annotations
 
 import math
-import zlib
 
 import numpy as np
 from highway_env.road.road import Road
 
 from lad_drive.data.frames import carla_world_to_gps, carla_yaw_to_compass
 from lad_drive.errors import ConfigError
+from lad_drive.seeding import stable_seed
 from lad_drive.sim.cameras import BoxActor, CameraRig
 from lad_drive.sim.config import as_sim_config, plain_config
 from lad_drive.sim.expert import Expert
@@ -30,7 +30,7 @@ from lad_drive.sim.weather import weather_parameters
 
 
 def _seed(*parts) -> int:
-    return zlib.crc32(repr(parts).encode()) & 0x7FFFFFFF
+    return stable_seed(repr(parts))
 
 
 class EmbeddedWorld:
