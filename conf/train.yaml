@@ -41,7 +41,7 @@ training:
   eval_seed: 0                    # seed of the diffusion noise in validation / open-loop evaluation
   calibration_bins: 10            # reliability-diagram bins for the ECE of p̂
   checkpoint:
-    # Frozen parts in Lightning checkpoints (lad_drive/training/frozen_weights.py). auto: leave out frozen parts
+    # Frozen parts in Lightning checkpoints (lad_drive/models/frozen_weights.py). auto: leave out frozen parts
     # loaded from a file (model.llm.path, model.vision_encoder.checkpoint) and rebuild them from it on load (sha256
     # verified); keep randomly initialised ones. keep: store everything. drop: as auto, but refuse frozen random parts.
     frozen_weights: auto

@@ -82,7 +82,7 @@ def _val_batch(cfg, tokenizer):
 
 
 def test_auto_leaves_the_file_backed_encoder_out_and_records_its_hash(runs):
-    from lad_drive.training.feature_cache import build_encoder, encoder_weights_sha256
+    from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
     root, encoder, results = runs
     cfg, result = results["auto"]
@@ -128,6 +128,7 @@ def test_optimizer_state_only_covers_trainable_parameters(runs):
 def test_resumed_and_rebuilt_checkpoint_equals_the_uninterrupted_full_one(runs):
     """Resume from a last.ckpt without the encoder reproduces the uninterrupted run, and loading the result
     (encoder rebuilt from its file) gives the same weights and predictions as the self-contained checkpoint."""
+    from lad_drive.models.trained import load_model_from_checkpoint
     from lad_drive.training.checkpoint import load_system
 
     _, _, results = runs
@@ -143,6 +144,9 @@ def test_resumed_and_rebuilt_checkpoint_equals_the_uninterrupted_full_one(runs):
     pb = full.model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
     assert torch.allclose(pa["trajectory"], pb["trajectory"], atol=1e-5)
     assert torch.allclose(pa["action_probs"], pb["action_probs"], atol=1e-6)
+    model, _ = load_model_from_checkpoint(auto["last_ckpt"])  # the model alone (agent, lad-eval): encoder rebuilt too
+    pc = model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
+    assert torch.equal(pa["trajectory"], pc["trajectory"]) and torch.equal(pa["action_probs"], pc["action_probs"])
 
 
 def test_changed_or_missing_encoder_file_is_a_config_error(runs, tmp_path, capsys):

@@ -72,8 +72,8 @@ def test_ddp_two_gloo_processes(tmp_path, monkeypatch, lad_roots):
 
     # Single process, same weights, all validation clips: the cross-rank sums give the same metrics.
     from lad_drive.data.datamodule import ClipDataModule
+    from lad_drive.eval.metrics import OpenLoopAccumulator
     from lad_drive.training.checkpoint import load_system
-    from lad_drive.training.metrics import OpenLoopAccumulator
 
     system = load_system(result["last_ckpt"])
     with open_dict(cfg):

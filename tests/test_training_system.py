@@ -91,7 +91,7 @@ def test_fit_logs_losses_stage_lr_and_metrics(trained):
 
 
 def test_checkpoint_carries_everything_needed(trained):
-    from lad_drive.training.checkpoint import load_model_from_checkpoint
+    from lad_drive.models.trained import load_model_from_checkpoint
 
     root, cfg, result = trained
     blob = torch.load(result["last_ckpt"], map_location="cpu", weights_only=True)  # no pickled code
@@ -105,6 +105,7 @@ def test_checkpoint_carries_everything_needed(trained):
 
 def test_checkpoint_predicts_like_the_trained_system(trained, monkeypatch):
     from lad_drive.data.datamodule import ClipDataModule
+    from lad_drive.models.trained import load_model_from_checkpoint
     from lad_drive.training.checkpoint import load_system
 
     root, cfg, result = trained
@@ -114,8 +115,11 @@ def test_checkpoint_predicts_like_the_trained_system(trained, monkeypatch):
     batch = next(iter(dm.val_dataloader()))
     a = system.model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
     b = load_system(result["last_ckpt"]).model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
+    model, _ = load_model_from_checkpoint(result["last_ckpt"])  # the model alone, as the agent and lad-eval load it
+    c = model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
     assert a["trajectory"].shape == (2, batch["features"]["frame_mask"].shape[1], 5, 2)
-    assert torch.equal(a["trajectory"], b["trajectory"]) and torch.equal(a["action_probs"], b["action_probs"])
+    for other in (b, c):
+        assert torch.equal(a["trajectory"], other["trajectory"]) and torch.equal(a["action_probs"], other["action_probs"])
 
 
 def test_openloop_report_from_the_checkpoint_alone(trained, tmp_path):
@@ -150,7 +154,8 @@ def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_pat
 
 
 def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, tmp_path, lad_roots):
-    from lad_drive.training.feature_cache import build_feature_cache, read_cache_manifest
+    from lad_drive.data.feature_cache import read_cache_manifest
+    from lad_drive.training.feature_cache import build_feature_cache
     from lad_drive.training.pretrain_encoder import save_encoder
 
     root, _, _ = trained

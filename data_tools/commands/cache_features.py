@@ -30,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = compose(list(args.overrides))
     except HydraException as exc:
         raise CommandError(f"bad override: {str(exc).splitlines()[0]}") from None
-    from lad_drive.training.feature_cache import build_feature_cache, read_cache_manifest
+    from lad_drive.data.feature_cache import read_cache_manifest
+    from lad_drive.training.feature_cache import build_feature_cache
 
     try:
         manifest = build_feature_cache(cfg, args.out, splits=args.splits, progress=not args.no_progress)

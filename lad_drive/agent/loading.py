@@ -40,7 +40,7 @@ _SPACING_RTOL = 1e-6
 
 def load_checkpoint(path: str | Path) -> tuple[torch.nn.Module, Any]:
     """(model, resolved training config) from a Lightning checkpoint of ``lad-train``."""
-    from lad_drive.training.checkpoint import checkpoint_run_config, load_model_from_checkpoint
+    from lad_drive.models.trained import checkpoint_run_config, load_model_from_checkpoint
 
     model, hparams = load_model_from_checkpoint(path)
     return model, checkpoint_run_config(hparams)

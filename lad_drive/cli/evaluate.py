@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import sys
 
-from lad_drive.cli.subcommands import run_subcommand
 from lad_drive.errors import CommandError, ConfigError
+from lad_drive.subcommands import run_subcommand
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "openloop": ("lad_drive.eval.commands.openloop", "open-loop metrics of a checkpoint on clip shards (JSON + Markdown)"),

@@ -92,7 +92,7 @@ def manifest_sample_count(urls: Sequence[str]) -> int | None:
 def _decoder(feature_shards: bool) -> Callable[[dict], dict]:
     """Clip shards decode with the C1 reader; feature shards carry encoder tokens instead of sensors."""
     if feature_shards:
-        from lad_drive.training.feature_cache import decode_feature_clip
+        from lad_drive.data.feature_cache import decode_feature_clip
 
         return decode_feature_clip
     from lad_drive.data.reader import decode_clip

@@ -72,15 +72,14 @@ def _collate(samples, builder, collate_clips) -> dict:
 
 
 @torch.no_grad()
-def intent_metrics(system, data_cfg, seed: int = 0, junction_radius_m: float = 20.0, batch_size: int = 8,
+def intent_metrics(model, data_cfg, seed: int = 0, junction_radius_m: float = 20.0, batch_size: int = 8,
                    max_batches: int | None = None) -> dict[str, Any]:
-    """``{"counterfactual_spread_m", "instruction_flip_rate", ...counts}`` of a trained system on its val clips."""
+    """``{"counterfactual_spread_m", "instruction_flip_rate", ...counts}`` of a trained model on its val clips."""
     from lad_drive.data.features import ClipFeatureBuilder
     from lad_drive.data.instructions import InstructionTable
 
-    model = system.model
     model.eval()
-    builder = ClipFeatureBuilder(data_cfg.features, system.tokenizer, train=False)
+    builder = ClipFeatureBuilder(data_cfg.features, model.tokenizer, train=False)
     table = InstructionTable.load()
     spreads: list[float] = []
     flips = flip_frames = 0
@@ -132,12 +131,12 @@ def evaluate_intent(ckpt: str | Path, junction_radius_m: float = 20.0, max_batch
     """:func:`intent_metrics` of a checkpoint on the validation shards it was trained with."""
     from omegaconf import OmegaConf
 
-    from lad_drive.training.checkpoint import load_system
+    from lad_drive.models.trained import load_model_from_checkpoint
 
-    system = load_system(ckpt)
-    run_cfg = OmegaConf.create(system.hparams.get("run_config") or {})
+    model, hparams = load_model_from_checkpoint(ckpt)
+    run_cfg = OmegaConf.create(hparams.get("run_config") or {})
     if "data" not in run_cfg:
         raise ConfigError(f"checkpoint {ckpt} carries no data config; retrain with lad-train")
-    seed = int((system.hparams.get("training_cfg") or {}).get("eval_seed", 0))
-    return intent_metrics(system, run_cfg.data, seed=seed, junction_radius_m=junction_radius_m,
+    seed = int((hparams.get("training_cfg") or {}).get("eval_seed", 0))
+    return intent_metrics(model, run_cfg.data, seed=seed, junction_radius_m=junction_radius_m,
                           max_batches=max_batches)

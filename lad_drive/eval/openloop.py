@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from lad_drive.constants import LATERAL_ACTION_SHORT, LATERAL_ACTIONS
 from lad_drive.errors import ConfigError
-from lad_drive.training.metrics import OpenLoopAccumulator
+from lad_drive.eval.metrics import OpenLoopAccumulator
 
 
 def _data_config(run_cfg: Any, urls: str | None, batch_size: int | None):
@@ -50,14 +50,14 @@ def evaluate_checkpoint(
     """
     from lad_drive.data.datamodule import ClipDataModule
     from lad_drive.data.reader import damaged_shards_as_errors
-    from lad_drive.training.checkpoint import load_system
+    from lad_drive.models.trained import load_model_from_checkpoint
 
-    system = load_system(ckpt)
-    run_cfg = OmegaConf.create(system.hparams.get("run_config") or {})
+    model, hparams = load_model_from_checkpoint(ckpt)
+    run_cfg = OmegaConf.create(hparams.get("run_config") or {})
     data_cfg = _data_config(run_cfg, urls, batch_size)
-    training = system.hparams.get("training_cfg") or {}
+    training = hparams.get("training_cfg") or {}
     seed = int(training.get("eval_seed", 0)) if seed is None else int(seed)
-    datamodule = ClipDataModule(data_cfg, system.tokenizer, seed=seed)
+    datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed)
     datamodule.setup("validate")
     accumulator = OpenLoopAccumulator(int(training.get("calibration_bins", 10)))
     example = None
@@ -67,7 +67,7 @@ def evaluate_checkpoint(
         for batch in tqdm(loader, desc="open-loop", unit="batch", disable=not progress):
             generator = torch.Generator().manual_seed(seed + batches)
             with torch.no_grad():
-                prediction = system.model.predict(batch["features"], generator=generator)
+                prediction = model.predict(batch["features"], generator=generator)
             accumulator.update(prediction, batch["targets"], batch["features"]["frame_mask"])
             if example is None:
                 example = {"keys": batch["keys"], "instructions": batch.get("instructions", []),
@@ -125,8 +125,7 @@ def markdown_report(report: dict) -> str:
 
 
 def write_report(report: dict, out_dir: Path, example: dict | None, num_panels: int) -> dict[str, str]:
-    from lad_drive.training.plots import plot_confusion_matrix, plot_reliability_diagram, save_figure
-    from lad_drive.training.tracking import example_panels
+    from lad_drive.eval.plots import example_panels, plot_confusion_matrix, plot_reliability_diagram, save_figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     m = report["metrics"]

@@ -7,10 +7,12 @@ default: a missing, unexpected or mis-shaped key raises :class:`ConfigError` wit
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 import re
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -122,6 +124,30 @@ def read_state_dict(source, inner_key: str | None = None, config_key: str | None
     return dict(source)
 
 
+# --- lad-train checkpoints ----------------------------------------------------------------------------------
+
+# How the user names a checkpoint to evaluate (`lad-eval --ckpt`) or to resume (`lad-train ckpt_path=`).
+CKPT_KEY = "--ckpt / ckpt_path"
+# What a lad-train checkpoint must hold to be loaded as a model.
+MODEL_KEYS = ("state_dict", "hyper_parameters")
+
+
+def read_checkpoint(path: str | Path, required: Sequence[str] = MODEL_KEYS, config_key: str = CKPT_KEY) -> dict:
+    """The checkpoint dict at ``path``, checked before anything else touches the file.
+
+    Loaded with ``weights_only=True`` (a pickle that would run code is refused, whatever the torch default or
+    ``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD`` say); a missing, empty, truncated or foreign file, or one without the
+    ``required`` entries, is a one-line ConfigError naming the file and ``config_key``.
+    """
+    blob = load_weights_only(path, config_key)
+    if not isinstance(blob, dict):
+        raise ConfigError(f"{path}: holds a {type(blob).__name__}, not a lad-train checkpoint ({config_key})")
+    missing = [key for key in required if key not in blob]
+    if missing:
+        raise ConfigError(f"{path}: not a lad-train checkpoint (it has no {', '.join(missing)}) ({config_key})")
+    return blob
+
+
 # --- LMDrive vision encoder ----------------------------------------------------------------------------------
 
 BACKBONE_PREFIX = "rgb_backbone."
@@ -152,6 +178,39 @@ def load_lmdrive_vision_encoder(encoder: nn.Module, source, strict: bool = True)
     state = resolve_backbone_alias(read_state_dict(source, "state_dict"), report)
     load_into(encoder, state, report, strict, "LMDrive vision-encoder checkpoint (model.vision_encoder.checkpoint)")
     return report
+
+
+def load_vision_encoder_weights(encoder: nn.Module, vcfg) -> LoadReport:
+    """``model.vision_encoder.checkpoint`` into ``encoder``: LMDrive's released encoder (strict, aliased ResNet
+    handled) or a pretrained small encoder. The model and the feature cache load through here, so the weights (and
+    their hash) are the same."""
+    if vcfg.kind == "lmdrive":
+        return load_lmdrive_vision_encoder(encoder, vcfg.checkpoint)
+    report = LoadReport()
+    load_into(encoder, read_state_dict(vcfg.checkpoint, "state_dict"), report, True,
+              "vision-encoder checkpoint (model.vision_encoder.checkpoint)")
+    return report
+
+
+def build_encoder(model_cfg) -> nn.Module:
+    """The configured vision encoder with its weights (``model.vision_encoder.checkpoint``), without the LLM."""
+    from lad_drive.models.vision import build_vision_encoder
+
+    vcfg = model_cfg.vision_encoder
+    encoder = build_vision_encoder(vcfg)
+    if vcfg.get("checkpoint"):
+        load_vision_encoder_weights(encoder, vcfg)
+    return encoder.eval()
+
+
+def encoder_weights_sha256(encoder: nn.Module) -> str:
+    """sha256 over the encoder's state dict (names, dtypes, shapes and values): identifies the weights exactly."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(encoder.state_dict().items()):
+        t = tensor.detach().cpu().contiguous().reshape(-1)
+        digest.update(f"{name}|{t.dtype}|{tuple(tensor.shape)}".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()
 
 
 # --- LLaVA / LLaMA folders ------------------------------------------------------------------------------------

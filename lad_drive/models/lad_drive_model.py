@@ -16,7 +16,7 @@ from lad_drive.constants import NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
 from lad_drive.data.frames import ego_to_lmdrive_ego, lmdrive_ego_to_ego
 from lad_drive.errors import ConfigError
 from lad_drive.models import losses
-from lad_drive.models.checkpoints import LoadReport, load_into, load_lmdrive_vision_encoder, read_state_dict
+from lad_drive.models.checkpoints import load_vision_encoder_weights
 from lad_drive.models.diffusion_decoder import DiffusionDecoder
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
@@ -94,18 +94,13 @@ class LADDriveModel(nn.Module):
         self.inference_seed = int(dcfg.inference_seed)
 
     def _load_encoder_weights(self, vcfg):
-        """LMDrive's released encoder (strict, aliased ResNet handled) or a pretrained small encoder."""
+        """``model.vision_encoder.checkpoint`` (None when unset and not required)."""
         if not vcfg.checkpoint:
             if vcfg.require_checkpoint and torch.empty(0).device.type != "meta":
                 raise ConfigError("the vision encoder needs weights: set model.vision_encoder.checkpoint "
                                   "or LAD_VISION_ENCODER_CKPT")
             return None
-        if vcfg.kind == "lmdrive":
-            return load_lmdrive_vision_encoder(self.vision_encoder, vcfg.checkpoint)
-        report = LoadReport()
-        load_into(self.vision_encoder, read_state_dict(vcfg.checkpoint, "state_dict"), report, True,
-                   "vision-encoder checkpoint (model.vision_encoder.checkpoint)")
-        return report
+        return load_vision_encoder_weights(self.vision_encoder, vcfg)
 
     # --- C3 ----------------------------------------------------------------------------------------------
 

@@ -182,8 +182,8 @@ def _crossroads(cfg: DictConfig, study_dir: Path, run: P.StudyRun, shards: Path,
 
 def study_figures(cfg: DictConfig, study_dir: Path, runs: list[P.StudyRun], per_run: dict) -> dict[str, str]:
     """Write the study figures into ``figures_subdir`` (next to results.md); ``{name: path}`` of those made."""
+    from lad_drive.eval.plots import save_figure
     from lad_drive.reproduce.figures import plot_calibration_grid, plot_mode_outcomes
-    from lad_drive.training.plots import save_figure
 
     out = REPO_ROOT / str(cfg.figures_subdir)
     made: dict[str, str] = {}
@@ -237,10 +237,10 @@ def _counterfactual_figure(cfg: DictConfig, study_dir: Path, runs: list[P.StudyR
     from lad_drive.data.collate import collate_clips
     from lad_drive.data.features import ClipFeatureBuilder
     from lad_drive.data.reader import read_clips
+    from lad_drive.eval.plots import save_figure
     from lad_drive.reproduce.counterfactual import counterfactual_predictions, endpoint_spread
     from lad_drive.reproduce.figures import plot_counterfactual_panel
     from lad_drive.training.checkpoint import load_system
-    from lad_drive.training.plots import save_figure
 
     run = next((r for r in runs if r.experiment == str(cfg.counterfactual.experiment)), None)
     if run is None or shards is None or not P.checkpoint_path(study_dir, run).is_file():

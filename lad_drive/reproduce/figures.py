@@ -1,6 +1,6 @@
 """Study figures: mode-averaging outcomes per row, calibration of p̂ per row, the counterfactual-intent panel.
 
-Calibration reuses ``lad_drive.training.plots.plot_reliability_diagram`` (the open-loop reliability bins); this
+Calibration reuses ``lad_drive.eval.plots.plot_reliability_diagram`` (the open-loop reliability bins); this
 file only adds what is specific to the study. Bird's-eye convention as in the training plots: forward up, left
 to the left (plot x = −y_left, plot y = x_forward).
 """
@@ -17,12 +17,12 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from lad_drive.constants import LATERAL_ACTION_SHORT  # noqa: E402
-from lad_drive.reproduce.mode_averaging import MODE_OUTCOMES  # noqa: E402
-from lad_drive.training.plots import (  # noqa: E402
+from lad_drive.eval.plots import (  # noqa: E402
     action_probability_inset,
     plot_reliability_diagram,
     style_bev_axes,
 )
+from lad_drive.reproduce.mode_averaging import MODE_OUTCOMES  # noqa: E402
 
 OUTCOME_COLOURS = {"instructed": "tab:green", "other_mode": "tab:orange", "averaged": "tab:red",
                    "off_mode": "tab:grey"}

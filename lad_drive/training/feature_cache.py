@@ -1,74 +1,26 @@
 """Feature cache: run the frozen vision encoder once per clip and store its tokens in feature shards.
 
-A feature shard holds, per clip, the clip shard's metadata and per-clip arrays (``meta.json``, ``waypoints.npy``,
-…) plus ``vision_tokens.npy`` (float16 [T, N, C]); camera JPEGs and LiDAR are dropped. Finetuning on feature
-shards (``data.features_dir``) skips decoding, LiDAR padding and the encoder. ``manifest.json`` records the
-sha256 of the encoder *weights*, and training refuses a cache whose hash differs from the encoder it would load.
+The shard and manifest format is ``lad_drive.data.feature_cache``. Finetuning on feature shards
+(``data.features_dir``) skips decoding, LiDAR padding and the encoder; training refuses a cache whose encoder
+weights hash (``manifest.json``) differs from the encoder it would load.
 """
 
 from __future__ import annotations
 
-import hashlib
 import io
-import json
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from lad_drive.errors import ConfigError
+from lad_drive.data.feature_cache import DROPPED_MEMBER_PREFIXES, TOKENS_MEMBER, write_cache_manifest
+from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
-CACHE_SCHEMA = "lad-drive-features/1"
-TOKENS_MEMBER = "vision_tokens.npy"
-MANIFEST_NAME = "manifest.json"
-# Members of a clip sample that the cache replaces by the encoder tokens.
-DROPPED_MEMBER_PREFIXES = ("rgb_", "lidar_")
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
-
-
-def encoder_weights_sha256(encoder: nn.Module) -> str:
-    """sha256 over the encoder's state dict (names, dtypes, shapes and values): identifies the weights exactly."""
-    digest = hashlib.sha256()
-    for name, tensor in sorted(encoder.state_dict().items()):
-        t = tensor.detach().cpu().contiguous().reshape(-1)
-        digest.update(f"{name}|{t.dtype}|{tuple(tensor.shape)}".encode())
-        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    return digest.hexdigest()
-
-
-def read_cache_manifest(features_dir: str | Path) -> dict:
-    path = Path(features_dir) / MANIFEST_NAME
-    if not path.is_file():
-        raise ConfigError(f"data.features_dir {features_dir}: no {MANIFEST_NAME}; run `lad-data cache-features` first")
-    manifest = json.loads(path.read_text())
-    if manifest.get("schema") != CACHE_SCHEMA:
-        raise ConfigError(f"data.features_dir {features_dir} is not a feature cache (schema {manifest.get('schema')!r})")
-    return manifest
-
-
-def decode_feature_clip(sample: dict) -> dict:
-    """Raw feature-shard sample -> a C1-shaped dict with ``vision_tokens`` instead of cameras and LiDAR."""
-    from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
-
-    meta = json.loads(sample["meta.json"])
-    clip: dict[str, Any] = {
-        "key": sample.get("__key__", ""),
-        "route": meta.get("route", ""),
-        "instruction": meta.get("instruction", ""),
-        "instruction_id": int(meta.get("instruction_id", -1)),
-        "frame_ids": list(meta.get("frame_ids", [])),
-    }
-    for name, dtype in {**PER_CLIP_ARRAYS, **OPTIONAL_PER_CLIP_ARRAYS}.items():
-        member = sample.get(f"{name}.npy")
-        if member is not None:
-            clip[name] = np.load(io.BytesIO(member), allow_pickle=False).astype(dtype, copy=False)
-    clip["vision_tokens"] = np.load(io.BytesIO(sample[TOKENS_MEMBER]), allow_pickle=False)
-    return clip
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:
@@ -113,37 +65,6 @@ def cache_shard(
                 on_clip()
     os.replace(tmp, out_path)
     return count
-
-
-def write_cache_manifest(out_dir: Path, shards: Iterable[dict], encoder_sha256: str, source: dict) -> Path:
-    manifest = {
-        "schema": CACHE_SCHEMA,
-        "encoder_sha256": encoder_sha256,
-        "shards": list(shards),
-        "source": source,
-    }
-    path = Path(out_dir) / MANIFEST_NAME
-    path.write_text(json.dumps(manifest, indent=2))
-    return path
-
-
-def build_encoder(model_cfg: DictConfig) -> nn.Module:
-    """The configured vision encoder with its weights (``model.vision_encoder.checkpoint``), without the LLM.
-
-    Loads exactly as the full model does, so the weight hash matches the one training computes.
-    """
-    from lad_drive.models.checkpoints import LoadReport, load_into, load_lmdrive_vision_encoder, read_state_dict
-    from lad_drive.models.vision import build_vision_encoder
-
-    vcfg = model_cfg.vision_encoder
-    encoder = build_vision_encoder(vcfg)
-    if vcfg.get("checkpoint"):
-        if vcfg.kind == "lmdrive":
-            load_lmdrive_vision_encoder(encoder, vcfg.checkpoint)
-        else:
-            load_into(encoder, read_state_dict(vcfg.checkpoint, "state_dict"), LoadReport(), True,
-                      "vision-encoder checkpoint (model.vision_encoder.checkpoint)")
-    return encoder.eval()
 
 
 class EncoderOnly(nn.Module):

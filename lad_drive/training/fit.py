@@ -46,7 +46,8 @@ def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
     The cache manifest records the sha256 of the encoder's weights (``model.vision_encoder.checkpoint`` as loaded
     by the model); a different checkpoint, or none, gives a different hash.
     """
-    from lad_drive.training.feature_cache import encoder_weights_sha256, read_cache_manifest
+    from lad_drive.data.feature_cache import read_cache_manifest
+    from lad_drive.models.checkpoints import encoder_weights_sha256
 
     features_dir = cfg.data.get("features_dir")
     if not features_dir:
@@ -99,7 +100,8 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     """
     from lad_drive.data.datamodule import ClipDataModule
     from lad_drive.data.reader import damaged_shards_as_errors
-    from lad_drive.training.checkpoint import RESUME_KEY, RESUME_KEYS, read_checkpoint
+    from lad_drive.models.checkpoints import read_checkpoint
+    from lad_drive.training.checkpoint import RESUME_KEY, RESUME_KEYS
     from lad_drive.training.tracking import dashboard_location, log_metadata, run_metadata
 
     if ckpt_path is not None:  # checked before anything is built (and before Lightning unpickles it)

@@ -19,7 +19,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.errors import ConfigError
-from lad_drive.training.frozen_weights import (
+from lad_drive.eval.metrics import OpenLoopAccumulator, flat_scalars
+from lad_drive.models.frozen_weights import (
     FrozenWeights,
     apply_sources,
     checkpoint_policy,
@@ -27,7 +28,6 @@ from lad_drive.training.frozen_weights import (
     plan_dropped,
     sources_hparam,
 )
-from lad_drive.training.metrics import OpenLoopAccumulator, flat_scalars
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
 
 
@@ -95,7 +95,7 @@ class LADDriveSystem(pl.LightningModule):
         frozen_sources: Mapping[str, Mapping[str, str]] | None = None,
     ):
         """``frozen_sources`` is only passed back by ``load_from_checkpoint``: the frozen parts the checkpoint left
-        out and the files (config key, path) that rebuild them (``lad_drive/training/frozen_weights.py``)."""
+        out and the files (config key, path) that rebuild them (``lad_drive/models/frozen_weights.py``)."""
         super().__init__()
         from lad_drive.models import build_model
         from lad_drive.models.tokenizer import tokenizer_from_json_dict

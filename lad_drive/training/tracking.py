@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 
 from lad_drive.errors import ConfigError
-from lad_drive.training.plots import save_figure
+from lad_drive.eval.plots import save_figure
 
 # Random bytes of a generated wandb run id (8 hex characters, the length of wandb's own ids).
 RUN_ID_BYTES = 4
@@ -162,7 +162,7 @@ def dashboard_location(loggers: list[Logger]) -> str | None:
 
 def validation_figures(system, num_panels: int) -> dict[str, Figure]:
     """Fig.-4 panels of the first validation clips, the confusion matrix and the reliability diagram."""
-    from lad_drive.training.plots import plot_confusion_matrix, plot_reliability_diagram
+    from lad_drive.eval.plots import example_panels, plot_confusion_matrix, plot_reliability_diagram
 
     figures: dict[str, Figure] = {}
     metrics = system.last_val_metrics
@@ -172,34 +172,6 @@ def validation_figures(system, num_panels: int) -> dict[str, Figure]:
     example = system.val_example
     if example:
         figures.update(example_panels(example, num_panels, prefix="val/qualitative"))
-    return figures
-
-
-def example_panels(example: Mapping[str, Any], num_panels: int, prefix: str) -> dict[str, Figure]:
-    """One panel per clip (its last valid frame) from a stored batch of predictions."""
-    import numpy as np
-
-    from lad_drive.constants import IMAGENET_MEAN, IMAGENET_STD
-    from lad_drive.training.plots import plot_qualitative_panel
-
-    pred, targets, mask = example["prediction"], example["targets"], example["frame_mask"]
-    figures: dict[str, Figure] = {}
-    for b in range(min(num_panels, mask.shape[0])):
-        t = int(mask[b].nonzero().max()) if mask[b].any() else 0
-        image = None
-        rgb = example.get("rgb_front")
-        if rgb is not None:
-            img = rgb[b, t].float().permute(1, 2, 0).numpy() * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)
-            image = (np.clip(img, 0, 1) * 255).astype(np.uint8)
-        label = int(targets["lateral_action"][b, t]) if "lateral_action" in targets else None
-        keys = example.get("keys") or []
-        figures[f"{prefix}_{b}"] = plot_qualitative_panel(
-            pred["modes"][b, t].numpy(), pred["mode_scores"][b, t].numpy(), targets["waypoints"][b, t].numpy(),
-            pred["action_probs"][b, t].numpy() if "action_probs" in pred else None,
-            gt_action=label if label is not None and label >= 0 else None,
-            instruction=str(example.get("instructions", [""] * (b + 1))[b]) if example.get("instructions") else "",
-            image=image, title=f"{keys[b] if b < len(keys) else ''} frame {t}",
-        )
     return figures
 
 
@@ -216,7 +188,7 @@ class ValidationFiguresCallback(Callback):
 
     def on_fit_start(self, trainer, pl_module) -> None:
         """The anchors the diffusion decoder refines, once per run."""
-        from lad_drive.training.plots import plot_anchors
+        from lad_drive.eval.plots import plot_anchors
 
         anchors = pl_module.hparams.get("anchors")
         if not trainer.is_global_zero or anchors is None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -16,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from lad_drive.constants import LATERAL_ACTION_SHORT, LATERAL_ACTIONS  # noqa: E402
+from lad_drive.constants import IMAGENET_MEAN, IMAGENET_STD, LATERAL_ACTION_SHORT, LATERAL_ACTIONS  # noqa: E402
 
 
 def _bev(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,3 +178,27 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def example_panels(example: Mapping[str, Any], num_panels: int, prefix: str) -> dict[str, Figure]:
+    """One panel per clip (its last valid frame) from a stored batch of predictions."""
+
+    pred, targets, mask = example["prediction"], example["targets"], example["frame_mask"]
+    figures: dict[str, Figure] = {}
+    for b in range(min(num_panels, mask.shape[0])):
+        t = int(mask[b].nonzero().max()) if mask[b].any() else 0
+        image = None
+        rgb = example.get("rgb_front")
+        if rgb is not None:
+            img = rgb[b, t].float().permute(1, 2, 0).numpy() * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)
+            image = (np.clip(img, 0, 1) * 255).astype(np.uint8)
+        label = int(targets["lateral_action"][b, t]) if "lateral_action" in targets else None
+        keys = example.get("keys") or []
+        figures[f"{prefix}_{b}"] = plot_qualitative_panel(
+            pred["modes"][b, t].numpy(), pred["mode_scores"][b, t].numpy(), targets["waypoints"][b, t].numpy(),
+            pred["action_probs"][b, t].numpy() if "action_probs" in pred else None,
+            gt_action=label if label is not None and label >= 0 else None,
+            instruction=str(example.get("instructions", [""] * (b + 1))[b]) if example.get("instructions") else "",
+            image=image, title=f"{keys[b] if b < len(keys) else ''} frame {t}",
+        )
+    return figures

@@ -25,7 +25,7 @@ from typing import Any
 from torch import nn
 
 from lad_drive.errors import ConfigError
-from lad_drive.training.feature_cache import encoder_weights_sha256
+from lad_drive.models.checkpoints import encoder_weights_sha256
 
 POLICIES = ("auto", "keep", "drop")
 POLICY_KEY = "training.checkpoint.frozen_weights"
@@ -101,6 +101,18 @@ def apply_sources(model_cfg: dict, sources: Mapping[str, Mapping[str, str]]) -> 
         else:
             raise ConfigError(f"checkpoint names an unknown frozen weight source model.{module}")
     return cfg
+
+
+def relocated_sources(path: Path, blob: Mapping[str, Any], frozen_paths: Mapping[str, str]) -> dict:
+    """``frozen_sources`` of the checkpoint ``blob`` (read from ``path``) with the given config keys pointing at new
+    paths."""
+    sources = {k: dict(v) for k, v in ((blob.get("hyper_parameters") or {}).get("frozen_sources") or {}).items()}
+    by_key = {source["config_key"]: source for source in sources.values()}
+    for key, new_path in frozen_paths.items():
+        if key not in by_key:
+            raise ConfigError(f"{path} left out no frozen weights under {key} (it left out: {sorted(by_key) or 'none'})")
+        by_key[key]["path"] = str(new_path)
+    return {"frozen_sources": sources}
 
 
 def sources_hparam(dropped: list[FrozenSource]) -> dict[str, dict[str, str]]:
