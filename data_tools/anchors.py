@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools.errors import CommandError
 from lad_drive.constants import NUM_WAYPOINTS
+from lad_drive.errors import CommandError
 
 ANCHORS_FILE = "anchors.npy"
 STATS_FILE = "anchor_stats.json"

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from data_tools.errors import CommandError
-from lad_drive.errors import ConfigError
+from lad_drive.errors import CommandError, ConfigError
 from lad_drive.subcommands import run_subcommand
 
 # name -> (module, one-line help), in the order `--help` lists them.

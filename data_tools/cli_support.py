@@ -8,8 +8,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from data_tools.errors import CommandError
 from lad_drive.config import CONF_DIR
+from lad_drive.errors import CommandError
 
 
 def load_group_config(group: str, name_or_path: str | None, overrides: dict | None = None) -> dict:

@@ -17,8 +17,8 @@ from pathlib import Path, PurePosixPath
 
 import zstandard
 
-from data_tools.errors import CommandError
 from data_tools.shard_writer import file_stamp
+from lad_drive.errors import CommandError
 
 NAVIGATION_LIST = "navigation_instruction_list.txt"
 NOTICE_LIST = "notice_instruction_list.json"

@@ -12,11 +12,11 @@ import pytest
 
 from data_tools.anchors import fit_anchors, load_anchors
 from data_tools.cli import main as lad_data
-from data_tools.errors import CommandError
 from data_tools.packing import load_pack_config, pack_dataset
 from data_tools.statistics import compute_stats
 from data_tools.testgen import generate_routes
 from data_tools.verification import verify_shards
+from lad_drive.errors import CommandError
 
 
 @pytest.fixture(scope="module")

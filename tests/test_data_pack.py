@@ -182,7 +182,7 @@ def test_resume_after_interruption_keeps_finished_shards(dataset, tmp_path):
 
 
 def test_a_different_config_in_the_same_folder_is_refused(dataset, tmp_path):
-    from data_tools.errors import CommandError
+    from lad_drive.errors import CommandError
 
     root, _ = dataset
     pack_dataset(root, tmp_path / "out", small_config(), progress=False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from data_tools.errors import CommandError
+from lad_drive.errors import CommandError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from data_tools.errors import CommandError
-from lad_drive.errors import ConfigError
+from lad_drive.errors import CommandError, ConfigError
 
 CHANGES_SHOWN = 3  # per re-packed shard, name at most this many changed inputs
 

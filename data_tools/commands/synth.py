@@ -11,7 +11,7 @@ import argparse
 import os
 from pathlib import Path
 
-from data_tools.errors import CommandError
+from lad_drive.errors import CommandError
 
 SIDE_FILES = ("navigation_instruction_list.txt", "dataset_index.txt", "notice_instruction_list.json")
 

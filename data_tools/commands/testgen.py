@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from data_tools.errors import CommandError
+from lad_drive.errors import CommandError
 
 
 def _size(text: str) -> tuple[int, int]:
