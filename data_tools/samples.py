@@ -23,6 +23,7 @@ from data_tools.lmdrive_source import RouteFiles, SourceError, frame_file
 from lad_drive.constants import CAMERA_VIEWS, SOURCE_FRAME_RATE_HZ, WAYPOINT_FRAME_OFFSETS
 from lad_drive.data.frames import gps_to_carla_world, gps_to_ego, relative_yaw
 from lad_drive.data.sensors import CameraSizes, merge_lidar, prepare_rgb_full
+from lad_drive.data.shards import npy_bytes
 
 SCHEMA = "lad-drive-clip/1"
 REQUIRED_KEYS = ("gps_x", "gps_y", "theta", "speed", "x_command", "y_command")
@@ -48,12 +49,6 @@ class SampleOptions:
     jpeg_quality: int = 90
     ego_half_extent_m: float = 1.2
     label_source: str = "geometric"
-
-
-def npy_bytes(array: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
-    return buf.getvalue()
 
 
 def _float(m: dict, key: str) -> float:

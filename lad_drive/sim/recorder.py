@@ -6,7 +6,6 @@ observation arrives; the last frame reuses its own intermediate sweep (the route
 
 from __future__ import annotations
 
-import io
 import json
 import shutil
 from dataclasses import dataclass, field
@@ -16,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lad_drive.data.shards import npy_bytes
 from lad_drive.sim.cameras import stack_rgb_full
 from lad_drive.sim.navigation import NOTICE_BRAKING, NOTICE_LIGHT, Stretch, frame_segments
 from lad_drive.sim.types import Observation, RouteSpec
@@ -36,12 +36,6 @@ def route_folder_name(spec: RouteSpec, route_length_m: float, seed: int, index: 
     stamp = origin + timedelta(seconds=int(seed) * int(recorder_cfg.seed_stride_s)
                                + int(index) * int(recorder_cfg.timestamp_step_s))
     return f"routes_town{spec.town_id:02d}_{track}_w{spec.weather_id}_{stamp.strftime('%m_%d_%H_%M_%S')}"
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, array, allow_pickle=False)
-    return buf.getvalue()
 
 
 @dataclass
@@ -82,7 +76,7 @@ class RouteRecorder:
         if not ok:
             raise RuntimeError(f"JPEG encoding failed for {self.name} frame {t}")
         self._path("rgb_full", t, "jpg").write_bytes(buf.tobytes())
-        self._path("lidar", t, "npy").write_bytes(_npy_bytes(obs.lidar.astype(np.float16)))
+        self._path("lidar", t, "npy").write_bytes(npy_bytes(obs.lidar.astype(np.float16)))
         full = dict(measurements)
         full["actors_data"] = actors
         full["stop_sign"] = None
@@ -98,7 +92,7 @@ class RouteRecorder:
         self._last_odd = obs.lidar_odd
 
     def _write_odd(self, frame: int, sweep: np.ndarray) -> None:
-        self._path("lidar_odd", frame, "npy").write_bytes(_npy_bytes(sweep.astype(np.float16)))
+        self._path("lidar_odd", frame, "npy").write_bytes(npy_bytes(sweep.astype(np.float16)))
 
     def finish(self, stretches: list[Stretch], min_frames: int, notice_gap: int,
                next_odd: np.ndarray | None = None) -> RouteRecording:

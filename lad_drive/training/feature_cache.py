@@ -7,7 +7,6 @@ weights hash (``manifest.json``) differs from the encoder it would load.
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -18,15 +17,10 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.data.feature_cache import DROPPED_MEMBER_PREFIXES, TOKENS_MEMBER, write_cache_manifest
+from lad_drive.data.shards import npy_bytes
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
-    return buf.getvalue()
 
 
 @torch.no_grad()
@@ -58,7 +52,7 @@ def cache_shard(
             tokens = encode_clip_tokens(model, builder, decode_clip(raw))
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
-            kept[TOKENS_MEMBER] = _npy_bytes(tokens.astype(np.float16))
+            kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
             writer.write({"__key__": raw["__key__"], **kept})
             count += 1
             if on_clip is not None:

@@ -6,7 +6,6 @@ stages (stage 1, stage 2, the combined ``train``) and the tests call :func:`fit`
 
 from __future__ import annotations
 
-import hashlib
 import inspect
 from pathlib import Path
 from typing import Any
@@ -17,14 +16,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from lad_drive.errors import ConfigError
-
-
-def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def anchor_paths(data_cfg: DictConfig) -> tuple[Path, Path]:
