@@ -14,9 +14,8 @@ import numpy as np
 
 from lad_drive.constants import NUM_WAYPOINTS
 from lad_drive.errors import CommandError
+from lad_drive.models.anchors import ANCHORS_FILE, STATS_FILE
 
-ANCHORS_FILE = "anchors.npy"
-STATS_FILE = "anchor_stats.json"
 PLOT_FILE = "anchors.png"
 
 
@@ -87,19 +86,6 @@ def fit_anchors(shard_urls, k: int = 20, seed: int = 0, out_dir=None, n_init: in
         (out / STATS_FILE).write_text(json.dumps(stats, indent=1))
         plot_anchors(anchors, futures, stats, out / PLOT_FILE, plot_background, seed)
     return {**stats, "anchors": anchors}
-
-
-def load_anchors(directory) -> tuple[np.ndarray, dict]:
-    """(anchors float32 [K,5,2], stats) from a ``lad-data anchors`` output folder."""
-    d = Path(directory)
-    try:
-        anchors = np.load(d / ANCHORS_FILE, allow_pickle=False).astype(np.float32)
-        stats = json.loads((d / STATS_FILE).read_text())
-    except FileNotFoundError as exc:
-        raise CommandError(f"{d} has no {exc.filename and Path(exc.filename).name}: run `lad-data anchors` first") from exc
-    if anchors.ndim != 3 or anchors.shape[1:] != (NUM_WAYPOINTS, 2) or anchors.shape[0] != stats.get("k"):
-        raise CommandError(f"{d / ANCHORS_FILE}: shape {anchors.shape} does not match k={stats.get('k')}")
-    return anchors, stats
 
 
 def plot_anchors(anchors: np.ndarray, futures: np.ndarray, stats: dict, path, background: int = 2000,

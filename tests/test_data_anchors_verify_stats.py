@@ -10,13 +10,14 @@ import tarfile
 import numpy as np
 import pytest
 
-from data_tools.anchors import fit_anchors, load_anchors
+from data_tools.anchors import fit_anchors
 from data_tools.cli import main as lad_data
 from data_tools.packing import load_pack_config, pack_dataset
 from data_tools.statistics import compute_stats
 from data_tools.testgen import generate_routes
 from data_tools.verification import verify_shards
-from lad_drive.errors import CommandError
+from lad_drive.errors import ConfigError
+from lad_drive.models.anchors import load_anchors
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_anchors_cli_uses_the_train_split_and_rejects_a_too_large_k(shards, tmp_
     assert stats["k"] == 4 and set(stats["normalisation"]) == {"low", "high"}
     assert lad_data(["anchors", str(shards), "--k", "100000", "--out", str(tmp_path / "b")]) == 2
     assert "needs at least" in capsys.readouterr().err
-    with pytest.raises(CommandError):
+    with pytest.raises(ConfigError, match="not found"):
         load_anchors(tmp_path / "b")
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.models.anchors import box_from_stats, load_anchor_files, placeholder_anchors
+from lad_drive.models.anchors import box_from_stats, load_anchors, placeholder_anchors
 from lad_drive.models.lad_drive_model import LADDriveModel
 from lad_drive.models.tokenizer import WordTokenizer, build_tokenizer, tokenizer_from_json_dict
 
@@ -44,5 +44,5 @@ def model_from_checkpoint(hyperparameters: dict, state_dict: dict[str, torch.Ten
     return model
 
 
-__all__ = ["LADDriveModel", "WordTokenizer", "build_model", "load_anchor_files", "model_from_checkpoint",
+__all__ = ["LADDriveModel", "WordTokenizer", "build_model", "load_anchors", "model_from_checkpoint",
            "tokenizer_from_json_dict"]

@@ -11,16 +11,20 @@ import torch
 from lad_drive.constants import NUM_WAYPOINTS, WAYPOINT_DT_S
 from lad_drive.errors import ConfigError
 
+ANCHORS_FILE = "anchors.npy"
+STATS_FILE = "anchor_stats.json"
 
-def load_anchor_files(anchors_path: str | Path, stats_path: str | Path) -> tuple[torch.Tensor, dict]:
-    """``anchors.npy`` float32 [K, 5, 2] and ``anchor_stats.json`` (contract C3) → (anchors, stats)."""
-    anchors_path, stats_path = Path(anchors_path), Path(stats_path)
+
+def load_anchors(directory: str | Path) -> tuple[np.ndarray, dict]:
+    """``anchors.npy`` float32 [K, 5, 2] and ``anchor_stats.json`` (contract C3) of a ``lad-data anchors`` folder."""
+    anchors_path, stats_path = Path(directory) / ANCHORS_FILE, Path(directory) / STATS_FILE
     for path in (anchors_path, stats_path):
         if not path.is_file():
             raise ConfigError(f"anchor file {str(path)!r} not found: run `lad-data anchors` or set data.anchors_dir")
-    anchors = torch.from_numpy(np.load(anchors_path, allow_pickle=False).astype(np.float32))
-    with open(stats_path, encoding="utf-8") as fh:
-        stats = json.load(fh)
+    anchors = np.load(anchors_path, allow_pickle=False).astype(np.float32)
+    stats = json.loads(stats_path.read_text(encoding="utf-8"))
+    if anchors.ndim != 3 or anchors.shape[1:] != (NUM_WAYPOINTS, 2) or anchors.shape[0] != stats.get("k", len(anchors)):
+        raise ConfigError(f"{anchors_path}: shape {anchors.shape} does not match k={stats.get('k')}: rerun `lad-data anchors`")
     return anchors, stats
 
 

@@ -19,16 +19,10 @@ from lad_drive.errors import ConfigError
 
 
 def anchor_paths(data_cfg: DictConfig) -> tuple[Path, Path]:
+    from lad_drive.models.anchors import ANCHORS_FILE, STATS_FILE
+
     folder = Path(str(data_cfg.anchors_dir))
-    return folder / "anchors.npy", folder / "anchor_stats.json"
-
-
-def load_anchors(data_cfg: DictConfig) -> tuple[list, dict]:
-    """Anchors (nested list [K,5,2]) and stats written by `lad-data anchors` (contract C3)."""
-    from lad_drive.models.anchors import load_anchor_files
-
-    anchors, stats = load_anchor_files(*anchor_paths(data_cfg))
-    return anchors.tolist(), stats
+    return folder / ANCHORS_FILE, folder / STATS_FILE
 
 
 def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
@@ -57,7 +51,10 @@ def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dic
     from lad_drive.training.system import LADDriveSystem
 
     if anchors is None:
-        anchors, anchor_stats = load_anchors(cfg.data)
+        from lad_drive.models.anchors import load_anchors
+
+        anchors, anchor_stats = load_anchors(str(cfg.data.anchors_dir))
+        anchors = anchors.tolist()
     system = LADDriveSystem(
         model_cfg=OmegaConf.to_container(cfg.model, resolve=True),
         optim_cfg=OmegaConf.to_container(cfg.optim, resolve=True),
