@@ -68,7 +68,8 @@ def file_sources(model_cfg: Mapping[str, Any]) -> dict[str, FrozenSource]:
     return sources
 
 
-def _fully_frozen(module: nn.Module) -> bool:
+def fully_frozen(module: nn.Module) -> bool:
+    """It has parameters and none of them trains."""
     params = list(module.parameters())
     return bool(params) and not any(p.requires_grad for p in params)
 
@@ -78,7 +79,7 @@ def plan_dropped(model: nn.Module, model_cfg: Mapping[str, Any], policy: str) ->
     if policy == "keep":
         return []
     sources = file_sources(model_cfg)
-    frozen = [name for name, child in model.named_children() if _fully_frozen(child)]
+    frozen = [name for name, child in model.named_children() if fully_frozen(child)]
     unrebuildable = [f"model.{name}" for name in frozen if name not in sources]
     if policy == "drop" and unrebuildable:
         raise ConfigError(f"{POLICY_KEY}=drop: frozen but randomly initialised (no weight file in the config), so "
@@ -143,7 +144,7 @@ class FrozenWeights:
         state = checkpoint.get("state_dict", {})
         entries = []
         for source in self.dropped:
-            if not _fully_frozen(getattr(model, source.module)):
+            if not fully_frozen(getattr(model, source.module)):
                 continue  # unfrozen after planning: its weights are trained, so they must travel
             keys = [k for k in state if k.startswith(source.prefix + ".")]
             for key in keys:

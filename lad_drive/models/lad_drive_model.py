@@ -18,6 +18,7 @@ from lad_drive.errors import ConfigError
 from lad_drive.models import losses
 from lad_drive.models.checkpoints import load_vision_encoder_weights
 from lad_drive.models.diffusion_decoder import DiffusionDecoder
+from lad_drive.models.frozen_weights import fully_frozen
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
 from lad_drive.models.qformer import InstructionQFormer
@@ -105,13 +106,14 @@ class LADDriveModel(nn.Module):
     # --- C3 ----------------------------------------------------------------------------------------------
 
     def train(self, mode: bool = True):
-        """Frozen parts stay in eval mode (BatchNorm statistics and dropout untouched) while the rest trains.
+        """Fully frozen parts (the encoder, the LLM, whatever ``training.freeze`` froze) stay in eval mode
+        (BatchNorm statistics and dropout untouched) while the rest trains.
 
         "Frozen" is read from ``requires_grad`` each time, so a training recipe that unfreezes a part later
         (``training.unfreeze``) gets it back in train mode."""
         super().train(mode)
-        for part in (self.vision_encoder, self.llm):
-            if _is_frozen(part):
+        for part in self.children():
+            if fully_frozen(part):
                 part.eval()
         return self
 

@@ -138,16 +138,6 @@ class LADDriveSystem(pl.LightningModule):
     def tokenizer(self):
         return self.model.tokenizer
 
-    def train(self, mode: bool = True):
-        """Keep fully frozen submodules (encoder, LLM) in eval mode: frozen BatchNorm/dropout must not drift."""
-        super().train(mode)
-        if mode:
-            for module in self.model.children():
-                params = list(module.parameters())
-                if params and not any(p.requires_grad for p in params):
-                    module.eval()
-        return self
-
     def forward(self, features: Mapping[str, torch.Tensor], generator: torch.Generator | None = None) -> dict:
         """Inference: ``model.predict`` (trajectory, modes, mode_scores, action_probs)."""
         return self.model.predict(features, generator=generator)
