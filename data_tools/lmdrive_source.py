@@ -17,7 +17,7 @@ from pathlib import Path, PurePosixPath
 
 import zstandard
 
-from data_tools.shard_writer import file_stamp
+from lad_drive.data.shards import file_stamp
 from lad_drive.errors import CommandError
 
 NAVIGATION_LIST = "navigation_instruction_list.txt"

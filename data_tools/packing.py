@@ -32,10 +32,10 @@ from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
 from data_tools.labeling import LabelingConfig
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
-from data_tools.shard_writer import ShardWriter, file_stamp
 from lad_drive.config import CONF_DIR
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
+from lad_drive.data.shards import ShardWriter, file_stamp
 from lad_drive.errors import CommandError, ConfigError
 
 MANIFEST = "manifest.json"

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from data_tools.packing import MANIFEST
-from data_tools.shard_writer import sha256_file
 from lad_drive.constants import CAMERA_VIEWS, NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
+from lad_drive.data.shards import sha256_file
 from lad_drive.errors import CommandError
 
 

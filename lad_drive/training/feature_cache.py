@@ -7,7 +7,6 @@ weights hash (``manifest.json``) differs from the encoder it would load.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -17,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.data.feature_cache import DROPPED_MEMBER_PREFIXES, TOKENS_MEMBER, write_cache_manifest
-from lad_drive.data.shards import npy_bytes
+from lad_drive.data.shards import ShardWriter, npy_bytes
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
@@ -44,21 +43,16 @@ def cache_shard(
 
     from lad_drive.data.reader import decode_clip
 
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    count = 0
-    with wds.TarWriter(str(tmp)) as writer:
+    with ShardWriter(out_path) as writer:
         for raw in wds.WebDataset([url], shardshuffle=False, empty_check=False):
             tokens = encode_clip_tokens(model, builder, decode_clip(raw))
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
             kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
-            writer.write({"__key__": raw["__key__"], **kept})
-            count += 1
+            writer.write(raw["__key__"], kept)
             if on_clip is not None:
                 on_clip()
-    os.replace(tmp, out_path)
-    return count
+    return writer.count
 
 
 class EncoderOnly(nn.Module):
