@@ -80,6 +80,4 @@ optim:
   warmup_steps: 0                 # > 0: fixed warmup length; 0: warmup_fraction of all steps
   warmup_fraction: 0.05
 
-train: true
-evaluate: true
 ckpt_path: null   # resume from this checkpoint (e.g. ${paths.run_dir}/checkpoints/last.ckpt)

@@ -262,13 +262,6 @@ class ClipFeatureBuilder:
         return collate_features([self.features(self.clip_from_frames(frames, instruction))], self.pad_token_id)
 
 
-def features_from_frames(
-    frames: Sequence[Mapping[str, Any]], instruction: str, builder: ClipFeatureBuilder
-) -> dict[str, torch.Tensor]:
-    """Module-level form of :meth:`ClipFeatureBuilder.features_from_frames` (the agent's entry point)."""
-    return builder.features_from_frames(frames, instruction)
-
-
 def window_clip(clip: Mapping[str, Any], start: int, end: int) -> dict[str, Any]:
     """The clip restricted to frames ``[start, end)``: every per-frame array or list is sliced (the rest, e.g.
     key, instruction and route, is shared); the identity for the whole clip."""

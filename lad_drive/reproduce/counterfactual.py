@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from lad_drive.constants import LATERAL_ACTIONS, NUM_LATERAL_ACTIONS
+from lad_drive.constants import NUM_LATERAL_ACTIONS
 
 
 def one_hot_intent(action: int) -> torch.Tensor:
@@ -34,7 +34,3 @@ def endpoint_spread(trajectories: dict[int, np.ndarray]) -> float:
     """Largest distance between the 2.5 s endpoints of the per-action trajectories [5,2]: 0 = intent ignored."""
     ends = np.stack([np.asarray(t, dtype=np.float64)[-1] for t in trajectories.values()])
     return float(np.max(np.linalg.norm(ends[:, None] - ends[None], axis=-1))) if len(ends) > 1 else 0.0
-
-
-def action_names(actions) -> list[str]:
-    return [LATERAL_ACTIONS[int(a)] for a in actions]
