@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
+from torch.nn.utils.rnn import pad_sequence
 
 # Keys whose padding must not look like a valid label.
 IGNORE_LABEL_KEYS = ("lateral_action", "longitudinal_action", "light_state")
@@ -24,20 +25,6 @@ def _pad_value(key: str, pad_token_id: int) -> float | int | bool:
     return 0
 
 
-def pad_stack(tensors: Sequence[torch.Tensor], value: float | int | bool) -> torch.Tensor:
-    """Stack tensors that differ only in their first dimension, padding it with ``value``."""
-    first = tensors[0]
-    tail = first.shape[1:]
-    for t in tensors:
-        if t.shape[1:] != tail:
-            raise ValueError(f"cannot batch tensors of shapes {tuple(first.shape)} and {tuple(t.shape)}")
-    length = max(t.shape[0] for t in tensors)
-    out = torch.full((len(tensors), length, *tail), value, dtype=first.dtype)
-    for i, t in enumerate(tensors):
-        out[i, : t.shape[0]] = t
-    return out
-
-
 def collate_features(items: Sequence[Mapping[str, torch.Tensor]], pad_token_id: int = 0) -> dict[str, torch.Tensor]:
     """Batch feature (or target) dicts that share their keys."""
     if not items:
@@ -46,7 +33,8 @@ def collate_features(items: Sequence[Mapping[str, torch.Tensor]], pad_token_id: 
     for item in items[1:]:
         if list(item.keys()) != keys:
             raise ValueError(f"collate_features: samples have different keys: {keys} vs {list(item.keys())}")
-    return {k: pad_stack([item[k] for item in items], _pad_value(k, pad_token_id)) for k in keys}
+    return {k: pad_sequence([item[k] for item in items], batch_first=True, padding_value=_pad_value(k, pad_token_id))
+            for k in keys}
 
 
 def collate_clips(samples: Sequence[Mapping[str, Any]], pad_token_id: int = 0) -> dict[str, Any]:
