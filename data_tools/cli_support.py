@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import glob
-import json
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from lad_drive.config import CONF_DIR
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import CommandError
 
 
@@ -33,10 +33,8 @@ def resolve_shards(specs: list[str], split: str | None = None) -> list[str]:
     for spec in specs:
         p = Path(spec)
         if p.is_dir():
-            manifest = p / "manifest.json"
-            if manifest.is_file():
-                data = json.loads(manifest.read_text())
-                names = [s["name"] for s in data["shards"] if split is None or s["split"] == split]
+            if (p / MANIFEST_NAME).is_file():
+                names = ShardManifest.load(p).shard_names(split)
             else:
                 names = sorted(x.name for x in p.glob("*.tar"))
             urls.extend(str(p / n) for n in names)

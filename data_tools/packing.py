@@ -35,15 +35,13 @@ from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sampl
 from lad_drive.config import CONF_DIR
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
-from lad_drive.data.shards import ShardWriter, file_stamp
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
 from lad_drive.errors import CommandError, ConfigError
 
-MANIFEST = "manifest.json"
 STATE_DIR = ".pack"
 LOCK_FILE = ".pack.lock"  # beside STATE_DIR, not in it: --overwrite deletes STATE_DIR while the lock is held
 SPLITS = ("train", "val")
 _SHARD_NAME = re.compile(rf"(?:{'|'.join(SPLITS)})-\d{{6}}\.tar")  # what _shard_name writes
-MANIFEST_SCHEMA = "lad-drive-clip-shards/1"
 LABEL_SOURCES = ("geometric", "gt_command")
 
 
@@ -273,15 +271,8 @@ def _write_shard(job: dict, out: Path, by_route: dict[str, list[ClipSpec]], fram
               "skipped": skipped, "sha256": writer.sha256, "size_bytes": size, "mtime_ns": mtime_ns,
               "frames": int(notes["frames"]), "frames_without_actors": int(notes["frames_without_actors"]),
               "lidar_points": int(notes["lidar_points"]), "fingerprint": fingerprint, "inputs": inputs}
-    _write_json_atomic(Path(job["out"]) / STATE_DIR / f"{job['name']}.json", record)
+    write_json_atomic(Path(job["out"]) / STATE_DIR / f"{job['name']}.json", record)
     return record
-
-
-def _write_json_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    os.replace(tmp, path)
 
 
 def _read_record(out: Path, name: str) -> dict | None:
@@ -394,10 +385,11 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
                "repacked_shards": [{"name": o["name"], "changed": o["changed"]} for o in outcomes
                                    if o["action"] == "repacked"],
                "removed_shards": removed, "seconds": round(time.perf_counter() - t0, 2)}
-        manifest = _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips,
-                             len(entries) + len(malformed), root.warnings, run)
-        _write_json_atomic(out / MANIFEST, manifest)
-    return manifest
+        manifest = _manifest(jobs, records, malformed, plan_skips, source_clips=len(entries) + len(malformed),
+                             source_root=str(src.resolve()), fingerprint=fingerprint, config=cfg,
+                             warnings=list(root.warnings), run=run)
+        manifest.save(out)
+    return manifest.to_dict()
 
 
 def _make_out(out: Path) -> None:
@@ -440,7 +432,7 @@ def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
     """Refuse shards of another config/source unless ``overwrite`` (which always starts over); clear leftovers."""
     plan = out / STATE_DIR / "plan.json"
     if overwrite:
-        for p in list(out.glob("*.tar")) + [out / MANIFEST]:
+        for p in list(out.glob("*.tar")) + [out / MANIFEST_NAME]:
             p.unlink(missing_ok=True)
         shutil.rmtree(out / STATE_DIR, ignore_errors=True)
     elif plan.is_file() and json.loads(plan.read_text()).get("fingerprint") != fingerprint:
@@ -449,7 +441,7 @@ def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
         )
     for stale in out.glob(".*.tmp"):  # only a crashed run leaves these: we hold the lock
         stale.unlink()
-    _write_json_atomic(plan, {"fingerprint": fingerprint})
+    write_json_atomic(plan, {"fingerprint": fingerprint})
 
 
 def _remove_stale_shards(out: Path, planned: set[str]) -> list[str]:
@@ -472,7 +464,9 @@ def _check_on_disk(out: Path, records: dict[str, dict]) -> None:
             raise CommandError(f"{out / name} changed on disk while packing; run `lad-data pack` again")
 
 
-def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, source_clips, warnings, run) -> dict:
+def _manifest(jobs, records, malformed, plan_skips, source_clips: int, **identity) -> ShardManifest:
+    """Shards, splits and the account of every source clip; ``identity``: source root, fingerprint, config,
+    warnings, run."""
     skipped = [{"key": "", "line": m.line, "route": "", "reason": "malformed_navigation_entry", "detail": m.detail}
                for m in malformed]
     skipped += [{"key": s.key, "line": s.line, "route": s.route, "reason": s.reason, "detail": s.detail}
@@ -490,19 +484,7 @@ def _manifest(src, cfg, fingerprint, jobs, records, malformed, plan_skips, sourc
     for split in SPLITS:
         names = [s["name"] for s in shards if s["split"] == split]
         splits[split] = {"shards": names, "num_samples": sum(s["num_samples"] for s in shards if s["split"] == split)}
-    return {
-        "schema": MANIFEST_SCHEMA,
-        "source_root": str(Path(src).resolve()),
-        "fingerprint": fingerprint,
-        "config": cfg,
-        "splits": splits,
-        "shards": shards,
-        "source_clips": source_clips,
-        "written_clips": written,
-        "skipped_clips": len(skipped),
-        "skip_reasons": dict(sorted(Counter(s["reason"] for s in skipped).items())),
-        "skipped": skipped,
-        "frames_without_actors": sum(records[j["name"]].get("frames_without_actors", 0) for j in jobs),
-        "warnings": list(warnings),
-        "run": run,
-    }
+    return ShardManifest(
+        shards=shards, splits=splits, source_clips=source_clips, written_clips=written, skipped_clips=len(skipped),
+        skip_reasons=dict(sorted(Counter(s["reason"] for s in skipped).items())), skipped=skipped,
+        frames_without_actors=sum(records[j["name"]].get("frames_without_actors", 0) for j in jobs), **identity)

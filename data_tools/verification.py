@@ -13,10 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools.packing import MANIFEST
 from lad_drive.constants import CAMERA_VIEWS, NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
-from lad_drive.data.shards import sha256_file
-from lad_drive.errors import CommandError
+from lad_drive.data.shards import ShardManifest, sha256_file
 
 
 def check_clip(clip: dict) -> list[str]:
@@ -53,19 +51,13 @@ def verify_shards(directory, min_shards: int | None = None, decode: bool = True)
     from lad_drive.data.reader import ClipDecodeError, decode_clip, iter_tar_samples
 
     d = Path(directory)
-    manifest_path = d / MANIFEST
-    if not manifest_path.is_file():
-        raise CommandError(f"{d} has no {MANIFEST}: verify needs the folder written by `lad-data pack`")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CommandError(f"{manifest_path} is not valid JSON: {exc}") from exc
+    manifest = ShardManifest.load(d)
     problems: list[str] = []
-    listed = {s["name"] for s in manifest["shards"]}
+    listed = set(manifest.shard_names())
     for stray in sorted(p.name for p in d.glob("*.tar") if p.name not in listed):
         problems.append(f"{stray}: shard not listed in the manifest")
     total = 0
-    for entry in manifest["shards"]:
+    for entry in manifest.shards:
         path = d / entry["name"]
         if not path.is_file():
             problems.append(f"{entry['name']}: missing")
@@ -88,10 +80,10 @@ def verify_shards(directory, min_shards: int | None = None, decode: bool = True)
         if count != entry["num_samples"]:
             problems.append(f"{entry['name']}: {count} samples, manifest says {entry['num_samples']}")
         total += count
-    if total != manifest.get("written_clips", total):
-        problems.append(f"{total} samples in all shards, manifest says {manifest['written_clips']}")
+    if total != manifest.written_clips:
+        problems.append(f"{total} samples in all shards, manifest says {manifest.written_clips}")
     if min_shards:
-        for split, info in manifest.get("splits", {}).items():
+        for split, info in manifest.splits.items():
             if info["num_samples"] and len(info["shards"]) < min_shards:
                 problems.append(f"split {split}: {len(info['shards'])} shards < {min_shards} (world_size x workers)")
-    return {"ok": not problems, "problems": problems, "shards": len(manifest["shards"]), "samples": total}
+    return {"ok": not problems, "problems": problems, "shards": len(manifest.shards), "samples": total}

@@ -20,6 +20,7 @@ from test_training_features import VIEWS, feature_cfg, make_clip, word_tokenizer
 
 from lad_drive.data.datamodule import ClipDataModule, check_shard_count, manifest_sample_count, shards_for_rank
 from lad_drive.data.reader import PER_CLIP_ARRAYS, decode_clip
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import ConfigError
 
 
@@ -62,10 +63,9 @@ def write_split(folder: Path, split: str, num_shards: int, clips_per_shard: int,
                     clip = clip_fn(clip, s, c)
                 writer.write(clip_members(clip))
         urls.append(str(path))
-        entries.append({"name": path.name, "count": clips_per_shard})
-    manifest = folder / "manifest.json"
-    old = json.loads(manifest.read_text())["shards"] if manifest.exists() else []
-    manifest.write_text(json.dumps({"shards": old + entries}))
+        entries.append({"name": path.name, "split": split, "num_samples": clips_per_shard})
+    old = ShardManifest.load(folder).shards if (folder / MANIFEST_NAME).exists() else []
+    ShardManifest(shards=old + entries).save(folder)
     return urls
 
 

@@ -7,7 +7,6 @@ training (a longer history, another frame spacing or waypoint spacing, another m
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +30,7 @@ from lad_drive.constants import (
     WAYPOINT_DT_S,
 )
 from lad_drive.data.features import ClipFeatureBuilder
+from lad_drive.data.shards import ShardManifest
 from lad_drive.errors import ConfigError
 
 TRAINING_FRAME_INTERVAL_S = CLIP_FRAME_INTERVAL / SOURCE_FRAME_RATE_HZ
@@ -51,15 +51,10 @@ def _pack_config_from_manifest(run_cfg: Any) -> dict | None:
     shards_dir = select(run_cfg, "data.shards_dir")
     if not shards_dir:
         return None
-    path = Path(str(shards_dir)) / "manifest.json"
-    if not path.is_file():
-        return None
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
+        return ShardManifest.load(str(shards_dir)).config
+    except ConfigError:
         return None
-    config = manifest.get("config") if isinstance(manifest, dict) else None
-    return config if isinstance(config, dict) else None
 
 
 def trained_window(run_cfg: Any) -> int | None:

@@ -28,7 +28,9 @@ import webdataset as wds
 from omegaconf import DictConfig
 
 from lad_drive.data.collate import ClipCollator
+from lad_drive.data.feature_cache import CACHE_SCHEMA, read_cache_manifest
 from lad_drive.data.features import ClipFeatureBuilder
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 
@@ -62,31 +64,19 @@ def shards_for_rank(urls: Sequence[str], rank: int, world_size: int) -> list[str
 
 
 def manifest_sample_count(urls: Sequence[str]) -> int | None:
-    """Total samples in ``urls`` from the ``manifest.json`` next to them (None when it cannot tell)."""
+    """Total samples in ``urls`` from the ``manifest.json`` next to them: the clip shards' :class:`ShardManifest`
+    or a feature cache's manifest (None when there is none, or it does not list every shard)."""
     if not urls:
         return None
-    manifest = Path(urls[0]).parent / "manifest.json"
-    if not manifest.is_file():
+    folder = Path(urls[0]).parent
+    if not (folder / MANIFEST_NAME).is_file():
         return None
-    data = json.loads(manifest.read_text())
-    shards = data.get("shards", data)
-    counts: dict[str, int] = {}
-    if isinstance(shards, dict):
-        for name, entry in shards.items():
-            n = entry.get("count", entry.get("num_samples")) if isinstance(entry, dict) else entry
-            if isinstance(n, int):
-                counts[Path(name).name] = n
-    elif isinstance(shards, list):
-        for entry in shards:
-            if isinstance(entry, dict):
-                name = entry.get("name", entry.get("shard", entry.get("path")))
-                n = entry.get("count", entry.get("num_samples", entry.get("samples")))
-                if name is not None and isinstance(n, int):
-                    counts[Path(str(name)).name] = n
+    if json.loads((folder / MANIFEST_NAME).read_text()).get("schema") == CACHE_SCHEMA:
+        counts = {s["name"]: int(s["count"]) for s in read_cache_manifest(folder)["shards"]}
+    else:
+        counts = ShardManifest.load(folder).sample_counts()
     names = [Path(u).name for u in urls]
-    if not all(n in counts for n in names):
-        return None
-    return sum(counts[n] for n in names)
+    return sum(counts[n] for n in names) if all(n in counts for n in names) else None
 
 
 def _decoder(feature_shards: bool) -> Callable[[dict], dict]:

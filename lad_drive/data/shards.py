@@ -1,4 +1,4 @@
-"""Clip shards on disk: member encoding and the one tar writer (deterministic and atomic).
+"""Clip shards on disk: member encoding, the one tar writer (deterministic and atomic) and the shard manifest.
 
 Members carry fixed metadata (mtime 0, uid 0, mode 0644) so the same samples give byte-identical shards and
 the same sha256 on every run; the tar is written under a temporary name and renamed when complete, so a
@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 import os
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import webdataset as wds
+
+from lad_drive.errors import ConfigError
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_SCHEMA = "lad-drive-clip-shards/1"
 
 
 def npy_bytes(array: np.ndarray) -> bytes:
@@ -81,3 +89,62 @@ class ShardWriter:
             os.replace(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """``data`` as sorted, indented JSON at ``path``, written under a temporary name and renamed into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = tmp_name(path)
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+@dataclass
+class ShardManifest:
+    """``manifest.json`` of a ``lad-data pack`` folder: every shard, the splits, the pack config and the account
+    of every source clip (written or skipped with a reason). ``schema`` versions the file; ``load`` refuses others.
+    """
+
+    shards: list[dict[str, Any]]  # {"name", "split", "num_samples", "sha256", "size_bytes", "frames"}
+    splits: dict[str, dict[str, Any]] = field(default_factory=dict)  # {split: {"shards": [names], "num_samples"}}
+    config: dict[str, Any] = field(default_factory=dict)  # the resolved pack config (camera sizes, LiDAR box, ...)
+    source_root: str = ""
+    fingerprint: str = ""  # of the config and source: a resumed pack must match it
+    source_clips: int = 0
+    written_clips: int = 0
+    skipped_clips: int = 0
+    skip_reasons: dict[str, int] = field(default_factory=dict)
+    skipped: list[dict[str, Any]] = field(default_factory=list)
+    frames_without_actors: int = 0
+    warnings: list[str] = field(default_factory=list)
+    run: dict[str, Any] = field(default_factory=dict)  # workers, resumed / repacked / removed shards, seconds
+    schema: str = MANIFEST_SCHEMA
+
+    @classmethod
+    def load(cls, folder: str | Path) -> ShardManifest:
+        """The manifest of the shard folder ``folder``; a missing, unreadable or foreign file is a ConfigError."""
+        path = Path(folder) / MANIFEST_NAME
+        if not path.is_file():
+            raise ConfigError(f"{folder} has no {MANIFEST_NAME}: run `lad-data pack` (or set data.shards_dir)")
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{path} is not readable JSON ({exc}): run `lad-data pack` again") from None
+        schema = data.get("schema") if isinstance(data, dict) else None
+        if schema != MANIFEST_SCHEMA:
+            raise ConfigError(f"{path} is not a {MANIFEST_SCHEMA} manifest (schema {schema!r}): run `lad-data pack`")
+        return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})
+
+    def save(self, folder: str | Path) -> Path:
+        path = Path(folder) / MANIFEST_NAME
+        write_json_atomic(path, self.to_dict())
+        return path
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def shard_names(self, split: str | None = None) -> list[str]:
+        return [s["name"] for s in self.shards if split is None or s["split"] == split]
+
+    def sample_counts(self) -> dict[str, int]:
+        return {s["name"]: int(s["num_samples"]) for s in self.shards}

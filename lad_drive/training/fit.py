@@ -102,7 +102,7 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     overrides = {} if max_epochs is None else {"max_epochs": int(max_epochs)}
     trainer, loggers = build_trainer(cfg, **overrides)
     if trainer.is_global_zero:
-        log_metadata(loggers, run_metadata(cfg, Path(str(cfg.data.shards_dir)) / "manifest.json"))
+        log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
     with damaged_shards_as_errors():
         trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"

@@ -11,7 +11,6 @@ and wandb resumes the run id kept in the folder (:func:`persistent_run_id`).
 from __future__ import annotations
 
 import csv
-import json
 import os
 import secrets
 import subprocess
@@ -27,6 +26,7 @@ from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import ConfigError
 from lad_drive.eval.plots import save_figure
 
@@ -110,16 +110,15 @@ def git_revision(repo_dir: str | Path = ".") -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
-def run_metadata(cfg: DictConfig, manifest_path: str | Path | None = None) -> dict[str, Any]:
+def run_metadata(cfg: DictConfig, shards_dir: str | Path | None = None) -> dict[str, Any]:
     """Resolved config, git SHA and the shard manifest's identity: what a run needs to be reproduced."""
     meta: dict[str, Any] = {"config": OmegaConf.to_container(cfg, resolve=True), "git_sha": git_revision()}
-    if manifest_path and Path(manifest_path).is_file():
-        manifest = json.loads(Path(manifest_path).read_text())
-        shards = manifest.get("shards", [])
+    if shards_dir and (Path(shards_dir) / MANIFEST_NAME).is_file():
+        manifest = ShardManifest.load(shards_dir)
         meta["data_manifest"] = {
-            "path": str(manifest_path),
-            "num_shards": len(shards),
-            "sha256": {s.get("name", str(i)): s.get("sha256") for i, s in enumerate(shards) if isinstance(s, Mapping)},
+            "path": str(Path(shards_dir) / MANIFEST_NAME),
+            "num_shards": len(manifest.shards),
+            "sha256": {s["name"]: s.get("sha256") for s in manifest.shards},
         }
     return meta
 
