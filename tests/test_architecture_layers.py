@@ -8,7 +8,7 @@ importing file, its line and the imported module.
 from __future__ import annotations
 
 import ast
-from collections import defaultdict
+import graphlib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,29 +101,12 @@ def test_no_import_goes_up_a_floor_or_across_it_without_an_arrow():
 
 
 def test_sibling_arrows_and_modules_have_no_cycle():
-    """No two modules import each other, directly or around a loop (a package importing itself is fine only when
-    no loop closes)."""
-    modules, graph = _graph()
-    edges = defaultdict(set)
-    for module, imports in graph.items():
-        edges[module] |= {target for _, target in imports}
+    """No two modules import each other, directly or around a loop; the sibling arrows form no loop either."""
+    _, graph = _graph()
+    edges = {module: {target for _, target in imports} for module, imports in graph.items()}
     for a, b in SIBLING_ARROWS:
-        edges[f"<{a}>"].add(f"<{b}>")
-    state: dict[str, int] = {}
-    stack: list[str] = []
-
-    def visit(node: str) -> list[str] | None:
-        state[node] = 1
-        stack.append(node)
-        for nxt in sorted(edges[node]):
-            if state.get(nxt) == 1:
-                return stack[stack.index(nxt):] + [nxt]
-            if nxt not in state and (cycle := visit(nxt)):
-                return cycle
-        stack.pop()
-        state[node] = 2
-        return None
-
-    for node in sorted(edges):
-        if node not in state and (cycle := visit(node)):
-            raise AssertionError("import cycle: " + " -> ".join(cycle))
+        edges.setdefault(f"<{a}>", set()).add(f"<{b}>")
+    try:
+        graphlib.TopologicalSorter(edges).prepare()
+    except graphlib.CycleError as exc:
+        raise AssertionError("import cycle: " + " -> ".join(reversed(exc.args[1]))) from None

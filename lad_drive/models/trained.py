@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -18,6 +19,18 @@ from lad_drive.models.frozen_weights import MODEL_PREFIX, FrozenWeights, apply_s
 from lad_drive.models.tokenizer import tokenizer_from_json_dict
 
 
+def model_from_hparams(model_cfg: Mapping[str, Any], anchors=None, anchor_stats: Mapping | None = None,
+                       tokenizer: Mapping | None = None, frozen_sources: Mapping | None = None) -> tuple[nn.Module, dict]:
+    """``(model, model_cfg)``: the (untrained) model that a lad-train system's hyper-parameters describe, and its
+    config with the frozen parts a checkpoint left out pointed back at their files."""
+    if frozen_sources:
+        model_cfg = apply_sources(dict(model_cfg), frozen_sources)
+    model = build_model(OmegaConf.create(model_cfg),
+                        None if anchors is None else torch.as_tensor(np.asarray(anchors, dtype=np.float32)),
+                        anchor_stats, tokenizer_from_json_dict(dict(tokenizer)) if tokenizer else None)
+    return model, model_cfg
+
+
 def load_model_from_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
                                frozen_paths: Mapping[str, str] | None = None) -> tuple[nn.Module, dict]:
     """``(model, hparams)``: the eval-mode model of a lad-train checkpoint and its hyper-parameters, without the
@@ -28,20 +41,14 @@ def load_model_from_checkpoint(path: str | Path, map_location: str | torch.devic
     checkpoint left out (``training.checkpoint.frozen_weights``) are rebuilt from the files it records (sha256
     checked); ``frozen_paths`` ({config key: path}) points them at copies on another machine.
     """
-
     path = Path(path)
     blob = read_checkpoint(path)
     hparams = dict(blob["hyper_parameters"])
     if frozen_paths:
         hparams.update(relocated_sources(path, blob, frozen_paths))
     try:
-        model_cfg = dict(hparams["model_cfg"])
-        if hparams.get("frozen_sources"):
-            model_cfg = apply_sources(model_cfg, hparams["frozen_sources"])
-        anchors, tokenizer = hparams.get("anchors"), hparams.get("tokenizer")
-        model = build_model(OmegaConf.create(model_cfg),
-                            None if anchors is None else torch.as_tensor(np.asarray(anchors, dtype=np.float32)),
-                            hparams.get("anchor_stats"), tokenizer_from_json_dict(dict(tokenizer)) if tokenizer else None)
+        model, model_cfg = model_from_hparams(hparams["model_cfg"], hparams.get("anchors"), hparams.get("anchor_stats"),
+                                              hparams.get("tokenizer"), hparams.get("frozen_sources"))
     except (KeyError, TypeError) as exc:
         raise ConfigError(f"{path} is not a LAD-Drive training checkpoint ({type(exc).__name__}: {exc})") from None
     FrozenWeights("auto", [], file_sources(model_cfg)).restore(blob, model)

@@ -22,7 +22,6 @@ from lad_drive.errors import ConfigError
 from lad_drive.eval.metrics import OpenLoopAccumulator, flat_scalars
 from lad_drive.models.frozen_weights import (
     FrozenWeights,
-    apply_sources,
     checkpoint_policy,
     file_sources,
     plan_dropped,
@@ -97,17 +96,13 @@ class LADDriveSystem(pl.LightningModule):
         """``frozen_sources`` is only passed back by ``load_from_checkpoint``: the frozen parts the checkpoint left
         out and the files (config key, path) that rebuild them (``lad_drive/models/frozen_weights.py``)."""
         super().__init__()
-        from lad_drive.models import build_model
-        from lad_drive.models.tokenizer import tokenizer_from_json_dict
+        from lad_drive.models.trained import model_from_hparams
 
         model_cfg, optim_cfg = _plain(model_cfg), _plain(optim_cfg)
         training_cfg = _plain(training_cfg) or {}
-        anchor_tensor = None if anchors is None else torch.as_tensor(np.asarray(anchors, dtype=np.float32))
-        tok = tokenizer_from_json_dict(dict(tokenizer)) if tokenizer else None
         policy = checkpoint_policy(training_cfg)
-        if frozen_sources:
-            model_cfg = apply_sources(model_cfg, _plain(frozen_sources))
-        self.model = build_model(OmegaConf.create(model_cfg), anchor_tensor, _plain(anchor_stats), tok)
+        self.model, model_cfg = model_from_hparams(model_cfg, anchors, _plain(anchor_stats), tokenizer,
+                                                   _plain(frozen_sources))
         self.param_counts = set_requires_grad(
             self.model, list(training_cfg.get("freeze", []) or []), list(training_cfg.get("unfreeze", []) or [])
         )
