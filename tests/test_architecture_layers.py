@@ -24,8 +24,9 @@ FLOORS = {
     "data_tools": 4,
     "lad_drive.pipeline": 5, "lad_drive.cli": 5, "lad_drive.reproduce": 5,
 }
-# The only imports between siblings of one floor: the config raises ConfigError; training logs the evaluation metrics and plots; the closed loop
-# drives the agent in the world, whose observation types the agent reads; `lad-train` runs the pipeline.
+# The only imports between siblings of one floor: the config raises ConfigError; training logs the evaluation
+# metrics and plots; the closed loop drives the agent in the world, whose observation types the agent reads;
+# `lad-train` runs the pipeline.
 SIBLING_ARROWS = {
     ("lad_drive.config", "lad_drive.errors"),
     ("lad_drive.training", "lad_drive.eval"),
