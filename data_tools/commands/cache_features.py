@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from data_tools.errors import CommandError
+from lad_drive.errors import CommandError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = compose(list(args.overrides))
     except HydraException as exc:
         raise CommandError(f"bad override: {str(exc).splitlines()[0]}") from None
-    from lad_drive.training.feature_cache import build_feature_cache, read_cache_manifest
+    from lad_drive.data.feature_cache import read_cache_manifest
+    from lad_drive.training.feature_cache import build_feature_cache
 
     try:
         manifest = build_feature_cache(cfg, args.out, splits=args.splits, progress=not args.no_progress)

@@ -28,8 +28,11 @@ import webdataset as wds
 from omegaconf import DictConfig
 
 from lad_drive.data.collate import ClipCollator
-from lad_drive.data.features import ClipFeatureBuilder, _stable_seed
+from lad_drive.data.feature_cache import CACHE_SCHEMA, read_cache_manifest
+from lad_drive.data.features import ClipFeatureBuilder
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import ConfigError
+from lad_drive.seeding import stable_seed
 
 
 def expand_shards(urls: str | Sequence[str], config_key: str) -> list[str]:
@@ -61,37 +64,25 @@ def shards_for_rank(urls: Sequence[str], rank: int, world_size: int) -> list[str
 
 
 def manifest_sample_count(urls: Sequence[str]) -> int | None:
-    """Total samples in ``urls`` from the ``manifest.json`` next to them (None when it cannot tell)."""
+    """Total samples in ``urls`` from the ``manifest.json`` next to them: the clip shards' :class:`ShardManifest`
+    or a feature cache's manifest (None when there is none, or it does not list every shard)."""
     if not urls:
         return None
-    manifest = Path(urls[0]).parent / "manifest.json"
-    if not manifest.is_file():
+    folder = Path(urls[0]).parent
+    if not (folder / MANIFEST_NAME).is_file():
         return None
-    data = json.loads(manifest.read_text())
-    shards = data.get("shards", data)
-    counts: dict[str, int] = {}
-    if isinstance(shards, dict):
-        for name, entry in shards.items():
-            n = entry.get("count", entry.get("num_samples")) if isinstance(entry, dict) else entry
-            if isinstance(n, int):
-                counts[Path(name).name] = n
-    elif isinstance(shards, list):
-        for entry in shards:
-            if isinstance(entry, dict):
-                name = entry.get("name", entry.get("shard", entry.get("path")))
-                n = entry.get("count", entry.get("num_samples", entry.get("samples")))
-                if name is not None and isinstance(n, int):
-                    counts[Path(str(name)).name] = n
+    if json.loads((folder / MANIFEST_NAME).read_text()).get("schema") == CACHE_SCHEMA:
+        counts = {s["name"]: int(s["count"]) for s in read_cache_manifest(folder)["shards"]}
+    else:
+        counts = ShardManifest.load(folder).sample_counts()
     names = [Path(u).name for u in urls]
-    if not all(n in counts for n in names):
-        return None
-    return sum(counts[n] for n in names)
+    return sum(counts[n] for n in names) if all(n in counts for n in names) else None
 
 
 def _decoder(feature_shards: bool) -> Callable[[dict], dict]:
     """Clip shards decode with the C1 reader; feature shards carry encoder tokens instead of sensors."""
     if feature_shards:
-        from lad_drive.training.feature_cache import decode_feature_clip
+        from lad_drive.data.feature_cache import decode_feature_clip
 
         return decode_feature_clip
     from lad_drive.data.reader import decode_clip
@@ -110,7 +101,7 @@ class _SampleStage:
     def __call__(self, samples: Iterator[dict]) -> Iterator[dict]:
         rank, _, worker, _ = wds.utils.pytorch_worker_info()
         gen = torch.Generator()
-        gen.manual_seed(_stable_seed("augment", self.seed, self.epoch, rank, worker))
+        gen.manual_seed(stable_seed("augment", self.seed, self.epoch, rank, worker))
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
@@ -193,9 +184,9 @@ class ClipDataModule(pl.LightningDataModule):
             self.setup("fit")
         epoch = self._current_epoch()
         shards = shards_for_rank(self.train_urls, self.rank, self.world_size)
-        shuffle_seed = _stable_seed("shuffle", self.seed, epoch, self.rank)
+        shuffle_seed = stable_seed("shuffle", self.seed, epoch, self.rank)
         pipeline = wds.DataPipeline(
-            wds.ResampledShards(shards, seed=_stable_seed("shards", self.seed, epoch), deterministic=True),
+            wds.ResampledShards(shards, seed=stable_seed("shards", self.seed, epoch), deterministic=True),
             wds.tarfile_to_samples(),
             wds.shuffle(self.shuffle_buffer, initial=min(self.shuffle_buffer, 10), rng=random.Random(shuffle_seed)),
             _SampleStage(self.train_builder, self.seed, epoch, self.decode, self.extra_targets),

@@ -6,7 +6,6 @@ stages (stage 1, stage 2, the combined ``train``) and the tests call :func:`fit`
 
 from __future__ import annotations
 
-import hashlib
 import inspect
 from pathlib import Path
 from typing import Any
@@ -19,25 +18,11 @@ from omegaconf import DictConfig, OmegaConf
 from lad_drive.errors import ConfigError
 
 
-def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def anchor_paths(data_cfg: DictConfig) -> tuple[Path, Path]:
+    from lad_drive.models.anchors import ANCHORS_FILE, STATS_FILE
+
     folder = Path(str(data_cfg.anchors_dir))
-    return folder / "anchors.npy", folder / "anchor_stats.json"
-
-
-def load_anchors(data_cfg: DictConfig) -> tuple[list, dict]:
-    """Anchors (nested list [K,5,2]) and stats written by `lad-data anchors` (contract C3)."""
-    from lad_drive.models.anchors import load_anchor_files
-
-    anchors, stats = load_anchor_files(*anchor_paths(data_cfg))
-    return anchors.tolist(), stats
+    return folder / ANCHORS_FILE, folder / STATS_FILE
 
 
 def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
@@ -46,7 +31,8 @@ def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
     The cache manifest records the sha256 of the encoder's weights (``model.vision_encoder.checkpoint`` as loaded
     by the model); a different checkpoint, or none, gives a different hash.
     """
-    from lad_drive.training.feature_cache import encoder_weights_sha256, read_cache_manifest
+    from lad_drive.data.feature_cache import read_cache_manifest
+    from lad_drive.models.checkpoints import encoder_weights_sha256
 
     features_dir = cfg.data.get("features_dir")
     if not features_dir:
@@ -65,7 +51,10 @@ def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dic
     from lad_drive.training.system import LADDriveSystem
 
     if anchors is None:
-        anchors, anchor_stats = load_anchors(cfg.data)
+        from lad_drive.models.anchors import load_anchors
+
+        anchors, anchor_stats = load_anchors(str(cfg.data.anchors_dir))
+        anchors = anchors.tolist()
     system = LADDriveSystem(
         model_cfg=OmegaConf.to_container(cfg.model, resolve=True),
         optim_cfg=OmegaConf.to_container(cfg.optim, resolve=True),
@@ -99,7 +88,8 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     """
     from lad_drive.data.datamodule import ClipDataModule
     from lad_drive.data.reader import damaged_shards_as_errors
-    from lad_drive.training.checkpoint import RESUME_KEY, RESUME_KEYS, read_checkpoint
+    from lad_drive.models.checkpoints import read_checkpoint
+    from lad_drive.training.checkpoint import RESUME_KEY, RESUME_KEYS
     from lad_drive.training.tracking import dashboard_location, log_metadata, run_metadata
 
     if ckpt_path is not None:  # checked before anything is built (and before Lightning unpickles it)
@@ -112,7 +102,7 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     overrides = {} if max_epochs is None else {"max_epochs": int(max_epochs)}
     trainer, loggers = build_trainer(cfg, **overrides)
     if trainer.is_global_zero:
-        log_metadata(loggers, run_metadata(cfg, Path(str(cfg.data.shards_dir)) / "manifest.json"))
+        log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
     with damaged_shards_as_errors():
         trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"

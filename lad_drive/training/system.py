@@ -19,15 +19,14 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.errors import ConfigError
-from lad_drive.training.frozen_weights import (
+from lad_drive.eval.metrics import OpenLoopAccumulator, flat_scalars
+from lad_drive.models.frozen_weights import (
     FrozenWeights,
-    apply_sources,
     checkpoint_policy,
     file_sources,
     plan_dropped,
     sources_hparam,
 )
-from lad_drive.training.metrics import OpenLoopAccumulator, flat_scalars
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
 
 
@@ -95,19 +94,15 @@ class LADDriveSystem(pl.LightningModule):
         frozen_sources: Mapping[str, Mapping[str, str]] | None = None,
     ):
         """``frozen_sources`` is only passed back by ``load_from_checkpoint``: the frozen parts the checkpoint left
-        out and the files (config key, path) that rebuild them (``lad_drive/training/frozen_weights.py``)."""
+        out and the files (config key, path) that rebuild them (``lad_drive/models/frozen_weights.py``)."""
         super().__init__()
-        from lad_drive.models import build_model
-        from lad_drive.models.tokenizer import tokenizer_from_json_dict
+        from lad_drive.models.trained import model_from_hparams
 
         model_cfg, optim_cfg = _plain(model_cfg), _plain(optim_cfg)
         training_cfg = _plain(training_cfg) or {}
-        anchor_tensor = None if anchors is None else torch.as_tensor(np.asarray(anchors, dtype=np.float32))
-        tok = tokenizer_from_json_dict(dict(tokenizer)) if tokenizer else None
         policy = checkpoint_policy(training_cfg)
-        if frozen_sources:
-            model_cfg = apply_sources(model_cfg, _plain(frozen_sources))
-        self.model = build_model(OmegaConf.create(model_cfg), anchor_tensor, _plain(anchor_stats), tok)
+        self.model, model_cfg = model_from_hparams(model_cfg, anchors, _plain(anchor_stats), tokenizer,
+                                                   _plain(frozen_sources))
         self.param_counts = set_requires_grad(
             self.model, list(training_cfg.get("freeze", []) or []), list(training_cfg.get("unfreeze", []) or [])
         )
@@ -137,16 +132,6 @@ class LADDriveSystem(pl.LightningModule):
     @property
     def tokenizer(self):
         return self.model.tokenizer
-
-    def train(self, mode: bool = True):
-        """Keep fully frozen submodules (encoder, LLM) in eval mode: frozen BatchNorm/dropout must not drift."""
-        super().train(mode)
-        if mode:
-            for module in self.model.children():
-                params = list(module.parameters())
-                if params and not any(p.requires_grad for p in params):
-                    module.eval()
-        return self
 
     def forward(self, features: Mapping[str, torch.Tensor], generator: torch.Generator | None = None) -> dict:
         """Inference: ``model.predict`` (trajectory, modes, mode_scores, action_probs)."""

@@ -11,7 +11,6 @@ and wandb resumes the run id kept in the folder (:func:`persistent_run_id`).
 from __future__ import annotations
 
 import csv
-import json
 import os
 import secrets
 import subprocess
@@ -27,8 +26,9 @@ from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import ConfigError
-from lad_drive.training.plots import save_figure
+from lad_drive.eval.plots import save_figure
 
 # Random bytes of a generated wandb run id (8 hex characters, the length of wandb's own ids).
 RUN_ID_BYTES = 4
@@ -110,16 +110,15 @@ def git_revision(repo_dir: str | Path = ".") -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
-def run_metadata(cfg: DictConfig, manifest_path: str | Path | None = None) -> dict[str, Any]:
+def run_metadata(cfg: DictConfig, shards_dir: str | Path | None = None) -> dict[str, Any]:
     """Resolved config, git SHA and the shard manifest's identity: what a run needs to be reproduced."""
     meta: dict[str, Any] = {"config": OmegaConf.to_container(cfg, resolve=True), "git_sha": git_revision()}
-    if manifest_path and Path(manifest_path).is_file():
-        manifest = json.loads(Path(manifest_path).read_text())
-        shards = manifest.get("shards", [])
+    if shards_dir and (Path(shards_dir) / MANIFEST_NAME).is_file():
+        manifest = ShardManifest.load(shards_dir)
         meta["data_manifest"] = {
-            "path": str(manifest_path),
-            "num_shards": len(shards),
-            "sha256": {s.get("name", str(i)): s.get("sha256") for i, s in enumerate(shards) if isinstance(s, Mapping)},
+            "path": str(Path(shards_dir) / MANIFEST_NAME),
+            "num_shards": len(manifest.shards),
+            "sha256": {s["name"]: s.get("sha256") for s in manifest.shards},
         }
     return meta
 
@@ -162,7 +161,7 @@ def dashboard_location(loggers: list[Logger]) -> str | None:
 
 def validation_figures(system, num_panels: int) -> dict[str, Figure]:
     """Fig.-4 panels of the first validation clips, the confusion matrix and the reliability diagram."""
-    from lad_drive.training.plots import plot_confusion_matrix, plot_reliability_diagram
+    from lad_drive.eval.plots import example_panels, plot_confusion_matrix, plot_reliability_diagram
 
     figures: dict[str, Figure] = {}
     metrics = system.last_val_metrics
@@ -172,34 +171,6 @@ def validation_figures(system, num_panels: int) -> dict[str, Figure]:
     example = system.val_example
     if example:
         figures.update(example_panels(example, num_panels, prefix="val/qualitative"))
-    return figures
-
-
-def example_panels(example: Mapping[str, Any], num_panels: int, prefix: str) -> dict[str, Figure]:
-    """One panel per clip (its last valid frame) from a stored batch of predictions."""
-    import numpy as np
-
-    from lad_drive.constants import IMAGENET_MEAN, IMAGENET_STD
-    from lad_drive.training.plots import plot_qualitative_panel
-
-    pred, targets, mask = example["prediction"], example["targets"], example["frame_mask"]
-    figures: dict[str, Figure] = {}
-    for b in range(min(num_panels, mask.shape[0])):
-        t = int(mask[b].nonzero().max()) if mask[b].any() else 0
-        image = None
-        rgb = example.get("rgb_front")
-        if rgb is not None:
-            img = rgb[b, t].float().permute(1, 2, 0).numpy() * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)
-            image = (np.clip(img, 0, 1) * 255).astype(np.uint8)
-        label = int(targets["lateral_action"][b, t]) if "lateral_action" in targets else None
-        keys = example.get("keys") or []
-        figures[f"{prefix}_{b}"] = plot_qualitative_panel(
-            pred["modes"][b, t].numpy(), pred["mode_scores"][b, t].numpy(), targets["waypoints"][b, t].numpy(),
-            pred["action_probs"][b, t].numpy() if "action_probs" in pred else None,
-            gt_action=label if label is not None and label >= 0 else None,
-            instruction=str(example.get("instructions", [""] * (b + 1))[b]) if example.get("instructions") else "",
-            image=image, title=f"{keys[b] if b < len(keys) else ''} frame {t}",
-        )
     return figures
 
 
@@ -216,7 +187,7 @@ class ValidationFiguresCallback(Callback):
 
     def on_fit_start(self, trainer, pl_module) -> None:
         """The anchors the diffusion decoder refines, once per run."""
-        from lad_drive.training.plots import plot_anchors
+        from lad_drive.eval.plots import plot_anchors
 
         anchors = pl_module.hparams.get("anchors")
         if not trainer.is_global_zero or anchors is None:

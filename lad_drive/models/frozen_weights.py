@@ -25,7 +25,7 @@ from typing import Any
 from torch import nn
 
 from lad_drive.errors import ConfigError
-from lad_drive.training.feature_cache import encoder_weights_sha256
+from lad_drive.models.checkpoints import encoder_weights_sha256
 
 POLICIES = ("auto", "keep", "drop")
 POLICY_KEY = "training.checkpoint.frozen_weights"
@@ -68,7 +68,8 @@ def file_sources(model_cfg: Mapping[str, Any]) -> dict[str, FrozenSource]:
     return sources
 
 
-def _fully_frozen(module: nn.Module) -> bool:
+def fully_frozen(module: nn.Module) -> bool:
+    """It has parameters and none of them trains."""
     params = list(module.parameters())
     return bool(params) and not any(p.requires_grad for p in params)
 
@@ -78,7 +79,7 @@ def plan_dropped(model: nn.Module, model_cfg: Mapping[str, Any], policy: str) ->
     if policy == "keep":
         return []
     sources = file_sources(model_cfg)
-    frozen = [name for name, child in model.named_children() if _fully_frozen(child)]
+    frozen = [name for name, child in model.named_children() if fully_frozen(child)]
     unrebuildable = [f"model.{name}" for name in frozen if name not in sources]
     if policy == "drop" and unrebuildable:
         raise ConfigError(f"{POLICY_KEY}=drop: frozen but randomly initialised (no weight file in the config), so "
@@ -101,6 +102,18 @@ def apply_sources(model_cfg: dict, sources: Mapping[str, Mapping[str, str]]) -> 
         else:
             raise ConfigError(f"checkpoint names an unknown frozen weight source model.{module}")
     return cfg
+
+
+def relocated_sources(path: Path, blob: Mapping[str, Any], frozen_paths: Mapping[str, str]) -> dict:
+    """``frozen_sources`` of the checkpoint ``blob`` (read from ``path``) with the given config keys pointing at new
+    paths."""
+    sources = {k: dict(v) for k, v in ((blob.get("hyper_parameters") or {}).get("frozen_sources") or {}).items()}
+    by_key = {source["config_key"]: source for source in sources.values()}
+    for key, new_path in frozen_paths.items():
+        if key not in by_key:
+            raise ConfigError(f"{path} left out no frozen weights under {key} (it left out: {sorted(by_key) or 'none'})")
+        by_key[key]["path"] = str(new_path)
+    return {"frozen_sources": sources}
 
 
 def sources_hparam(dropped: list[FrozenSource]) -> dict[str, dict[str, str]]:
@@ -131,7 +144,7 @@ class FrozenWeights:
         state = checkpoint.get("state_dict", {})
         entries = []
         for source in self.dropped:
-            if not _fully_frozen(getattr(model, source.module)):
+            if not fully_frozen(getattr(model, source.module)):
                 continue  # unfrozen after planning: its weights are trained, so they must travel
             keys = [k for k in state if k.startswith(source.prefix + ".")]
             for key in keys:
