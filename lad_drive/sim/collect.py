@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import shutil
 import time
-import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from lad_drive.seeding import stable_seed
 from lad_drive.sim.config import as_sim_config
 from lad_drive.sim.perturbation import SteeringPerturbation
 from lad_drive.sim.recorder import RouteRecorder, route_folder_name
@@ -63,7 +63,7 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
     recorder = RouteRecorder(Path(root), name, spec, int(cfg.sensors.cameras.jpeg_quality))
     max_ticks = world.max_ticks()
     perturbation = SteeringPerturbation(cfg.recorder.get("perturbation", {}), world.tick_s,
-                                        zlib.crc32(f"perturbation|{seed}|{spec.route_id}".encode()))
+                                        stable_seed("perturbation", seed, spec.route_id))
     driven = [world.ego.position.copy()]
     while True:
         control = world.expert_control()
