@@ -61,11 +61,13 @@ pretrain:
   batch_size: 4
   train_batches_per_epoch: null   # null: one pass over the train clips
   frames_per_clip: 4              # evenly spaced frames per clip per step (bounds the encoder cost)
-  occupancy_pos_weight: 4.0       # occupied cells are rare
+  occupancy_pos_weight: 4.0       # occupied cells are rare (~1 % of the 8 x 8 grid); 4 and 10 (measured) leave the val IoU at 0
   bev: {range_lo: [-8.0, -16.0], range_hi: [24.0, 16.0], cells: 8}   # ego frame x forward, y left (m)
   head: {num_heads: 4, ffn_dim: 128, init_std: 0.02}
   junction_bins_m: [0.5, 10.0, 20.0, 30.0]   # junction-distance classes: inside, < 10, < 20, < 30 m, farther / none
-  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5}
+  lane_points: 0                  # lane layout: 5 = regress route_ahead (0, 5, ..., 20 m along the plan, ego frame);
+                                  # 0 = off (on, the tiny recipe lost accuracy in one run: docs/results.md)
+  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, lane: 0.5}
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 

@@ -29,8 +29,10 @@ SCHEMA = "lad-drive-clip/1"
 REQUIRED_KEYS = ("gps_x", "gps_y", "theta", "speed", "x_command", "y_command")
 PER_CLIP_ARRAYS = (
     "waypoints", "waypoint_mask", "lateral_action", "longitudinal_action", "gt_command", "is_junction",
-    "speed", "yaw", "yaw_rate", "target_point", "light_state", "junction_distance",
+    "speed", "yaw", "yaw_rate", "target_point", "light_state", "junction_distance", "route_ahead",
 )
+# Arc lengths (m) along the planned route, from the car's place on it, of the lane-layout points (route_ahead.npy).
+ROUTE_AHEAD_M = (0.0, 5.0, 10.0, 15.0, 20.0)
 _JPEG_SOI, _JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
 
 
@@ -113,6 +115,26 @@ def perturbation_shaped(perturbed: np.ndarray, frames: np.ndarray) -> np.ndarray
     count = np.concatenate([[0], np.cumsum(perturbed)])
     ends = np.minimum(frames[:, None] + np.asarray(WAYPOINT_FRAME_OFFSETS)[None], len(perturbed))
     return (count[ends] - count[np.minimum(frames, len(perturbed))][:, None]) > 0
+
+
+def route_ahead(measurement: dict, gps: np.ndarray, theta: float) -> np.ndarray:
+    """``[len(ROUTE_AHEAD_M), 2]``: the planned route (``future_waypoints``, GNSS) at ``ROUTE_AHEAD_M`` metres
+    along it, in the frame's ego frame — the lane layout the car is in (its first point's ``y`` is minus the
+    car's offset from the lane centre). NaN where the measurement has no plan or the plan is shorter."""
+    out = np.full((len(ROUTE_AHEAD_M), 2), np.nan)
+    plan = measurement.get("future_waypoints")
+    try:
+        points = np.asarray([[float(p[0]), float(p[1])] for p in plan or []], dtype=np.float64).reshape(-1, 2)
+    except (TypeError, ValueError, IndexError):
+        return out
+    if len(points) < 2 or not np.all(np.isfinite(points)):
+        return out
+    ego = np.asarray(gps_to_ego(points, gps, theta), dtype=np.float64).reshape(-1, 2)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    for i, d in enumerate(ROUTE_AHEAD_M):
+        if d <= s[-1]:
+            out[i] = [np.interp(d, s, ego[:, 0]), np.interp(d, s, ego[:, 1])]
+    return out
 
 
 def _road_option(value) -> int:
@@ -244,6 +266,8 @@ def build_sample(clip: ClipSpec, route: RouteFiles, arrays: RouteArrays, opts: S
         "target_point": target.astype(np.float32),
         "light_state": lights,
         "junction_distance": arrays.junction_distance[idx].astype(np.float32),
+        "route_ahead": np.stack([route_ahead(arrays.measurements[t], arrays.gps[t], arrays.theta[t])
+                                 for t in frames]).astype(np.float32),
     }
     meta = {
         "schema": SCHEMA,

@@ -37,6 +37,11 @@ def test_make_train_pipeline_end_to_end(lad_env, capsys):
     data = lad_env / "data" / "embedded"
     assert (data / "shards" / "manifest.json").is_file() and (data / "anchors" / "anchors.npy").is_file()
     assert Path(cfg.pretrain.output).is_file()
+    import torch
+
+    encoder_metrics = torch.load(cfg.pretrain.output, weights_only=True)["metadata"]["metrics"]
+    assert {"pretrain_val/occupancy_iou", "pretrain_val/junction_accuracy"} <= set(encoder_metrics), \
+        "pretraining validates after its last epoch and keeps the metrics with the encoder"
     assert (run_dir / "checkpoints" / "last.ckpt").is_file() and (run_dir / "resolved_config.yaml").is_file()
     report = json.loads((run_dir / "eval" / "openloop" / "openloop.json").read_text())
     assert report["metrics"]["num_frames"] > 0

@@ -44,7 +44,8 @@ def decode_feature_clip(sample: dict) -> dict:
         "instruction_id": int(meta.get("instruction_id", -1)),
         "frame_ids": list(meta.get("frame_ids", [])),
     }
-    for name, dtype in {**PER_CLIP_ARRAYS, **OPTIONAL_PER_CLIP_ARRAYS}.items():
+    dtypes = {**PER_CLIP_ARRAYS, **{name: dtype for name, (dtype, _) in OPTIONAL_PER_CLIP_ARRAYS.items()}}
+    for name, dtype in dtypes.items():
         member = sample.get(f"{name}.npy")
         if member is not None:
             clip[name] = np.load(io.BytesIO(member), allow_pickle=False).astype(dtype, copy=False)

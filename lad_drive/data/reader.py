@@ -36,7 +36,8 @@ PER_CLIP_ARRAYS = {
     "light_state": np.int64,
 }
 # Arrays added after the first shards were packed: absent in older shards, read as "unknown" (NaN).
-OPTIONAL_PER_CLIP_ARRAYS = {"junction_distance": np.float32}
+# Per-clip arrays older shards may lack: name -> (dtype, per-frame shape); a missing one reads as NaN.
+OPTIONAL_PER_CLIP_ARRAYS = {"junction_distance": (np.float32, ()), "route_ahead": (np.float32, (5, 2))}
 ACTOR_WIDTH = 7
 
 
@@ -131,9 +132,9 @@ def _decode_members(sample: dict, decode: bool) -> dict:
         clip[name] = _array(sample, f"{name}.npy").astype(dtype, copy=False)
         if len(clip[name]) != T:
             raise ClipDecodeError(f"{clip['key']}: {name} has {len(clip[name])} frames, meta says {T}")
-    for name, dtype in OPTIONAL_PER_CLIP_ARRAYS.items():
+    for name, (dtype, shape) in OPTIONAL_PER_CLIP_ARRAYS.items():
         member = sample.get(f"{name}.npy")
-        clip[name] = np.full(T, np.nan, dtype) if member is None else _npy(member).astype(dtype, copy=False)
+        clip[name] = np.full((T, *shape), np.nan, dtype) if member is None else _npy(member).astype(dtype, copy=False)
     if clip["waypoints"].shape[1:] != (NUM_WAYPOINTS, 2) or clip["waypoint_mask"].shape[1:] != (NUM_WAYPOINTS,):
         raise ClipDecodeError(f"{clip['key']}: waypoints {clip['waypoints'].shape}, expected ({T}, {NUM_WAYPOINTS}, 2)")
     for view in CAMERA_VIEWS:

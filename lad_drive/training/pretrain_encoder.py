@@ -1,10 +1,12 @@
 """Perception pretraining of the vision encoder (LMDrive's first stage) for users without LMDrive's weights.
 
-The encoder learns from four privileged targets of every frame: a BEV occupancy grid of the other agents
+The encoder learns from five privileged targets of every frame: a BEV occupancy grid of the other agents
 (rasterised from the clip's ``actors`` boxes), the expert waypoints, the state of the affecting traffic light
-(``light_state``, as LMDrive's encoder pretraining) and how far ahead the next junction is (``junction_distance``
+(``light_state``, as LMDrive's encoder pretraining), how far ahead the next junction is (``junction_distance``
 in bins, LMDrive's ``is_junction`` made graded): the frozen encoder must tell "a manoeuvre is near" for the action
-decoder to time its meta-action. A small query decoder reads them out of the encoder tokens; only the encoder is kept. The
+decoder to time its meta-action; and the lane layout (``route_ahead``: the planned route's centreline at fixed
+distances in the ego frame), so the frozen tokens say where the car is in its lane — what a planner needs to
+steer back after a drift, and what the expert's waypoints (always on the centre) never show. A small query decoder reads them out of the encoder tokens; only the encoder is kept. The
 embedded default runs this before instruction finetuning and then freezes the encoder, as the paper does.
 """
 
@@ -37,7 +39,8 @@ class PerceptionTargets:
     """
 
     def __init__(self, range_lo: Sequence[float], range_hi: Sequence[float], cells: int,
-                 junction_bins_m: Sequence[float] = ()):
+                 junction_bins_m: Sequence[float] = (), lane_points: int = 0):
+        self.lane_points = int(lane_points)
         self.junction_edges = np.asarray(junction_bins_m, dtype=np.float64)
         self.lo = np.asarray(range_lo, dtype=np.float64)
         self.hi = np.asarray(range_hi, dtype=np.float64)
@@ -68,8 +71,16 @@ class PerceptionTargets:
         light = np.asarray(clip.get("light_state", np.full(num_frames, -1))[:num_frames], dtype=np.int64)
         distance = np.asarray(clip.get("junction_distance", np.full(num_frames, np.nan))[:num_frames], np.float64)
         junction = np.where(np.isnan(distance), -1, np.digitize(distance, self.junction_edges)).astype(np.int64)
-        return {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light),
-                "junction_bin": torch.from_numpy(junction)}
+        out = {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light),
+               "junction_bin": torch.from_numpy(junction)}
+        if self.lane_points:
+            lane = np.asarray(clip.get("route_ahead", np.full((num_frames, self.lane_points, 2), np.nan)),
+                              dtype=np.float32)[:num_frames]
+            if lane.shape[1:] != (self.lane_points, 2):
+                raise ConfigError(f"pretrain.lane_points={self.lane_points} but the shards' route_ahead has shape "
+                                  f"{lane.shape[1:]} per frame (data_tools/samples.py: ROUTE_AHEAD_M)")
+            out["route_ahead"] = torch.from_numpy(lane)
+        return out
 
     @property
     def num_junction_classes(self) -> int:
@@ -81,10 +92,11 @@ class PerceptionHeads(nn.Module):
     """Learned queries (G² BEV cells, 5 waypoints, 1 light, 1 junction) cross-attend to the encoder tokens."""
 
     def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float,
-                 junction_classes: int):
+                 junction_classes: int, lane_points: int = 0):
         super().__init__()
         self.cells = cells
-        self.num_queries = cells * cells + NUM_WAYPOINTS + 2
+        self.lane_points = int(lane_points)
+        self.num_queries = cells * cells + NUM_WAYPOINTS + self.lane_points + 2
         self.queries = nn.Parameter(torch.randn(self.num_queries, embed_dim) * init_std)
         self.decoder = nn.TransformerDecoderLayer(embed_dim, num_heads, ffn_dim, dropout=0.0, batch_first=True,
                                                   norm_first=True)
@@ -92,6 +104,8 @@ class PerceptionHeads(nn.Module):
         self.waypoint = nn.Linear(embed_dim, 2)
         self.light = nn.Linear(embed_dim, NUM_LIGHT_CLASSES)
         self.junction = nn.Linear(embed_dim, junction_classes)
+        # Only with lane points: an unused layer would still draw from the RNG and change every other weight.
+        self.lane = nn.Linear(embed_dim, 2) if self.lane_points else None
 
     def forward(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
         q = self.decoder(self.queries.expand(tokens.shape[0], -1, -1).to(tokens.dtype), tokens)
@@ -99,6 +113,8 @@ class PerceptionHeads(nn.Module):
         return {
             "occupancy": self.occupancy(q[:, :g2]).squeeze(-1).view(-1, self.cells, self.cells),
             "waypoints": self.waypoint(q[:, g2 : g2 + NUM_WAYPOINTS]),
+            **({"lane": self.lane(q[:, g2 + NUM_WAYPOINTS : g2 + NUM_WAYPOINTS + self.lane_points])}
+               if self.lane is not None else {}),
             "light": self.light(q[:, -2]),
             "junction": self.junction(q[:, -1]),
         }
@@ -129,7 +145,7 @@ class EncoderPretrainSystem(pl.LightningModule):
         self.encoder = build_vision_encoder(OmegaConf.create(dict(encoder_cfg)))
         self.heads = PerceptionHeads(int(self.encoder.embed_dim), int(cfg.bev.cells), int(cfg.head.num_heads),
                                      int(cfg.head.ffn_dim), float(cfg.head.init_std),
-                                     len(cfg.get("junction_bins_m", [])) + 1)
+                                     len(cfg.get("junction_bins_m", [])) + 1, int(cfg.get("lane_points", 0)))
         self.views = list(self.encoder.views)
 
     def _frame_inputs(self, features: Mapping[str, torch.Tensor], chosen: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -158,11 +174,22 @@ class EncoderPretrainSystem(pl.LightningModule):
         known = junction >= 0
         l_junction = F.cross_entropy(out["junction"].float()[known], junction[known]) if known.any() \
             else out["junction"].sum() * 0
+        lane_terms = {}
+        if "route_ahead" in targets and self.heads.lane_points:
+            lane = targets["route_ahead"].flatten(0, 1)[flat].float()
+            known_lane = torch.isfinite(lane)
+            err = (out["lane"].float() - torch.nan_to_num(lane)).abs() * known_lane
+            count = known_lane.sum().clamp(min=1)
+            lane_terms["loss_lane"] = float(w.get("lane", 0.0)) * err.sum() / count
+            lateral = known_lane[..., 1]
+            lane_terms["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
         pred_occ = out["occupancy"] > 0
         inter = (pred_occ & (occ > 0.5)).sum().float()
         union = (pred_occ | (occ > 0.5)).sum().float().clamp(min=1)
         terms = {"loss_occupancy": float(w.occupancy) * l_occ, "loss_waypoints": float(w.waypoints) * l_wp,
                  "loss_light": float(w.light) * l_light, "loss_junction": float(w.get("junction", 0.0)) * l_junction}
+        if "loss_lane" in lane_terms:
+            terms["loss_lane"] = lane_terms.pop("loss_lane")
         junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
             **terms,
@@ -170,6 +197,7 @@ class EncoderPretrainSystem(pl.LightningModule):
             "junction_accuracy": junction_hit.mean().detach() if known.any() else junction_hit.sum().detach(),
             "occupancy_iou": (inter / union).detach(),
             "light_accuracy": (out["light"].argmax(-1) == light).float().mean().detach(),
+            **lane_terms,
         }
 
     def training_step(self, batch, batch_idx):
@@ -229,9 +257,13 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     bev = pcfg.bev
     datamodule = ClipDataModule(data_cfg, tokenizer, seed=int(cfg.seed),
                                 extra_targets=PerceptionTargets(bev.range_lo, bev.range_hi, bev.cells,
-                                                                pcfg.get("junction_bins_m", [])))
+                                                                pcfg.get("junction_bins_m", []),
+                                                                int(pcfg.get("lane_points", 0))))
     run_dir = Path(str(cfg.paths.run_dir)) / "pretrain_encoder"
+    # Validate once, after the last epoch (the finetuning trainer's check_val_every_n_epoch can exceed
+    # pretrain.epochs, which left the encoder's metrics empty): they travel in the encoder's metadata.
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), max_epochs=int(pcfg.epochs),
+                          check_val_every_n_epoch=max(1, int(pcfg.epochs)),
                           logger=CSVLogger(save_dir=str(run_dir), name="csv", version=""),
                           enable_checkpointing=False, callbacks=[])
     trainer.fit(system, datamodule=datamodule)

@@ -1,0 +1,58 @@
+"""The lane-layout target of encoder pretraining: where the planned route's centreline lies in the ego frame.
+
+Contract: ``route_ahead`` [T, 5, 2] holds the route plan (``future_waypoints``) at 0, 5, ..., 20 m along it, in
+the frame's ego frame (x forward, y left); a car 1 m right of its lane centre sees the first point at y = +1. It is
+NaN where the measurement has no plan (real LMDrive data without ``future_waypoints``), and such points carry no
+loss. The pretraining heads regress it, so the frozen encoder learns the car's place in its lane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from data_tools.samples import ROUTE_AHEAD_M, route_ahead
+from lad_drive.data.frames import ego_to_gps
+from lad_drive.training.pretrain_encoder import PerceptionHeads, PerceptionTargets
+
+
+def _plan(points_ego, origin, theta):
+    return [[*map(float, p), 4] for p in ego_to_gps(np.asarray(points_ego, float), origin, theta)]
+
+
+def test_route_ahead_of_a_car_right_of_a_straight_lane():
+    origin, theta = np.array([10.0, -3.0]), 0.7
+    # Lane centre 1 m to the car's left, running straight ahead, sampled every metre from 0.5 m behind.
+    plan = _plan([[x, 1.0] for x in np.arange(-0.5, 40.0, 1.0)], origin, theta)
+    lane = route_ahead({"future_waypoints": plan}, origin, theta)
+    assert lane.shape == (len(ROUTE_AHEAD_M), 2)
+    np.testing.assert_allclose(lane[:, 1], 1.0, atol=1e-9)
+    np.testing.assert_allclose(lane[:, 0], np.array(ROUTE_AHEAD_M) - 0.5, atol=1e-9)
+
+
+def test_route_ahead_follows_a_bend_and_is_nan_past_the_plan():
+    origin, theta = np.array([0.0, 0.0]), 0.0
+    # 10 m straight, then a quarter circle of radius 10 m to the left (arc length 15.7 m): 25.7 m of plan.
+    straight = [[x, 0.0] for x in np.arange(0.0, 10.0, 0.5)]
+    arc = [[10 + 10 * np.sin(a), 10 - 10 * np.cos(a)] for a in np.linspace(0, np.pi / 2, 60)]
+    lane = route_ahead({"future_waypoints": _plan(straight + arc, origin, theta)}, origin, theta)
+    np.testing.assert_allclose(lane[:3], [[0, 0], [5, 0], [10, 0]], atol=1e-6)
+    # 20 m along = 10 m into the bend = 1 rad: (10 + 10 sin 1, 10 - 10 cos 1) = (18.41, 4.60).
+    np.testing.assert_allclose(lane[4], [10 + 10 * np.sin(1.0), 10 - 10 * np.cos(1.0)], atol=0.02)
+    short = route_ahead({"future_waypoints": _plan(straight, origin, theta)}, origin, theta)
+    assert np.isnan(short[3:]).all() and np.isfinite(short[:2]).all(), "past a 9.5 m plan: no target"
+    assert np.isnan(route_ahead({}, origin, theta)).all(), "no plan (real LMDrive data): no target"
+
+
+def test_perception_targets_and_heads_carry_the_lane_layout():
+    targets = PerceptionTargets([-8, -16], [24, 16], 8, [0.5, 10.0], lane_points=5)
+    lane = np.zeros((3, 5, 2), np.float32)
+    lane[:, :, 0] = ROUTE_AHEAD_M
+    out = targets({"route_ahead": lane, "actors": [np.zeros((0, 7), np.float32)] * 3,
+                   "light_state": np.full(3, -1), "junction_distance": np.full(3, np.inf)}, 3)
+    assert out["route_ahead"].shape == (3, 5, 2)
+    heads = PerceptionHeads(16, 8, 2, 32, 0.02, 3, lane_points=5)
+    assert heads(torch.zeros(2, 7, 16))["lane"].shape == (2, 5, 2)
+    with pytest.raises(Exception, match="lane_points"):
+        PerceptionTargets([-8, -16], [24, 16], 8, lane_points=4)({"route_ahead": lane}, 3)
