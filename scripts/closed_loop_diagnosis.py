@@ -1,0 +1,110 @@
+"""Where a closed-loop failure comes from: the control law, the model's trajectories, or the states the model visits.
+
+Drives every route of a suite three ways through the agent's own ``WaypointController`` and prints, per route, the
+driving score and the aim point's lateral error (mean of waypoints ``agent.controller.aim_waypoints``) against the
+route sampled at the expert's target speed (the "oracle" waypoints):
+
+* ``oracle``: the oracle waypoints drive (is the control law able to keep the lane?);
+* ``expert``: the expert drives, the model only predicts (are the model's trajectories right on the expert's states?);
+* ``model``: the model drives (what happens on the states it visits itself).
+
+    python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
+
+Used for docs/results.md, "Why the closed loop fails". Needs SDL_VIDEODRIVER=offscreen on a headless machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from lad_drive.agent.config import as_agent_config
+from lad_drive.agent.pid import WaypointController
+from lad_drive.constants import NUM_WAYPOINTS
+from lad_drive.eval.closed_loop import _sim_config, outcome_from_world_record, route_noise_seed, suite_routes
+from lad_drive.eval.leaderboard import route_record
+from lad_drive.sim.types import Control
+
+WAYPOINT_DT_S = 0.5
+
+
+def oracle_waypoints(world) -> np.ndarray:
+    """[NUM_WAYPOINTS, 2] ego-frame route points at the expert's target speed (the world frame is y-down)."""
+    world.expert_control()  # updates the expert's state (target speed) for this tick
+    speed = max(float(world.expert_state.target_speed), 0.0)
+    route = world.scene.route
+    points = route.points[[route.at(world.progress + speed * WAYPOINT_DT_S * k) for k in range(1, NUM_WAYPOINTS + 1)]]
+    d = points - np.asarray(world.ego.position)
+    h = float(world.ego.heading)
+    return np.stack([d @ np.array([math.cos(h), math.sin(h)]), d @ np.array([math.sin(h), -math.cos(h)])], axis=1)
+
+
+def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]) -> list[dict]:
+    rows = []
+    for index, route in enumerate(routes):
+        obs = world.reset(route)
+        controller.reset()
+        if agent is not None:
+            agent.reset(route_noise_seed(seed, route.route_id))
+        errors, started, done = [], time.perf_counter(), False
+        while not done and world.tick < world.max_ticks():
+            oracle = oracle_waypoints(world)
+            if mode == "oracle":
+                if world.tick < agent_brake_ticks(agent):
+                    control = Control(0.0, 0.0, 1.0)
+                else:
+                    decision = controller.step(oracle, float(world.ego.speed))
+                    control = Control(decision.steer, decision.throttle, decision.brake).clipped()
+            else:
+                control = agent.step(obs, timestamp=obs.tick * world.tick_s)
+                if agent.last.trajectory is not None:
+                    errors.append(float(agent.last.trajectory[aim].mean(0)[1] - oracle[aim].mean(0)[1]))
+                if mode == "expert":
+                    control = world.expert_control()
+            obs, done = world.step(control)
+        record = route_record(outcome_from_world_record(world.route_record(), index, time.perf_counter() - started))
+        err = np.abs(np.asarray(errors)) if errors else np.array([np.nan])
+        rows.append({"route": route.route_id, "DS": record["scores"]["score_composed"],
+                     "RC": record["scores"]["score_route"],
+                     "infractions": sorted(k for k, v in record["infractions"].items() if v),
+                     "lat_mean": float(np.mean(err)), "lat_p90": float(np.percentile(err, 90))})
+    return rows
+
+
+def agent_brake_ticks(agent) -> int:
+    return int(agent.initial_brake_ticks) if agent is not None else 20
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--suite", default="tiny")
+    parser.add_argument("--seed", type=int, default=42, help="the run's seed (routes and diffusion noise)")
+    parser.add_argument("--modes", nargs="+", default=["oracle", "expert", "model"],
+                        choices=["oracle", "expert", "model"])
+    args = parser.parse_args()
+
+    from lad_drive.agent.loading import build_agent
+    from lad_drive.sim import EmbeddedWorld
+
+    sim_cfg = _sim_config(None)
+    routes = suite_routes(args.suite, args.seed, sim_cfg, None)
+    world = EmbeddedWorld(sim_cfg)
+    agent_cfg = as_agent_config(None)
+    agent = build_agent(args.checkpoint, agent_cfg, None)
+    controller = WaypointController(agent_cfg["controller"])
+    aim = [int(i) for i in agent_cfg["controller"]["aim_waypoints"]]
+    for mode in args.modes:
+        rows = drive(mode, routes, world, agent, controller, args.seed, aim)
+        print(f"\n{mode}: mean DS {np.mean([r['DS'] for r in rows]):.1f}")
+        print(f"{'route':<16} {'DS':>6} {'RC':>6} {'lat mean':>9} {'lat p90':>8}  infractions")
+        for r in rows:
+            print(f"{r['route']:<16} {r['DS']:6.1f} {r['RC']:6.1f} {r['lat_mean']:9.2f} {r['lat_p90']:8.2f}  "
+                  f"{', '.join(r['infractions']) or '-'}")
+
+
+if __name__ == "__main__":
+    main()
