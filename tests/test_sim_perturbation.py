@@ -101,3 +101,15 @@ def test_synth_flags_perturbed_ticks_and_packing_drops_their_supervision(perturb
         assert np.all(clip["lateral_action"][expected.any(axis=1)] == -1)
         checked += int(expected.any())
     assert checked > 0, "some clip holds a pulse"
+
+
+def test_label_agreement_leaves_out_the_frames_a_pulse_shaped(perturbed_dataset, tmp_path):
+    """`lad-data label` measures the labeller only where the shards carry a label."""
+    from data_tools.labeling import LabelingConfig
+    from data_tools.route_labels import agreement_table, label_routes
+
+    summary = label_routes(perturbed_dataset, tmp_path / "labels", LabelingConfig(), progress=False)
+    plan = summary["agreement_with_plan"]
+    assert plan["frames_without_label"] > 0
+    assert plan["geometric"]["frames"] <= summary["frames"] - plan["frames_without_label"]  # (and no plan: -)
+    assert "carry no label" in agreement_table(summary)
