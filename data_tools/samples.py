@@ -20,7 +20,7 @@ from data_tools.actors import actors_to_ego, light_state
 from data_tools.clips import ClipSpec
 from data_tools.labeling import LabelingConfig, gt_command_labels, lateral_labels, longitudinal_labels
 from data_tools.lmdrive_source import RouteFiles, SourceError, frame_file
-from lad_drive.constants import CAMERA_VIEWS, SOURCE_FRAME_RATE_HZ, WAYPOINT_FRAME_OFFSETS
+from lad_drive.constants import CAMERA_VIEWS, ROUTE_AHEAD_M, SOURCE_FRAME_RATE_HZ, WAYPOINT_FRAME_OFFSETS
 from lad_drive.data.frames import gps_to_carla_world, gps_to_ego, relative_yaw
 from lad_drive.data.sensors import CameraSizes, merge_lidar, prepare_rgb_full
 from lad_drive.data.shards import npy_bytes
@@ -31,8 +31,6 @@ PER_CLIP_ARRAYS = (
     "waypoints", "waypoint_mask", "lateral_action", "longitudinal_action", "gt_command", "is_junction",
     "speed", "yaw", "yaw_rate", "target_point", "light_state", "junction_distance", "route_ahead",
 )
-# Arc lengths (m) along the planned route, from the car's place on it, of the lane-layout points (route_ahead.npy).
-ROUTE_AHEAD_M = (0.0, 5.0, 10.0, 15.0, 20.0)
 _JPEG_SOI, _JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
 
 

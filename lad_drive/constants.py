@@ -42,6 +42,8 @@ WAYPOINT_FRAME_OFFSETS: tuple[int, ...] = (5, 10, 15, 20, 25)  # source frames a
 WAYPOINT_DT_S = 0.5
 CLIP_FRAME_INTERVAL = 2  # source frames between clip frames (0.2 s)
 MAX_CLIP_FRAMES = 40  # at most 40 clip frames = 8 s
+# Arc lengths (m) along the planned route, from the car's place on it, of the lane-layout points (route_ahead.npy).
+ROUTE_AHEAD_M: tuple[float, ...] = (0.0, 5.0, 10.0, 15.0, 20.0)
 
 # Camera views of the LMDrive rig, in the order the vision encoder consumes them.
 CAMERA_VIEWS: tuple[str, ...] = ("front", "left", "right", "rear", "center")

@@ -47,13 +47,12 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
     for index, route in enumerate(routes):
         obs = world.reset(route)
         controller.reset()
-        if agent is not None:
-            agent.reset(route_noise_seed(seed, route.route_id))
+        agent.reset(route_noise_seed(seed, route.route_id))
         errors, started, done = [], time.perf_counter(), False
         while not done and world.tick < world.max_ticks():
             oracle = oracle_waypoints(world)
             if mode == "oracle":
-                if world.tick < agent_brake_ticks(agent):
+                if world.tick < agent.initial_brake_ticks:  # as the agent does
                     control = Control(0.0, 0.0, 1.0)
                 else:
                     decision = controller.step(oracle, float(world.ego.speed))
@@ -72,10 +71,6 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                      "infractions": sorted(k for k, v in record["infractions"].items() if v),
                      "lat_mean": float(np.mean(err)), "lat_p90": float(np.percentile(err, 90))})
     return rows
-
-
-def agent_brake_ticks(agent) -> int:
-    return int(agent.initial_brake_ticks) if agent is not None else 20
 
 
 def main() -> None:

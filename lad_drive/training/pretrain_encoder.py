@@ -174,22 +174,19 @@ class EncoderPretrainSystem(pl.LightningModule):
         known = junction >= 0
         l_junction = F.cross_entropy(out["junction"].float()[known], junction[known]) if known.any() \
             else out["junction"].sum() * 0
-        lane_terms = {}
-        if "route_ahead" in targets and self.heads.lane_points:
-            lane = targets["route_ahead"].flatten(0, 1)[flat].float()
-            known_lane = torch.isfinite(lane)
-            err = (out["lane"].float() - torch.nan_to_num(lane)).abs() * known_lane
-            count = known_lane.sum().clamp(min=1)
-            lane_terms["loss_lane"] = float(w.get("lane", 0.0)) * err.sum() / count
-            lateral = known_lane[..., 1]
-            lane_terms["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
         pred_occ = out["occupancy"] > 0
         inter = (pred_occ & (occ > 0.5)).sum().float()
         union = (pred_occ | (occ > 0.5)).sum().float().clamp(min=1)
         terms = {"loss_occupancy": float(w.occupancy) * l_occ, "loss_waypoints": float(w.waypoints) * l_wp,
                  "loss_light": float(w.light) * l_light, "loss_junction": float(w.get("junction", 0.0)) * l_junction}
-        if "loss_lane" in lane_terms:
-            terms["loss_lane"] = lane_terms.pop("loss_lane")
+        lane_metrics = {}
+        if "route_ahead" in targets and self.heads.lane_points:
+            lane = targets["route_ahead"].flatten(0, 1)[flat].float()
+            known_lane = torch.isfinite(lane)
+            err = (out["lane"].float() - torch.nan_to_num(lane)).abs() * known_lane
+            terms["loss_lane"] = float(w.get("lane", 0.0)) * err.sum() / known_lane.sum().clamp(min=1)
+            lateral = known_lane[..., 1]
+            lane_metrics["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
         junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
             **terms,
@@ -197,7 +194,7 @@ class EncoderPretrainSystem(pl.LightningModule):
             "junction_accuracy": junction_hit.mean().detach() if known.any() else junction_hit.sum().detach(),
             "occupancy_iou": (inter / union).detach(),
             "light_accuracy": (out["light"].argmax(-1) == light).float().mean().detach(),
-            **lane_terms,
+            **lane_metrics,
         }
 
     def training_step(self, batch, batch_idx):
