@@ -86,7 +86,7 @@ def _generate_routes(cfg: DictConfig) -> str:
                 "--force"]
         if gen.get("synth_suite"):
             argv += ["--suite", gen.synth_suite]
-        for key, value in (gen.get("synth_set") or {}).items():
+        for key, value in _dotted(OmegaConf.to_container(gen.get("synth_set") or {}, resolve=True)).items():
             argv += ["--set", f"{key}={value}"]
         _lad_data(argv)
     elif data.source == "testgen":
@@ -149,10 +149,30 @@ def _stage_cache_features(cfg: DictConfig, context: dict) -> dict:
     inputs = [Path(str(cfg.data.shards_dir)) / "manifest.json"]
     if context.get("encoder_checkpoint"):
         inputs.append(Path(context["encoder_checkpoint"]))
-    if _skip(cfg) and _up_to_date([manifest], inputs):
+    if _skip(cfg) and _up_to_date([manifest], inputs) and _cache_has_mirrored(manifest, cfg):
         return {"features_dir": str(out), "feature_cache": "up to date"}
     build_feature_cache(_with_encoder(cfg, {k: v for k, v in context.items() if k != "features_dir"}), out)
     return {"features_dir": str(out), "feature_cache": str(out)}
+
+
+def _cache_has_mirrored(manifest: Path, cfg: DictConfig) -> bool:
+    """False when mirror augmentation is on but the cache was built without the mirrored tokens."""
+    from lad_drive.training.feature_cache import cache_needs_mirrored
+
+    return not cache_needs_mirrored(cfg) or bool(json.loads(manifest.read_text()).get("mirrored", False))
+
+
+def _dotted(tree: dict, prefix: str = "") -> dict:
+    """``{recorder: {perturbation: {enabled: true}}}`` -> ``{"recorder.perturbation.enabled": True}`` (dotted keys
+    stay as they are), so ``+data.generate.synth_set.recorder.perturbation.enabled=true`` works on the command line."""
+    out = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            out.update(_dotted(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
 
 
 def _with_encoder(cfg: DictConfig, context: dict) -> DictConfig:

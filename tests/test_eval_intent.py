@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from lad_drive.eval.intent import BOTH_TURNS_RULES, endpoint_spread, mirror_instruction
+from lad_drive.data.mirror import mirror_instruction
+from lad_drive.eval.intent import BOTH_TURNS_RULES, endpoint_spread
 
 
 def test_the_mirror_of_an_instruction_is_the_same_template_for_the_other_side():

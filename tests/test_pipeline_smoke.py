@@ -90,3 +90,17 @@ def test_data_stage_is_what_make_data_runs(lad_env):
 def test_unknown_stage_is_a_config_error(lad_env):
     with pytest.raises(ConfigError, match=r"unknown stage\(s\) \['trian'\]"):
         run_pipeline(compose(["experiment=tiny", "pipeline.stages=[trian]"]))
+
+
+def test_synth_overrides_reach_lad_data_as_dotted_keys():
+    """``data.generate.synth_set`` may be nested (what ``+data.generate.synth_set.a.b=v`` builds on the command line)
+    or hold dotted keys (a YAML file); both become ``lad-data synth --set a.b=v``."""
+    from lad_drive.pipeline import _dotted
+
+    nested = {"recorder": {"perturbation": {"enabled": True, "steer": [0.3, 0.6]}}, "sensors.lidar.channels": 16}
+    assert _dotted(nested) == {"recorder.perturbation.enabled": True, "recorder.perturbation.steer": [0.3, 0.6],
+                               "sensors.lidar.channels": 16}
+    cfg = compose(["experiment=tiny", "+data.generate.synth_set.recorder.perturbation.enabled=true"])
+    from omegaconf import OmegaConf
+
+    assert _dotted(OmegaConf.to_container(cfg.data.generate.synth_set)) == {"recorder.perturbation.enabled": True}

@@ -22,7 +22,8 @@ generate:
   workers: 2               # `lad-data synth --workers`
   synth_suite: null         # null: the `synth` default suite (conf/sim)
   synth_set: {}             # extra conf/sim overrides for `lad-data synth --set KEY=VALUE`, e.g.
-                            # {recorder.perturbation.enabled: true}: recovery demonstrations (docs/embedded_world.md)
+                            # {recorder: {perturbation: {enabled: true}}} (on the command line:
+                            # +data.generate.synth_set.recorder.perturbation.enabled=true): recovery demonstrations
   testgen_image_size: [200, 150]
   testgen_lidar_points: 1500
 pack:
@@ -47,3 +48,4 @@ features:
   augment:
     enabled: false          # LMDrive configured RandomResize [0.95, 1.05] but never applied it
     scale_jitter: [0.95, 1.05]
+    mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too

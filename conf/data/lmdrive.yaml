@@ -35,3 +35,4 @@ features:
   augment:
     enabled: true
     scale_jitter: [0.95, 1.05]
+    mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too

@@ -21,6 +21,8 @@ data:
   max_frames: 16            # frugal clips on a CPU (paper: 40)
   features:
     lidar_max_points: 2048
+    augment:
+      mirror_probability: 0.5   # half the training windows mirrored left-right: the side comes from the instruction only
 model:
   llm:
     frozen: false           # a random-initialised LLM has no language to keep; frozen it cannot pass the direction on

@@ -105,6 +105,7 @@ class _SampleStage:
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
+                window = self.builder.maybe_mirror(window, gen)
                 sample = self.builder.sample(window, generator=gen if self.builder.train else None)
                 sample["key"] = sample["key"] or str(raw.get("__key__", ""))
                 if start:  # a window that does not start the clip is a sample of its own

@@ -14,11 +14,14 @@ from typing import Any
 
 import numpy as np
 
+from lad_drive.data.mirror import MIRRORED_TOKENS
 from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
 from lad_drive.errors import ConfigError
 
 CACHE_SCHEMA = "lad-drive-features/1"
 TOKENS_MEMBER = "vision_tokens.npy"
+# Tokens of the left-right mirrored sensors (lad_drive.data.mirror), written when mirror augmentation is on.
+MIRRORED_TOKENS_MEMBER = f"{MIRRORED_TOKENS}.npy"
 MANIFEST_NAME = "manifest.json"
 # Members of a clip sample that the cache replaces by the encoder tokens.
 DROPPED_MEMBER_PREFIXES = ("rgb_", "lidar_")
@@ -50,13 +53,17 @@ def decode_feature_clip(sample: dict) -> dict:
         if member is not None:
             clip[name] = np.load(io.BytesIO(member), allow_pickle=False).astype(dtype, copy=False)
     clip["vision_tokens"] = np.load(io.BytesIO(sample[TOKENS_MEMBER]), allow_pickle=False)
+    if MIRRORED_TOKENS_MEMBER in sample:
+        clip[MIRRORED_TOKENS] = np.load(io.BytesIO(sample[MIRRORED_TOKENS_MEMBER]), allow_pickle=False)
     return clip
 
 
-def write_cache_manifest(out_dir: Path, shards: Iterable[dict], encoder_sha256: str, source: dict) -> Path:
+def write_cache_manifest(out_dir: Path, shards: Iterable[dict], encoder_sha256: str, source: dict,
+                         mirrored: bool = False) -> Path:
     manifest = {
         "schema": CACHE_SCHEMA,
         "encoder_sha256": encoder_sha256,
+        "mirrored": bool(mirrored),
         "shards": list(shards),
         "source": source,
     }

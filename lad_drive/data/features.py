@@ -101,6 +101,9 @@ class ClipFeatureBuilder:
             if not 0 < lo <= hi:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
             self.scale_jitter = (lo, hi)
+        self.mirror_probability = float(select(augment, "mirror_probability", 0.0) or 0.0)
+        if not 0.0 <= self.mirror_probability <= 1.0:
+            raise ConfigError(f"data.features.augment.mirror_probability must be in [0, 1], got {self.mirror_probability}")
         self.tokenizer = tokenizer
         self.train = train
         self._mean = torch.tensor(IMAGENET_MEAN, dtype=torch.float32).view(1, 3, 1, 1)
@@ -142,6 +145,17 @@ class ClipFeatureBuilder:
         turn into samples)."""
         for start, end in self.windows(clip, generator):
             yield start, window_clip(clip, start, end)
+
+    def maybe_mirror(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
+        """In training, the left-right mirrored clip with probability ``augment.mirror_probability``
+        (lad_drive.data.mirror); validation and the agent never mirror."""
+        if not (self.train and self.mirror_probability > 0.0):
+            return clip
+        if float(torch.rand((), generator=generator)) >= self.mirror_probability:
+            return clip
+        from lad_drive.data.mirror import mirror_clip
+
+        return mirror_clip(clip)
 
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Model inputs of one clip; keys and shapes of contract C2 without the batch dimension."""

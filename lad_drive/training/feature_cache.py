@@ -15,7 +15,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from lad_drive.data.feature_cache import DROPPED_MEMBER_PREFIXES, TOKENS_MEMBER, write_cache_manifest
+from lad_drive.data.feature_cache import (
+    DROPPED_MEMBER_PREFIXES,
+    MIRRORED_TOKENS_MEMBER,
+    TOKENS_MEMBER,
+    write_cache_manifest,
+)
+from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.shards import ShardWriter, npy_bytes
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
@@ -37,18 +43,25 @@ def cache_shard(
     model: nn.Module,
     builder,
     on_clip: Callable[[], None] | None = None,
+    mirrored: bool = False,
 ) -> int:
-    """Write the feature shard of one clip shard (atomically: temp name + rename); returns the clip count."""
+    """Write the feature shard of one clip shard (atomically: temp name + rename); returns the clip count.
+
+    ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them)."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
 
     with ShardWriter(out_path) as writer:
         for raw in wds.WebDataset([url], shardshuffle=False, empty_check=False):
-            tokens = encode_clip_tokens(model, builder, decode_clip(raw))
+            clip = decode_clip(raw)
+            tokens = encode_clip_tokens(model, builder, clip)
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
             kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
+            if mirrored:
+                kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
+                    encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
             writer.write(raw["__key__"], kept)
             if on_clip is not None:
                 on_clip()
@@ -85,6 +98,7 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     features_cfg = OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES})
     builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False)
     sha = encoder_weights_sha256(encoder)
+    mirrored = cache_needs_mirrored(cfg)
     entries = []
     urls_by_split = {split: expand_shards(cfg.data.get(f"{split}_urls"), f"data.{split}_urls") for split in splits}
     total = sum(manifest_sample_count(u) or 0 for u in urls_by_split.values()) or None
@@ -92,8 +106,15 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
         for split, urls in urls_by_split.items():
             for url in urls:
                 target = out_dir / Path(url).name
-                count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1))
+                count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored)
                 entries.append({"name": target.name, "split": split, "count": count, "source": url})
     source = {"model_vision_encoder": OmegaConf.to_container(cfg.model.vision_encoder, resolve=True),
               "data_features": OmegaConf.to_container(cfg.data.features, resolve=True)}
-    return write_cache_manifest(out_dir, entries, sha, source)
+    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored)
+
+
+def cache_needs_mirrored(cfg: DictConfig) -> bool:
+    """Mirror augmentation on (``data.features.augment.mirror_probability`` > 0): the cache must hold the
+    mirrored tokens too."""
+    augment = cfg.data.features.get("augment") or {}
+    return float(augment.get("mirror_probability", 0.0) or 0.0) > 0.0

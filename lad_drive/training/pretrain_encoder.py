@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from lad_drive.constants import NUM_WAYPOINTS
+from lad_drive.constants import NUM_WAYPOINTS, ROUTE_AHEAD_M
 from lad_drive.errors import ConfigError
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
 
@@ -187,6 +187,11 @@ class EncoderPretrainSystem(pl.LightningModule):
             terms["loss_lane"] = float(w.get("lane", 0.0)) * err.sum() / known_lane.sum().clamp(min=1)
             lateral = known_lane[..., 1]
             lane_metrics["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
+            # Per point: the first is the car's own offset from the lane centre, the next ones add its heading
+            # error — what steering back needs; the far ones mostly the route's curvature.
+            for i, metres in enumerate(ROUTE_AHEAD_M[: lateral.shape[1]]):
+                lane_metrics[f"lane_lateral_error_{metres:g}m"] = (
+                    (err[:, i, 1] * lateral[:, i]).sum() / lateral[:, i].sum().clamp(min=1)).detach()
         junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
             **terms,
