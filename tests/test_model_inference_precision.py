@@ -17,6 +17,7 @@ from lad_drive.models.inference_precision import (
     apply_inference_precision,
     pack_linears,
     packing_available,
+    packing_supports,
     resolve_dtype,
 )
 
@@ -34,7 +35,9 @@ def test_packed_linear_computes_the_same_linear(dtype, tolerance):
         x = torch.randn(*shape).to(dtype)
         with torch.inference_mode():
             assert (packed(x).float() - linear(x).float()).abs().max() <= tolerance
-    assert packed._packed is not None  # the packed path ran
+    # The packed path ran where this CPU can pack the dtype (bf16 needs AVX-512 or AVX-NE-CONVERT); elsewhere the
+    # layer falls back to nn.Linear's path instead of raising.
+    assert (packed._packed is not None) == packing_supports(dtype)
 
 
 @needs_onednn

@@ -29,6 +29,19 @@ def packing_available() -> bool:
     return all(hasattr(torch.ops.mkldnn, op) for op in ("_reorder_linear_weight", "_linear_pointwise"))
 
 
+@functools.cache
+def packing_supports(dtype: torch.dtype) -> bool:
+    """Whether this CPU can pack a ``dtype`` weight: oneDNN's bf16 reorder needs AVX-512 (BW/VL/DQ) or
+    AVX-NE-CONVERT and raises on e.g. an AVX2-only CPU, where packed bf16 layers then take ``nn.Linear``'s path."""
+    if not packing_available():
+        return False
+    try:
+        torch.ops.mkldnn._reorder_linear_weight(torch.zeros(16, 16, dtype=dtype), None)
+    except RuntimeError:
+        return False
+    return True
+
+
 def resolve_dtype(name: str, key: str) -> torch.dtype:
     """Config string → dtype, with an error naming the config key."""
     if name not in DTYPES:
@@ -58,7 +71,7 @@ class PackedLinear(nn.Linear):
     def _usable(self, x: torch.Tensor) -> bool:
         w = self.weight
         return (x.device.type == "cpu" and w.device.type == "cpu" and x.dtype == w.dtype
-                and w.dtype in (torch.float32, torch.bfloat16)
+                and w.dtype in (torch.float32, torch.bfloat16) and packing_supports(w.dtype)
                 and not (torch.is_grad_enabled() and (w.requires_grad or x.requires_grad))
                 and not torch.is_autocast_enabled("cpu"))
 
