@@ -4,6 +4,8 @@
 
     data → pretrain_encoder → stage1 → stage2 → openloop → closed_loop → summary
 
+(``experiment=smol`` starts with ``llm_weights``: the pretrained LLM folder, fetched and converted on first use.)
+
 Each stage says what it did and returns a dict merged into the shared context. Stages are looked up in
 ``STAGES`` so an experiment can run a subset (``pipeline.stages=[train,openloop]``; `make data` runs ``[data]``).
 With ``pipeline.skip_up_to_date`` a stage whose outputs exist and are newer than its inputs is skipped, so a
@@ -122,6 +124,21 @@ def _stage_data(cfg: DictConfig, context: dict) -> dict:
                    "--seed", data.anchors.seed])
         anchors = f"k={data.anchors.k}"
     return {"data": f"{routes}; {packed}; {anchors}", "shards_dir": str(shards_dir)}
+
+
+# --- LLM weights --------------------------------------------------------------------------------------------
+
+
+def _stage_llm_weights(cfg: DictConfig, context: dict) -> dict:
+    """Write the pretrained LLM folder with ``model.llm.fetch`` (a `lad-data` subcommand, e.g. ``smol-llm``) when
+    the model needs one; the subcommand itself is a no-op when the folder is up to date."""
+    llm = cfg.model.llm
+    if llm.source != "pretrained" or not llm.get("fetch"):
+        return {"llm_weights": "nothing to fetch (model.llm.fetch unset)"}
+    if not llm.path:
+        raise ConfigError(f"model.llm.fetch is {llm.fetch!r} but model.llm.path is unset: set model.llm.path")
+    _lad_data([str(llm.fetch), "--out", str(llm.path)])
+    return {"llm_weights": str(llm.path)}
 
 
 # --- encoder pretraining and training ----------------------------------------------------------------------
@@ -326,7 +343,7 @@ def _stage_summary(cfg: DictConfig, context: dict) -> dict:
     table = Table(title=f"LAD-Drive run '{cfg.run_name}'", show_lines=False)
     table.add_column("stage")
     table.add_column("result", overflow="fold")
-    for name in ("data", "pretrain", "feature_cache", "stage1", "stage2", "train", "openloop", "intent", "closed_loop", "expert"):
+    for name in ("llm_weights", "data", "pretrain", "feature_cache", "stage1", "stage2", "train", "openloop", "intent", "closed_loop", "expert"):
         if name not in context:
             continue
         value = context[name]
@@ -405,6 +422,7 @@ def _finite_or_null(value):
 
 STAGES: dict[str, StageFn] = {
     "config": _write_config,
+    "llm_weights": _stage_llm_weights,
     "data": _stage_data,
     "pretrain_encoder": _stage_pretrain_encoder,
     "cache_features": _stage_cache_features,

@@ -42,6 +42,7 @@ qformer:
 llm:
   source: random             # random (small Llama) | pretrained (folder at llm.path)
   path: ${oc.env:LAD_LLM_PATH,null}
+  fetch: null                # `lad-data` subcommand that writes llm.path (smol: smol-llm); run by the llm_weights stage
   frozen: true
   dtype: float32
   attn_implementation: sdpa

@@ -19,6 +19,9 @@ from lad_drive.errors import ConfigError
 
 ARCHITECTURE_KEYS = ("hidden_size", "intermediate_size", "num_hidden_layers", "num_attention_heads",
                      "num_key_value_heads", "rms_norm_eps", "max_position_embeddings", "rope_theta")
+# Also taken from a folder's config.json when present: they change what the weights compute. A transformers 5
+# folder keeps rope_theta inside rope_parameters (SmolLM2: 100000, not LlamaConfig's default 10000).
+FOLDER_ONLY_KEYS = ("head_dim", "rope_parameters", "rope_scaling")
 
 
 def llama_config(cfg, vocab_size: int, pad_token_id: int) -> LlamaConfig:
@@ -29,19 +32,25 @@ def llama_config(cfg, vocab_size: int, pad_token_id: int) -> LlamaConfig:
         if folder is not None:
             with open(folder / "config.json", encoding="utf-8") as fh:
                 folder_cfg = json.load(fh)
-            arch = {k: folder_cfg[k] for k in ARCHITECTURE_KEYS if k in folder_cfg}
+            arch = {k: folder_cfg[k] for k in ARCHITECTURE_KEYS + FOLDER_ONLY_KEYS if folder_cfg.get(k) is not None}
     return LlamaConfig(vocab_size=vocab_size, pad_token_id=pad_token_id, attn_implementation=cfg.attn_implementation,
                        **arch)
 
 
 def llm_folder(cfg) -> Path | None:
-    """The pretrained LLM folder; ``None`` only while building a skeleton on the meta device."""
+    """The pretrained LLM folder; ``None`` only while building a skeleton on the meta device (no folder set, or
+    not fetched yet: ``model.llm.architecture`` then gives the sizes, so `lad-eval params` needs no weights)."""
+    on_meta = torch.empty(0).device.type == "meta"
     if cfg.path:
         folder = Path(str(cfg.path)).expanduser()
         if not (folder / "config.json").is_file():
-            raise ConfigError(f"no LLM weights at {str(folder)!r} (config.json missing): set model.llm.path or LAD_LLM_PATH")
+            if on_meta:
+                return None
+            hint = f" (`lad-data {cfg.fetch}` writes it)" if cfg.get("fetch") else ""
+            raise ConfigError(f"no LLM weights at {str(folder)!r} (config.json missing){hint}: "
+                              "set model.llm.path or LAD_LLM_PATH")
         return folder
-    if torch.empty(0).device.type == "meta":
+    if on_meta:
         return None
     raise ConfigError("model.llm.source is 'pretrained' but no folder is set: set model.llm.path or LAD_LLM_PATH")
 

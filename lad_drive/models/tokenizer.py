@@ -66,7 +66,10 @@ class WordTokenizer:
 
 
 class LlamaInstructionTokenizer:
-    """The LLaMA tokenizer from the LLM folder with ``[PAD]`` added (vocabulary 32001, as LMDrive and LAD-Drive)."""
+    """The LLM folder's own tokenizer, whatever its kind: LLaMA's sentencepiece ``tokenizer.model`` (``[PAD]`` added:
+    vocabulary 32001, as LMDrive and LAD-Drive) or a ``tokenizer.json`` fast tokenizer such as SmolLM2's byte-level
+    BPE (which has a pad token of its own, so its vocabulary stays 49152). Instructions are encoded as the tokenizer
+    says (BOS only where it adds one), never through a chat template: LMDrive feeds the bare instruction text."""
 
     kind = "llama"
 
@@ -81,8 +84,9 @@ class LlamaInstructionTokenizer:
         try:
             self.hf = AutoTokenizer.from_pretrained(self.path)
         except (ImportError, ValueError, OSError) as exc:
-            raise ConfigError(f"cannot read the tokenizer in {self.path!r} (model.llm.path): {exc}. A LLaMA "
-                              "tokenizer.model may need `pip install sentencepiece protobuf`") from exc
+            hint = "" if (folder / "tokenizer.json").is_file() else (
+                ". A LLaMA tokenizer.model without tokenizer.json needs `pip install sentencepiece protobuf`")
+            raise ConfigError(f"cannot read the tokenizer in {self.path!r} (model.llm.path): {exc}{hint}") from exc
         if self.hf.pad_token is None or self.hf.pad_token == self.hf.unk_token:
             self.hf.add_special_tokens({"pad_token": "[PAD]"})
         self.pad_id = int(self.hf.pad_token_id)
