@@ -307,6 +307,9 @@ def fetch_and_convert(source: WeightSource, out: Path, cache_dir: Path, force: b
     out, cache_dir = Path(out), Path(cache_dir)
     if not force and is_up_to_date(out, source):
         return FetchResult(out, True, read_manifest(out) or {})
+    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST_NAME).is_file():
+        raise CommandError(f"{out} holds files that lad-data smol-llm did not write (no {MANIFEST_NAME}); "
+                           "choose another --out or empty it")
     steps = []
     wheel = cached_wheel(source, cache_dir)
     if wheel is None:

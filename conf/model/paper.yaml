@@ -5,6 +5,7 @@ defaults:
   - _self_
 
 name: lad_drive_paper
+init_from: ${paths.lmdrive_ckpt}   # paper §IV-B: the AD-MLLM starts from LMDrive's checkpoint (LAD_LMDRIVE_CKPT)
 
 vision_encoder:
   kind: lmdrive

@@ -2,6 +2,8 @@
 # Every key is documented in docs/model.md; experiments override them (e.g. model.kind=regression).
 name: lad_drive_tiny
 kind: diffusion              # diffusion (LAD-Drive) | regression (LMDrive heads, Table 3 rows 1-2)
+init_from: null              # LMDrive instruction-finetuned checkpoint: ln_vision, query_tokens, Q-Former and llm_proj
+                             # start from it when training starts from scratch (paper §IV-B; paper-sized model only)
 
 vision_encoder:
   kind: small                # small (CPU) | lmdrive (memfuser, paper)

@@ -9,3 +9,4 @@ dataset_root: ${oc.env:LAD_DATASET_ROOT,null}        # LMDrive / GraphPilot root
 llm_path: ${oc.env:LAD_LLM_PATH,null}                # local LLaVA-v1.5-7B / Vicuna / LLaMA folder
 vision_encoder_ckpt: ${oc.env:LAD_VISION_ENCODER_CKPT,null}  # LMDrive vision-encoder-r50.pth.tar
 lad_drive_ckpt: ${oc.env:LAD_UPSTREAM_CKPT,null}     # upstream LAD-Drive checkpoint_<epoch>.pth (parity evaluation)
+lmdrive_ckpt: ${oc.env:LAD_LMDRIVE_CKPT,null}        # LMDrive instruction-finetuned checkpoint (model=paper's init_from)

@@ -332,6 +332,62 @@ def load_upstream_lad_drive(model: nn.Module, source, strict: bool = True) -> Lo
     return report
 
 
+# --- LMDrive's instruction-finetuned checkpoint (model.init_from) -----------------------------------------------
+
+# What LAD-Drive initialises from LMDrive (paper §IV-B: "initialize the AD-MLLM using the official LMDrive
+# checkpoint"): the modules both models share, under LMDrive's names (Blip2VicunaDrive; the released LAD-Drive file
+# uses the same ones, so UPSTREAM_PREFIXES maps them).
+LMDRIVE_SHARED = ("Qformer.bert.", "query_tokens", "ln_vision.", "llm_proj.")
+LMDRIVE_SKIPPED = (
+    ("visual_encoder.", "vision encoder: loads from model.vision_encoder.checkpoint"),
+    ("llm_model.", "frozen LLM: loads from model.llm.path"),
+    ("Qformer.bert.embeddings.position_ids", "position-id buffer, recomputed"),
+    ("Qformer.cls.", "Q-Former language-model head, unused"),
+    ("waypoints_predictor.", "LMDrive's regression heads (its waypoint frame); LAD-Drive's heads start fresh"),
+    ("end_predictor.", "LMDrive's regression heads (its waypoint frame); LAD-Drive's heads start fresh"),
+)
+# Our modules that LMDrive's file must fill completely.
+LMDRIVE_TARGETS = ("qformer",)
+
+
+def lmdrive_key(key: str) -> tuple[str | None, str | None]:
+    """(our name, None) for a key LAD-Drive takes from LMDrive, else (None, why it is skipped)."""
+    reason = next((why for prefix, why in LMDRIVE_SKIPPED if key.startswith(prefix)), None)
+    if reason is not None:
+        return None, reason
+    if key.startswith(LMDRIVE_SHARED):
+        return upstream_key(key), None
+    return None, "not a module LAD-Drive shares with LMDrive"
+
+
+def load_lmdrive_checkpoint(model: nn.Module, source) -> LoadReport:
+    """LMDrive's instruction-finetuned checkpoint (``{"model": ...}`` as LAVIS saves it, or a bare state dict) →
+    ``ln_vision``, ``query_tokens``, the Q-Former and ``llm_proj``. Strict on what it maps: every tensor of those
+    modules must come from the file with the model's shape (a paper-sized model: BERT-base Q-Former, vocabulary
+    32001, 4096-d projection), or a ConfigError lists what is missing / mismatched; everything else in the file is
+    skipped and listed in ``report.ignored`` by reason."""
+    report = LoadReport()
+    mapped: dict[str, torch.Tensor] = {}
+    for key, value in read_state_dict(source, "model", "model.init_from").items():
+        ours, reason = lmdrive_key(key)
+        if ours is None:
+            report.ignored.setdefault(reason, []).append(key)
+        else:
+            mapped[ours] = value
+    scope = tuple(sorted({k.split(".")[0] for k in model.state_dict()} - set(LMDRIVE_TARGETS)))
+    load_into(model, mapped, report, True, "LMDrive checkpoint (model.init_from)", scope=scope)
+    return report
+
+
+def apply_init_from(model: nn.Module, model_cfg) -> LoadReport | None:
+    """``model.init_from`` (None: nothing to do) into a freshly built model; a resumed run restores its own weights
+    instead, so training calls this only when it starts from scratch."""
+    path = model_cfg.get("init_from") if hasattr(model_cfg, "get") else None
+    if not path:
+        return None
+    return load_lmdrive_checkpoint(model, path)
+
+
 # --- manifests -----------------------------------------------------------------------------------------------
 
 MANIFEST_DIR = Path(__file__).resolve().parent / "manifests"

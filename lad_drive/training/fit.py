@@ -66,6 +66,15 @@ def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dic
     return system
 
 
+def _init_from(system, cfg: DictConfig) -> None:
+    """``model.init_from`` (LMDrive's checkpoint) on a fresh start; prints what it loaded and what it skipped."""
+    from lad_drive.models.checkpoints import apply_init_from
+
+    report = apply_init_from(system.model, cfg.model)
+    if report is not None:
+        print(f"[lad-train] model.init_from {cfg.model.init_from}: {report.summary()}")
+
+
 def build_trainer(cfg: DictConfig, **overrides: Any) -> tuple[pl.Trainer, list]:
     from lad_drive.training.tracking import build_loggers
 
@@ -96,6 +105,8 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
         read_checkpoint(ckpt_path, RESUME_KEYS, RESUME_KEY)
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     system = build_system(cfg)
+    if ckpt_path is None:
+        _init_from(system, cfg)
     system.schedule_max_epochs = int(cfg.trainer.max_epochs)
     check_feature_cache(cfg, system.model.vision_encoder)
     datamodule = ClipDataModule(cfg.data, system.tokenizer, seed=int(cfg.seed))
