@@ -102,3 +102,14 @@ def test_only_training_mirrors_at_the_configured_rate():
     assert 0.4 < np.mean(draws) < 0.6
     with pytest.raises(ConfigError, match="mirror_probability"):
         ClipFeatureBuilder(features_cfg(1.5), train=True)
+
+
+def test_mirrored_clips_can_teach_the_action_head_only():
+    clip = sensor_clip(np.random.default_rng(4))
+    assert not mirror_clip(clip, supervise_trajectory=False)["waypoint_mask"].any()
+    assert mirror_clip(clip)["waypoint_mask"].all()
+    cfg = features_cfg(1.0)
+    cfg["augment"]["mirror_trajectories"] = False
+    builder = ClipFeatureBuilder(cfg, train=True)
+    mirrored = builder.maybe_mirror(clip, torch.Generator().manual_seed(0))
+    assert not mirrored["waypoint_mask"].any() and mirrored["lateral_action"][0] == A["RIGHT"]

@@ -36,3 +36,4 @@ features:
     enabled: true
     scale_jitter: [0.95, 1.05]
     mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too
+    mirror_trajectories: true # false: mirrored clips train the action head only (their waypoints are masked)

@@ -104,6 +104,7 @@ class ClipFeatureBuilder:
         self.mirror_probability = float(select(augment, "mirror_probability", 0.0) or 0.0)
         if not 0.0 <= self.mirror_probability <= 1.0:
             raise ConfigError(f"data.features.augment.mirror_probability must be in [0, 1], got {self.mirror_probability}")
+        self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
         self.tokenizer = tokenizer
         self.train = train
         self._mean = torch.tensor(IMAGENET_MEAN, dtype=torch.float32).view(1, 3, 1, 1)
@@ -155,7 +156,7 @@ class ClipFeatureBuilder:
             return clip
         from lad_drive.data.mirror import mirror_clip
 
-        return mirror_clip(clip)
+        return mirror_clip(clip, supervise_trajectory=self.mirror_trajectories)
 
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Model inputs of one clip; keys and shapes of contract C2 without the batch dimension."""

@@ -58,9 +58,14 @@ def _mirror_actors(boxes: np.ndarray) -> np.ndarray:
     return out
 
 
-def mirror_clip(clip: Mapping[str, Any]) -> dict[str, Any]:
-    """The clip of the mirrored drive (a new dict; the input is not modified)."""
+def mirror_clip(clip: Mapping[str, Any], supervise_trajectory: bool = True) -> dict[str, Any]:
+    """The clip of the mirrored drive (a new dict; the input is not modified).
+
+    ``supervise_trajectory=False`` clears its waypoint mask: the mirrored drive then teaches the action head only,
+    and the trajectory decoder keeps learning the world's right-hand driving."""
     out = dict(clip)
+    if not supervise_trajectory and "waypoint_mask" in clip:
+        out["waypoint_mask"] = np.zeros_like(np.asarray(clip["waypoint_mask"], dtype=bool))
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = _negate_y(clip[name])
