@@ -88,7 +88,9 @@ def _generate_routes(cfg: DictConfig) -> str:
                 "--force"]
         if gen.get("synth_suite"):
             argv += ["--suite", gen.synth_suite]
-        for key, value in _dotted(OmegaConf.to_container(gen.get("synth_set") or {}, resolve=True)).items():
+        overrides = gen.get("synth_set")
+        overrides = OmegaConf.to_container(overrides, resolve=True) if overrides is not None else {}
+        for key, value in _dotted(overrides).items():
             argv += ["--set", f"{key}={value}"]
         _lad_data(argv)
     elif data.source == "testgen":
