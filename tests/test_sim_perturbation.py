@@ -43,6 +43,19 @@ def test_disabled_schedule_never_perturbs():
     assert not off.enabled and all(off.offset(t) == 0.0 for t in range(600))
 
 
+def test_modes_add_to_or_replace_the_expert_steer():
+    """``add`` keeps the expert steering under the pulse (it counters it at once); ``replace`` switches the expert off
+    while the pulse lasts, so the car really drifts before it recovers."""
+    add, replace = SteeringPerturbation(CFG, 0.1, seed=3), SteeringPerturbation({**CFG, "mode": "replace"}, 0.1, seed=3)
+    tick = int(np.flatnonzero([add.active(t) for t in range(600)])[0]) + 2
+    offset = add.offset(tick)
+    assert add.steer(0.05, tick) == (pytest.approx(0.05 + offset), True)
+    assert replace.steer(0.05, tick) == (pytest.approx(offset), True)
+    assert replace.steer(0.05, 0) == (0.05, False) and add.steer(0.05, 0) == (0.05, False)
+    with pytest.raises(ConfigError, match="perturbation.mode"):
+        SteeringPerturbation({**CFG, "mode": "swap"}, 0.1, seed=0)
+
+
 @pytest.mark.parametrize("key, value", [("interval_s", [3.0, 2.0]), ("duration_s", [0.0, 1.0]), ("steer", 0.2)])
 def test_bad_ranges_name_the_key(key, value):
     with pytest.raises(ConfigError, match=f"perturbation.{key}"):

@@ -13,6 +13,7 @@ multiprocessing_context: spawn  # worker start method; spawn is safe inside proc
 # (conf/data/embedded.yaml, data.generate.synth_set).
 perturbation:
   enabled: false
+  mode: add                   # add: pulse + expert steer (the expert counters it at once) | replace: the pulse alone
   start_after_s: 3.0          # first pulse no earlier than this (s into the route), plus one interval
   interval_s: [6.0, 12.0]     # time from one pulse's end to the next one's start (uniform, s)
   duration_s: [0.6, 1.2]      # pulse length (uniform, s); triangular profile

@@ -69,9 +69,8 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
         control = world.expert_control()
         measurements = world.measurements()
         if perturbation.enabled:
-            offset = perturbation.offset(world.tick)
-            measurements["perturbed"] = offset != 0.0
-            control = Control(control.steer + offset, control.throttle, control.brake).clipped()
+            steer, measurements["perturbed"] = perturbation.steer(control.steer, world.tick)
+            control = Control(steer, control.throttle, control.brake).clipped()
         recorder.add(obs, measurements, world.actors_data(), world.progress)
         obs, done = world.step(control)
         driven.append(world.ego.position.copy())

@@ -29,6 +29,12 @@ def _range(cfg: Mapping, key: str) -> tuple[float, float]:
     return lo, hi
 
 
+# add: the pulse is added to the expert's steer (the expert keeps steering, so it counters the pulse at once and the
+# car hardly leaves the lane centre: measured p90 offset 0.62 m vs 0.55 m clean); replace: the pulse *is* the steer
+# while it lasts (the expert is off), so the car really drifts and the frames after it show a real recovery.
+PERTURBATION_MODES = ("add", "replace")
+
+
 class SteeringPerturbation:
     """A seeded schedule of steering pulses: ``offset(tick)`` is the steer to add at that tick (0 between pulses).
 
@@ -39,6 +45,9 @@ class SteeringPerturbation:
 
     def __init__(self, cfg: Mapping, tick_s: float, seed: int):
         self.enabled = bool(cfg.get("enabled", False))
+        self.mode = str(cfg.get("mode", "add"))
+        if self.mode not in PERTURBATION_MODES:
+            raise ConfigError(f"sim.recorder.perturbation.mode must be one of {list(PERTURBATION_MODES)}, got {self.mode!r}")
         interval, duration, steer = _range(cfg, "interval_s"), _range(cfg, "duration_s"), _range(cfg, "steer")
         for key, (lo, _) in (("interval_s", interval), ("duration_s", duration)):
             if lo <= 0:
@@ -64,6 +73,13 @@ class SteeringPerturbation:
             if tick < start:
                 break
         return 0.0
+
+    def steer(self, expert_steer: float, tick: int) -> tuple[float, bool]:
+        """(steer to apply, whether a pulse shaped it) at ``tick`` under the configured mode."""
+        offset = self.offset(tick) if self.enabled else 0.0
+        if offset == 0.0:
+            return expert_steer, False
+        return (offset if self.mode == "replace" else expert_steer + offset), True
 
     def active(self, tick: int) -> bool:
         return any(start <= tick < start + length for start, length, _ in self._pulses)
