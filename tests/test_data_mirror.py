@@ -113,3 +113,17 @@ def test_mirrored_clips_can_teach_the_action_head_only():
     builder = ClipFeatureBuilder(cfg, train=True)
     mirrored = builder.maybe_mirror(clip, torch.Generator().manual_seed(0))
     assert not mirrored["waypoint_mask"].any() and mirrored["lateral_action"][0] == A["RIGHT"]
+
+
+def test_clips_whose_side_is_not_in_the_words_are_not_mirrored():
+    """A roundabout exit ("third exit" under LEFT) would become RIGHT with the same words: never mirrored."""
+    from lad_drive.data.mirror import mirrorable
+
+    clip = sensor_clip(np.random.default_rng(5))
+    assert mirrorable(clip)
+    roundabout = {**clip, "instruction": "Use the third exit of the roundabout.",
+                  "lateral_action": np.array([A["LANEFOLLOW"], A["LEFT"], A["LEFT"]])}
+    assert not mirrorable(roundabout)
+    assert mirrorable({**roundabout, "lateral_action": np.array([A["LANEFOLLOW"], A["STRAIGHT"], -1])})
+    builder = ClipFeatureBuilder(features_cfg(1.0), train=True)
+    assert builder.maybe_mirror(roundabout, torch.Generator().manual_seed(0)) is roundabout

@@ -23,6 +23,7 @@ data:
     lidar_max_points: 2048
     augment:
       mirror_probability: 0.5   # half the training windows mirrored left-right: the side comes from the instruction only
+      mirror_trajectories: false  # ... for the action head; the trajectory decoder learns right-hand driving only
 model:
   llm:
     frozen: false           # a random-initialised LLM has no language to keep; frozen it cannot pass the direction on

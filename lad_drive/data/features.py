@@ -149,12 +149,16 @@ class ClipFeatureBuilder:
 
     def maybe_mirror(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
         """In training, the left-right mirrored clip with probability ``augment.mirror_probability``
-        (lad_drive.data.mirror); validation and the agent never mirror."""
+        (lad_drive.data.mirror), when mirroring keeps it true (``mirrorable``); validation and the agent never
+        mirror."""
         if not (self.train and self.mirror_probability > 0.0):
             return clip
         if float(torch.rand((), generator=generator)) >= self.mirror_probability:
             return clip
-        from lad_drive.data.mirror import mirror_clip
+        from lad_drive.data.mirror import mirror_clip, mirrorable
+
+        if not mirrorable(clip):
+            return clip
 
         return mirror_clip(clip, supervise_trajectory=self.mirror_trajectories)
 

@@ -37,6 +37,18 @@ def mirror_instruction(text: str) -> str:
     return _SIDE_WORDS.sub(lambda m: _WORD_MIRROR[m.group(0)], text)
 
 
+def mirrorable(clip: Mapping[str, Any]) -> bool:
+    """Whether the mirrored clip is still true: its instruction names a side (which the mirror swaps), or its labels
+    have none. "Use the third exit of the roundabout" under LEFT labels is not: mirrored, the text stays and the
+    label becomes RIGHT, a contradiction only the (mirrored) picture could resolve."""
+    text = str(clip.get("instruction", ""))
+    if mirror_instruction(text) != text:
+        return True
+    labels = np.asarray(clip.get("lateral_action", []), dtype=np.int64)
+    sided = labels[labels >= 0]
+    return not np.any(LATERAL_MIRROR[sided] != sided)
+
+
 def mirror_lateral(labels: np.ndarray) -> np.ndarray:
     """Lateral action indices of the mirrored drive; negative values (unknown) stay as they are."""
     labels = np.asarray(labels, dtype=np.int64)
