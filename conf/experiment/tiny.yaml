@@ -21,9 +21,6 @@ data:
   max_frames: 16            # frugal clips on a CPU (paper: 40)
   features:
     lidar_max_points: 2048
-    augment:
-      mirror_probability: 0.5   # half the training windows mirrored left-right: the side comes from the instruction only
-      mirror_trajectories: false  # ... for the action head; the trajectory decoder learns right-hand driving only
 model:
   llm:
     frozen: false           # a random-initialised LLM has no language to keep; frozen it cannot pass the direction on
@@ -37,8 +34,11 @@ trainer:
   check_val_every_n_epoch: 8  # validate at the end of each third (a full validation pass costs ~10 s here)
 training:
   curriculum:
-    stages:                 # the paper's split (one third spatial grounding), on a longer schedule
-      - {name: spatial_grounding, start_epoch: 0, lambda_action: 0.0}
+    stages:                 # the paper's split (one third spatial grounding), on a longer schedule, but with the action
+                            # CE from the first epoch (paper: λ_action = 0 in stage 1): 16 epochs of CE left the
+                            # direction unlearnt on some seeds (seed 7: every RIGHT read as LEFT), 24 learn it
+                            # (docs/results.md §6)
+      - {name: spatial_grounding, start_epoch: 0, lambda_action: 1.0}
       - {name: semantic_alignment, start_epoch: 8, lambda_action: 1.0}
 optim:
   lr: 1.0e-3                # a small model learns in minutes with a larger peak LR than the paper's 2e-5
