@@ -24,7 +24,7 @@ import numpy as np
 from lad_drive.agent.config import as_agent_config
 from lad_drive.agent.pid import WaypointController
 from lad_drive.constants import NUM_WAYPOINTS
-from lad_drive.eval.closed_loop import _sim_config, outcome_from_world_record, route_noise_seed, suite_routes
+from lad_drive.eval.closed_loop import outcome_from_world_record, route_noise_seed, sim_config, suite_routes
 from lad_drive.eval.leaderboard import route_record
 from lad_drive.sim.types import Control
 
@@ -85,7 +85,7 @@ def main() -> None:
     from lad_drive.agent.loading import build_agent
     from lad_drive.sim import EmbeddedWorld
 
-    sim_cfg = _sim_config(None)
+    sim_cfg = sim_config(None)
     routes = suite_routes(args.suite, args.seed, sim_cfg, None)
     world = EmbeddedWorld(sim_cfg)
     agent_cfg = as_agent_config(None)

@@ -73,7 +73,9 @@ def outcome_from_world_record(raw: dict, index: int, duration_system: float, ext
     )
 
 
-def _sim_config(cfg: Any):
+def sim_config(cfg: Any):
+    """The embedded world's config a closed-loop run uses: the run config's ``sim`` node if it has one, else
+    conf/sim's defaults."""
     from lad_drive.sim.config import as_sim_config, load_sim_config
 
     if cfg is not None:
@@ -178,7 +180,7 @@ def run_suite(
     depends on the route only, so the results are the same for any worker count.
     """
     agent_cfg = as_agent_config(cfg)
-    sim_cfg = _sim_config(cfg)
+    sim_cfg = sim_config(cfg)
     routes = suite_routes(suite, seed, sim_cfg, max_routes)
     out_path = Path(out_path) if out_path is not None else default_results_path(suite, seed, out_dir)
     in_memory = isinstance(checkpoint_path_or_model, torch.nn.Module)
