@@ -9,6 +9,7 @@ route sampled at the expert's target speed (the "oracle" waypoints):
 * ``model``: the model drives (what happens on the states it visits itself).
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
+    python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
 
 Used for docs/results.md, "Why the closed loop fails". Needs SDL_VIDEODRIVER=offscreen on a headless machine.
 """
@@ -42,7 +43,23 @@ def oracle_waypoints(world) -> np.ndarray:
     return np.stack([d @ np.array([math.cos(h), math.sin(h)]), d @ np.array([math.sin(h), -math.cos(h)])], axis=1)
 
 
-def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]) -> list[dict]:
+def trace_line(world, agent, oracle: np.ndarray) -> str:
+    """One tick of ``--trace``: the car's offset from the route (m, + = left), the model's waypoints (ego frame),
+    the oracle's lateral offsets and p̂."""
+    route = world.scene.route
+    d = np.asarray(world.ego.position) - route.points[route.at(world.progress)]
+    h = float(world.ego.heading)
+    offset = float(d @ np.array([math.sin(h), -math.cos(h)]))
+    trajectory = agent.last.trajectory
+    probs = agent.last.action_probs
+    return (f"tick {world.tick:4d} progress {world.progress:6.1f} m speed {world.ego.speed:4.1f} offset {offset:+5.2f}"
+            f" | model x {np.round(trajectory[:, 0], 1)} y {np.round(trajectory[:, 1], 2)}"
+            f" | oracle y {np.round(oracle[:, 1], 2)}"
+            f" | p̂ {np.round(np.asarray(probs).reshape(-1), 2) if probs is not None else '-'}")
+
+
+def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int],
+          trace: int | None = None, trace_every: int = 10) -> list[dict]:
     rows = []
     for index, route in enumerate(routes):
         obs = world.reset(route)
@@ -61,6 +78,8 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                 control = agent.step(obs, timestamp=obs.tick * world.tick_s)
                 if agent.last.trajectory is not None:
                     errors.append(float(agent.last.trajectory[aim].mean(0)[1] - oracle[aim].mean(0)[1]))
+                    if index == trace and world.tick % trace_every == 0:
+                        print(f"[{mode} {route.route_id}] {trace_line(world, agent, oracle)}")
                 if mode == "expert":
                     control = world.expert_control()
             obs, done = world.step(control)
@@ -80,6 +99,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=42, help="the run's seed (routes and diffusion noise)")
     parser.add_argument("--modes", nargs="+", default=["oracle", "expert", "model"],
                         choices=["oracle", "expert", "model"])
+    parser.add_argument("--trace", type=int, default=None, metavar="INDEX",
+                        help="print every 10th tick of this route (index in the suite) in the model / expert modes")
     args = parser.parse_args()
 
     from lad_drive.agent.loading import build_agent
@@ -93,7 +114,7 @@ def main() -> None:
     controller = WaypointController(agent_cfg["controller"])
     aim = [int(i) for i in agent_cfg["controller"]["aim_waypoints"]]
     for mode in args.modes:
-        rows = drive(mode, routes, world, agent, controller, args.seed, aim)
+        rows = drive(mode, routes, world, agent, controller, args.seed, aim, args.trace)
         print(f"\n{mode}: mean DS {np.mean([r['DS'] for r in rows]):.1f}")
         print(f"{'route':<16} {'DS':>6} {'RC':>6} {'lat mean':>9} {'lat p90':>8}  infractions")
         for r in rows:
