@@ -12,7 +12,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from lad_drive.eval.closed_loop import EMBEDDED_SENSORS, _sim_config, outcome_from_world_record, suite_routes
+from lad_drive.eval.closed_loop import EMBEDDED_SENSORS, outcome_from_world_record, sim_config, suite_routes
 from lad_drive.eval.leaderboard import results_document, route_record, write_results
 
 
@@ -21,7 +21,7 @@ def run_expert_suite(suite: str = "tiny", seed: int = 0, out_path: str | Path | 
     """Drive ``suite`` (seeded as a model's run) with the expert; return (and write) the results document."""
     from lad_drive.sim import EmbeddedWorld
 
-    sim_cfg = _sim_config(cfg)
+    sim_cfg = sim_config(cfg)
     routes = suite_routes(suite, seed, sim_cfg, max_routes)
     world = EmbeddedWorld(sim_cfg)
     extra = {"world": "embedded", "suite": suite, "seed": int(seed), "checkpoint": "<privileged expert>"}
