@@ -38,18 +38,21 @@ def oracle_waypoints(world) -> np.ndarray:
     speed = max(float(world.expert_state.target_speed), 0.0)
     route = world.scene.route
     points = route.points[[route.at(world.progress + speed * WAYPOINT_DT_S * k) for k in range(1, NUM_WAYPOINTS + 1)]]
-    d = points - np.asarray(world.ego.position)
+    return to_ego(world, points)
+
+
+def to_ego(world, points: np.ndarray) -> np.ndarray:
+    """World points [N, 2] (y-down, highway-env) -> the ego frame (x forward, y left)."""
+    d = np.asarray(points) - np.asarray(world.ego.position)
     h = float(world.ego.heading)
-    return np.stack([d @ np.array([math.cos(h), math.sin(h)]), d @ np.array([math.sin(h), -math.cos(h)])], axis=1)
+    return np.stack([d @ np.array([math.cos(h), math.sin(h)]), d @ np.array([math.sin(h), -math.cos(h)])], axis=-1)
 
 
 def trace_line(world, agent, oracle: np.ndarray) -> str:
     """One tick of ``--trace``: the car's offset from the route (m, + = left), the model's waypoints (ego frame),
     the oracle's lateral offsets and p̂."""
     route = world.scene.route
-    d = np.asarray(world.ego.position) - route.points[route.at(world.progress)]
-    h = float(world.ego.heading)
-    offset = float(d @ np.array([math.sin(h), -math.cos(h)]))
+    offset = -float(to_ego(world, route.points[route.at(world.progress)][None])[0, 1])  # car left of the route: +
     trajectory = agent.last.trajectory
     probs = agent.last.action_probs
     return (f"tick {world.tick:4d} progress {world.progress:6.1f} m speed {world.ego.speed:4.1f} offset {offset:+5.2f}"

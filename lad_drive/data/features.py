@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from lad_drive.config import select
 from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS
 from lad_drive.data.frames import wrap_angle
+from lad_drive.data.mirror import mirror_clip, mirrorable
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 
@@ -27,6 +28,16 @@ EGO_STATUS_DIM = 3  # speed, sin Δyaw, cos Δyaw
 #   random_end one window of up to ``max_frames`` frames ending at a uniformly drawn frame (training)
 #   chunks     consecutive windows of ``max_frames`` frames ending at the last frame (every frame once; eval)
 WINDOW_POLICIES = ("head", "random_end", "chunks")
+
+
+def mirror_probability(features_cfg: Any) -> float:
+    """``augment.mirror_probability`` of a ``data.features`` node (0 = no mirror augmentation), checked to be in
+    [0, 1]; the feature cache reads it too (it must then hold the mirrored tokens)."""
+    augment = select(features_cfg, "augment", {}) or {}
+    p = float(select(augment, "mirror_probability", 0.0) or 0.0)
+    if not 0.0 <= p <= 1.0:
+        raise ConfigError(f"data.features.augment.mirror_probability must be in [0, 1], got {p}")
+    return p
 
 
 def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -101,9 +112,7 @@ class ClipFeatureBuilder:
             if not 0 < lo <= hi:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
             self.scale_jitter = (lo, hi)
-        self.mirror_probability = float(select(augment, "mirror_probability", 0.0) or 0.0)
-        if not 0.0 <= self.mirror_probability <= 1.0:
-            raise ConfigError(f"data.features.augment.mirror_probability must be in [0, 1], got {self.mirror_probability}")
+        self.mirror_probability = mirror_probability(cfg)
         self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
         self.tokenizer = tokenizer
         self.train = train
@@ -155,11 +164,8 @@ class ClipFeatureBuilder:
             return clip
         if float(torch.rand((), generator=generator)) >= self.mirror_probability:
             return clip
-        from lad_drive.data.mirror import mirror_clip, mirrorable
-
         if not mirrorable(clip):
             return clip
-
         return mirror_clip(clip, supervise_trajectory=self.mirror_trajectories)
 
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:

@@ -76,7 +76,7 @@ class SteeringPerturbation:
 
     def steer(self, expert_steer: float, tick: int) -> tuple[float, bool]:
         """(steer to apply, whether a pulse shaped it) at ``tick`` under the configured mode."""
-        offset = self.offset(tick) if self.enabled else 0.0
+        offset = self.offset(tick)  # 0 between pulses and when disabled (no pulses scheduled)
         if offset == 0.0:
             return expert_steer, False
         return (offset if self.mode == "replace" else expert_steer + offset), True

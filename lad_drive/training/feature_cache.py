@@ -116,5 +116,6 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
 def cache_needs_mirrored(cfg: DictConfig) -> bool:
     """Mirror augmentation on (``data.features.augment.mirror_probability`` > 0): the cache must hold the
     mirrored tokens too."""
-    augment = cfg.data.features.get("augment") or {}
-    return float(augment.get("mirror_probability", 0.0) or 0.0) > 0.0
+    from lad_drive.data.features import mirror_probability
+
+    return mirror_probability(cfg.data.features) > 0.0
