@@ -180,10 +180,11 @@ class ClipDataModule(pl.LightningDataModule):
     def _current_epoch(self) -> int:
         return int(self.trainer.current_epoch) if self.trainer is not None else 0
 
-    def train_dataloader(self) -> wds.WebLoader:
+    def train_dataloader(self, epoch: int | None = None) -> wds.WebLoader:
+        """One epoch of training batches; ``epoch`` (default: the trainer's) seeds shards, shuffle and windows."""
         if not self.train_urls:
             self.setup("fit")
-        epoch = self._current_epoch()
+        epoch = self._current_epoch() if epoch is None else int(epoch)
         shards = shards_for_rank(self.train_urls, self.rank, self.world_size)
         shuffle_seed = stable_seed("shuffle", self.seed, epoch, self.rank)
         pipeline = wds.DataPipeline(

@@ -261,6 +261,10 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
                                 extra_targets=PerceptionTargets(bev.range_lo, bev.range_hi, bev.cells,
                                                                 pcfg.get("junction_bins_m", []),
                                                                 int(pcfg.get("lane_points", 0))))
+    if int(pcfg.get("decoded_passes", 0)):
+        from lad_drive.data.replay import DecodedReplay
+
+        datamodule = DecodedReplay(datamodule, int(pcfg.decoded_passes), int(cfg.seed))
     run_dir = Path(str(cfg.paths.run_dir)) / "pretrain_encoder"
     # Validate once, after the last epoch (the finetuning trainer's check_val_every_n_epoch can exceed
     # pretrain.epochs, which left the encoder's metrics empty): they travel in the encoder's metadata.
