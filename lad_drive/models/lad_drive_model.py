@@ -127,9 +127,20 @@ class LADDriveModel(nn.Module):
     def forward(self, features: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> dict:
         return self.predict(features, generator)
 
-    def _backbone(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """(readout [B, T, H], query-token states [B, T, Q, H]) of the LLM."""
+    def frame_queries(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The Q-Former's LLM tokens [B, T, Q, H] of every frame (zeros where ``frame_mask`` is false);
+        precomputed ``frame_queries`` pass through.
+
+        Frame j's tokens depend only on its own vision tokens and the clip's instruction: the Q-Former's queries
+        cross-attend to that one frame and self-attend to the instruction, never to other frames. So the
+        closed-loop agent computes them once per buffered frame (its buffer resets on an instruction change).
+        """
         frame_mask = features["frame_mask"]
+        if "frame_queries" in features:
+            queries = features["frame_queries"]
+            if tuple(queries.shape[:2]) != tuple(frame_mask.shape):
+                raise ValueError(f"frame_queries {list(queries.shape)} do not match frame_mask {list(frame_mask.shape)}")
+            return queries
         batch, frames = frame_mask.shape
         tokens = self.encode_frames(features)
         valid = frame_mask.reshape(-1)
@@ -138,7 +149,12 @@ class LADDriveModel(nn.Module):
         queries = self.qformer(tokens.flatten(0, 1)[valid].float(), ids[clip_of_frame], mask[clip_of_frame])
         visual = queries.new_zeros((batch * frames, *queries.shape[1:]))
         visual[valid] = queries
-        return self.llm(ids, mask, visual.view(batch, frames, *queries.shape[1:]), frame_mask)
+        return visual.view(batch, frames, *queries.shape[1:])
+
+    def _backbone(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(readout [B, T, H], query-token states [B, T, Q, H]) of the LLM."""
+        visual = self.frame_queries(features)
+        return self.llm(features["instruction_ids"], features["instruction_mask"], visual, features["frame_mask"])
 
     def _state_intent(self, ego: torch.Tensor, actions: dict[str, torch.Tensor],
                       lateral_probs: torch.Tensor | None = None) -> torch.Tensor | None:
