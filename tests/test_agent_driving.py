@@ -1,11 +1,14 @@
 """LADDriveAgent end to end on a random-initialised tiny model: Observation in, CARLA-convention Control out.
 
 What it guarantees: the first ticks brake, only the newest frame is encoded per tick (tokens are cached in the
-buffer), an instruction change empties the history, diffusion noise is seeded per route, and a checkpoint whose
+buffer), only the newest frame goes through the Q-Former and the cached agent drives exactly as the uncached one,
+an instruction change empties the history, diffusion noise is seeded per route, and a checkpoint whose
 training setup does not match the agent config is refused with a clear error.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import pytest
@@ -89,6 +92,37 @@ def test_only_the_newest_frame_is_encoded_each_tick(tiny_model, monkeypatch):
     assert [n for n in encoded if n != "cached"] == [1] * 8  # one camera frame per tick, never the history
     assert [n for n, _ in predicted] == [1, 2, 2, 2, 2, 3, 3, 3]
     assert not any(has_images for _, has_images in predicted)
+
+
+@pytest.mark.parametrize("reset_on_change", [True, False])
+def test_cached_frame_queries_drive_exactly_as_the_uncached_window(tiny_model, reset_on_change):
+    """The per-frame Q-Former cache (``inference.cache_frame_queries``) is exact: over ticks that fill, trim
+    (3-frame window) and, at tick 9, change the instruction (history reset, or kept and re-queried), the cached
+    agent's waypoints, modes, mode scores and p̂ equal those of the agent that runs the Q-Former over the whole
+    window every tick, and its Q-Former sees one frame per tick."""
+    def drive(cache: bool):
+        cfg = _agent_cfg(**{"controller.initial_brake_ticks": 0, "inference.cache_frame_queries": cache,
+                            "buffer.max_frames": 3, "buffer.reset_on_instruction_change": reset_on_change})
+        agent = build_agent(copy.deepcopy(tiny_model), cfg, RUN_CFG)
+        seen: list[int] = []
+        agent.model.qformer.register_forward_hook(lambda mod, args, out: seen.append(args[0].shape[0]))
+        ticks = []
+        for t in range(20):
+            obs = _observation(t) if t < 9 else _observation(t, instruction_id=5, text="turn right at the intersection")
+            agent.step(obs)
+            last = agent.last
+            ticks.append((len(agent.buffer), last.trajectory, last.modes, last.mode_scores, last.action_probs))
+        return ticks, seen
+
+    cached, cached_calls = drive(True)
+    uncached, uncached_calls = drive(False)
+    assert [t[0] for t in cached] == [t[0] for t in uncached] and max(t[0] for t in cached) == 3
+    for ours, theirs in zip(cached, uncached):
+        for a, b in zip(ours[1:], theirs[1:]):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
+    # One Q-Former frame per tick (plus, when the history survives the change, one re-query of the kept frames).
+    assert cached_calls == [1] * 9 + ([] if reset_on_change else [3]) + [1] * 11
+    assert sum(uncached_calls) == sum(t[0] for t in uncached)  # the whole window, every tick
 
 
 def test_instruction_change_resets_the_history(tiny_model):

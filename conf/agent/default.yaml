@@ -30,6 +30,8 @@ inference:
   tick_s: 0.05                 # simulator tick when an observation carries no timestamp (CARLA: 20 Hz)
   seed: 0                      # diffusion noise seed; the closed loop derives one seed per route and logs it
   autocast_bf16: false         # bf16 autocast on CPU; measured slower than fp32 for the tiny model (benchmarks/agent_tick.py)
+  cache_frame_queries: true    # run the Q-Former once per frame and keep its tokens in the buffer (exact: a frame's
+                               # tokens depend only on it and the instruction); false recomputes the window every tick
   # Precision of the heads (backbone untouched), lad_drive/models/inference_precision.py; benchmarks/decoder_latency.py
   # times every combination at paper size.
   head_dtype: float32          # float32 | bfloat16: per-frame matrix-vector work (action decoder, regression heads,

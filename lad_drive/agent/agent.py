@@ -1,10 +1,11 @@
 """LADDriveAgent: Observation → Control, shared by the embedded world and the CARLA adapter.
 
-Per tick: preprocess the observation with the packer's functions, encode ONLY the newest frame (its vision
-tokens are cached in the frame buffer), build the window's features with the training feature builder (so the
-ego-status yaw reference is the oldest buffered frame, like the clip start in training), run ``model.predict``
-with ``vision_tokens`` and a per-route seeded generator, take the highest-confidence trajectory of the newest
-frame and turn it into a control with the LMDrive PID law.
+Per tick: preprocess the observation with the packer's functions, encode ONLY the newest frame and run the
+Q-Former on it alone (its vision tokens and Q-Former tokens are cached in the frame buffer: a frame's Q-Former
+tokens depend only on that frame and the instruction), build the window's features with the training feature
+builder (so the ego-status yaw reference is the oldest buffered frame, like the clip start in training), run
+``model.predict`` with ``vision_tokens`` and ``frame_queries`` and a per-route seeded generator, take the
+highest-confidence trajectory of the newest frame and turn it into a control with the LMDrive PID law.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ class LADDriveAgent:
             self.tick_s = float(inference["tick_s"])
             self.base_seed = int(inference["seed"])
             self.autocast_bf16 = bool(inference["autocast_bf16"])
+            self.cache_frame_queries = bool(inference["cache_frame_queries"])
             head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
@@ -115,17 +117,35 @@ class LADDriveAgent:
         return {k: v.to(self.device) if isinstance(v, torch.Tensor) else v for k, v in features.items()}
 
     @torch.inference_mode()
-    def encode(self, frame: dict, instruction: str) -> torch.Tensor:
-        """Vision tokens [N, C] of one preprocessed frame (the only encoder call of a tick)."""
+    def encode(self, frame: dict, instruction: str) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Vision tokens [N, C] of one preprocessed frame (the only encoder call of a tick) and, with
+        ``inference.cache_frame_queries``, its Q-Former tokens [Q, H] under ``instruction`` (else None)."""
         features = self._to_device(self.builder.features_from_frames([frame], instruction))
         with self._autocast():
-            tokens = self.model.encode_frames(features)
-        return tokens[0, 0].float()
+            tokens = self.model.encode_frames(features).float()  # float32, as the buffer hands them to predict
+            queries = None
+            if self.cache_frame_queries:
+                queries = self.model.frame_queries({**features, "vision_tokens": tokens})[0, 0]
+        return tokens[0, 0], queries
+
+    @torch.inference_mode()
+    def _requery(self, instruction: str) -> None:
+        """Recompute every buffered frame's Q-Former tokens under a new instruction (only when the history is
+        kept across an instruction change: ``buffer.reset_on_instruction_change: false``)."""
+        entries = self.buffer.entries
+        features = self._to_device(self.builder.features_from_frames([e.as_frame() for e in entries], instruction))
+        with self._autocast():
+            queries = self.model.frame_queries(features)[0]
+        for entry, row in zip(entries, queries):
+            entry.frame_queries = row
 
     @torch.inference_mode()
     def predict(self, instruction: str) -> dict:
         """``model.predict`` on the buffered window; numpy outputs of the newest frame."""
         features = self._to_device(self.builder.features_from_frames(self.buffer.frames(), instruction))
+        queries = self.buffer.frame_queries() if self.cache_frame_queries else None
+        if queries is not None:
+            features["frame_queries"] = queries.to(self.device)
         with self._autocast():
             out = self.model.predict(features, generator=self.generator, last_frame_only=True)
         result = {"trajectory": out["trajectory"][0, -1].float().cpu().numpy()}
@@ -142,12 +162,15 @@ class LADDriveAgent:
         reset = self._instruction_key is not None and key != self._instruction_key and self.reset_on_instruction_change
         if reset:
             self.buffer.reset()
+        elif self.cache_frame_queries and len(self.buffer) and key != self._instruction_key:
+            self._requery(instruction)  # the kept history's cached Q-Former tokens were for the old instruction
         self._instruction_key = key
 
         frame = self.preprocessor.frame(obs)
-        tokens = self.encode(frame, instruction)
+        tokens, queries = self.encode(frame, instruction)
         committed = self.buffer.push(
-            BufferEntry(tokens, float(frame["speed"]), float(frame["yaw"]), frame["target_point"], timestamp)
+            BufferEntry(tokens, float(frame["speed"]), float(frame["yaw"]), frame["target_point"], timestamp,
+                        frame_queries=queries)
         )
         info = TickInfo(self._ticks, timestamp, instruction, len(self.buffer), committed, reset, frame.get("lidar"),
                         frame["target_point"])

@@ -5,7 +5,8 @@ It reproduces the training layout instead of upstream's (quirks #6-#8 in the ref
 tick is always the last entry — it replaces the previous *provisional* tail until a full interval has passed since
 the last committed frame. Tokens, speed, yaw and target point live in the same entry, so an instruction change
 (``reset``) or the 40-frame trim can never misalign them, and the ego-status yaw reference is the oldest entry,
-exactly like the clip start in training (``lad_drive.data.features.ego_status``).
+exactly like the clip start in training (``lad_drive.data.features.ego_status``). An entry may also carry the
+frame's Q-Former tokens, which depend only on that frame and the instruction, so they are cached with it.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ class BufferEntry:
     target_point: np.ndarray  # [2], route target point in this frame's ego frame
     timestamp: float  # s, simulation time
     provisional: bool = False  # the newest tick, not (yet) a committed 0.2 s frame
+    # [Q, H] the Q-Former's LLM tokens of this frame under the buffer's instruction (computed once, when it
+    # arrived; None when the agent does not cache them): they depend only on this frame and the instruction
+    frame_queries: torch.Tensor | None = None
 
     def as_frame(self) -> dict:
         return {
@@ -90,6 +94,12 @@ class FrameBuffer:
     def frames(self) -> list[dict]:
         """Oldest first, as the per-frame dicts of ``features_from_frames``."""
         return [entry.as_frame() for entry in self._entries]
+
+    def frame_queries(self) -> torch.Tensor | None:
+        """[1, T, Q, H], oldest first, the cached Q-Former tokens of every entry (None unless all have them)."""
+        if not self._entries or any(entry.frame_queries is None for entry in self._entries):
+            return None
+        return torch.stack([entry.frame_queries for entry in self._entries])[None]
 
     def timestamps(self) -> np.ndarray:
         return np.array([entry.timestamp for entry in self._entries], dtype=np.float64)
