@@ -3,9 +3,10 @@
 Run from the repo root: ``.venv/bin/python benchmarks/agent_tick.py [--ckpt CKPT] [--seconds 120]``.
 Without a checkpoint a random-initialised tiny model (conf/model/tiny.yaml) is built; weights do not change the
 cost. The window is filled to its steady state (40 frames) before timing, with observations of the embedded
-world's raw size. fp32 with and without packed head weights (``agent.inference.pack_weights``) and bf16 autocast are
-timed side by side in one run (same machine, same load); the last line reports the fastest setting:
-``agent_tick: HZ Hz (target >= 20 Hz)``.
+world's raw size. Settings are timed side by side in one run (same machine, same load): fp32 with and without
+packed head weights (``agent.inference.pack_weights``), each without and with the per-frame Q-Former cache
+(``agent.inference.cache_frame_queries``: before / after issue 13), and bf16 autocast with the cache. The last
+line reports the fastest setting: ``agent_tick: HZ Hz (target >= 20 Hz)``.
 """
 
 from __future__ import annotations
@@ -42,17 +43,20 @@ def _observations(count: int, height: int, width: int, lidar_points: int, seed: 
     return out
 
 
-SETTINGS = {  # name -> (bf16 autocast, pack_weights)
-    "fp32": (False, False),
-    "fp32 packed": (False, True),
-    "bf16 autocast": (True, True),
+SETTINGS = {  # name -> (bf16 autocast, pack_weights, cache_frame_queries)
+    "fp32": (False, False, False),
+    "fp32 packed": (False, True, False),
+    "fp32 +qcache": (False, False, True),
+    "fp32 packed +qcache": (False, True, True),
+    "bf16 +qcache": (True, True, True),
 }
 
 
-def _agent(model, bf16: bool, pack: bool, run_cfg: dict | None, cameras):
+def _agent(model, bf16: bool, pack: bool, cache: bool, run_cfg: dict | None, cameras):
     cfg = load_agent_config()
     cfg.inference.autocast_bf16 = bf16
     cfg.inference.pack_weights = pack
+    cfg.inference.cache_frame_queries = cache
     if not isinstance(model, str):
         model = copy.deepcopy(model)  # the agent prepares its model's heads in place
     cfg.controller.initial_brake_ticks = 0
@@ -62,7 +66,8 @@ def _agent(model, bf16: bool, pack: bool, run_cfg: dict | None, cameras):
 
 
 def _fill_window(agent, observations: list[Observation], warmup: int) -> None:
-    """Bring the buffer to its steady state (full window) quickly: a few real ticks, then cached-token copies."""
+    """Bring the buffer to its steady state (full window) quickly: a few real ticks, then copies of the last
+    entry's cached tokens (vision tokens and, when the agent caches them, Q-Former tokens)."""
     from lad_drive.agent.frame_buffer import BufferEntry
 
     for tick, obs in enumerate(observations[:4]):
@@ -72,12 +77,12 @@ def _fill_window(agent, observations: list[Observation], warmup: int) -> None:
     for tick in range(4, warmup):
         observations[tick].tick = tick
         agent.buffer.push(BufferEntry(template.vision_tokens, template.speed, template.yaw, template.target_point,
-                                      tick * agent.tick_s))
+                                      tick * agent.tick_s, frame_queries=template.frame_queries))
 
 
 def _time_ticks(agent, observations: list[Observation], warmup: int, seconds: float):
-    """Per-tick wall and process-CPU times (s) with a full window, plus the mean split preprocess / encode /
-    predict+PID (ms)."""
+    """Per-tick wall and process-CPU times (s) with a full window, plus the mean split preprocess / encode
+    (with the newest frame's Q-Former when cached) / predict+PID (ms)."""
     _fill_window(agent, observations, warmup)
     ticks, cpu, split = [], [], {"preprocess": 0.0, "encode": 0.0, "predict+pid": 0.0}
     deadline = time.perf_counter() + seconds
@@ -105,7 +110,7 @@ def _time_ticks(agent, observations: list[Observation], warmup: int, seconds: fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", default=None, help="Lightning checkpoint (default: random-init tiny model)")
-    parser.add_argument("--seconds", type=float, default=35.0, help="timed seconds per setting")
+    parser.add_argument("--seconds", type=float, default=22.0, help="timed seconds per setting")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (the target is for 2 cores)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -133,8 +138,8 @@ def main() -> None:
     observations = _observations(warmup + 64, height, width, lidar_points)
 
     rows = []
-    for name, (bf16, pack) in SETTINGS.items():
-        agent = _agent(model, bf16, pack, run_cfg, cameras)
+    for name, (bf16, pack, cache) in SETTINGS.items():
+        agent = _agent(model, bf16, pack, cache, run_cfg, cameras)
         ticks, cpu, split = _time_ticks(agent, observations, warmup, args.seconds)
         median = statistics.median(ticks)
         rows.append((name, len(agent.buffer), len(ticks), 1000 * median,
@@ -143,11 +148,14 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"agent tick, tiny config, {args.threads} threads, views {width}x{height}, ~{lidar_points} LiDAR points, "
           f"1-min load average {load:.1f} on {os.cpu_count()} cores (wall times grow with other processes' load)")
-    print(f"{'setting':<14} {'window':>6} {'ticks':>6} {'median ms':>10} {'p90 ms':>8} {'CPU ms':>7} {'Hz':>7}"
+    print(f"{'setting':<20} {'window':>6} {'ticks':>6} {'median ms':>10} {'p90 ms':>8} {'CPU ms':>7} {'Hz':>7}"
           "   split (ms)")
     for name, window, n, med, p90, cpu_ms, hz, split in rows:
         parts = ", ".join(f"{k} {v:.1f}" for k, v in split.items())
-        print(f"{name:<14} {window:>6} {n:>6} {med:>10.1f} {p90:>8.1f} {cpu_ms:>7.1f} {hz:>7.1f}   {parts}")
+        print(f"{name:<20} {window:>6} {n:>6} {med:>10.1f} {p90:>8.1f} {cpu_ms:>7.1f} {hz:>7.1f}   {parts}")
+    hz = {row[0]: row[6] for row in rows}
+    print(f"Q-Former cache, fp32 packed (the agent's default): {hz['fp32 packed']:.1f} -> "
+          f"{hz['fp32 packed +qcache']:.1f} Hz ({hz['fp32 packed +qcache'] / hz['fp32 packed']:.2f}x)")
     best = max(rows, key=lambda r: r[6])
     print(f"agent_tick: {best[6]:.1f} Hz (target >= {TARGET_HZ:.0f} Hz)")
 
