@@ -3,6 +3,9 @@
 Files are grouped by track from ``TRACK=FILE`` or the word tiny/short/long in the file name; each file is one run
 and runs of a track are averaged. Partial files (unfinished progress, missing records, unknown statuses) are
 listed with their problems and left out of the averages unless ``--include-partial`` is given.
+
+``--compare A B`` instead compares two results files route by route (lad_drive/eval/paired.py): the mean
+difference B − A of DS / RC / IS over the routes both drove, with a paired bootstrap 95 % interval.
 """
 
 from __future__ import annotations
@@ -14,7 +17,11 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("files", nargs="+", metavar="[TRACK=]FILE", help="leaderboard-1.0 results JSON files")
+    parser.add_argument("files", nargs="*", metavar="[TRACK=]FILE", help="leaderboard-1.0 results JSON files")
+    parser.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"), default=None,
+                        help="paired comparison of two results files on their shared routes (difference B - A)")
+    parser.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples of --compare")
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed of --compare")
     parser.add_argument("--format", choices=("markdown", "latex", "json"), default="markdown", help="output format")
     parser.add_argument("--include-partial", action="store_true",
                         help="average partial files too (they are still marked as partial)")
@@ -22,9 +29,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="LAD-Drive", help="row label of Table 1 (markdown / latex)")
 
 
+def _write(text: str, out: Path | None) -> None:
+    sys.stdout.write(text)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from lad_drive.errors import CommandError
+    from lad_drive.eval.leaderboard import read_results
+    from lad_drive.eval.paired import BootstrapSettings, compare_results, comparison_markdown, route_scores
+
+    if args.files:
+        raise CommandError("lad-eval summarize: give either results files or --compare A B, not both")
+    if args.format == "latex":
+        raise CommandError("lad-eval summarize --compare prints markdown or json, not latex")
+    a, b = (read_results(path) for path in args.compare)
+    for results in (a, b):
+        if results.partial:
+            print(f"lad-eval summarize: warning: {results.path} is partial ({'; '.join(results.problems)}); "
+                  "compared on the routes it has", file=sys.stderr)
+    comparison = compare_results(a, b, BootstrapSettings(resamples=args.resamples, seed=args.seed))
+    if args.format == "json":
+        _write(json.dumps(comparison, indent=2) + "\n", args.out)
+    else:
+        routes_a, routes_b = set(route_scores(a)), set(route_scores(b))
+        _write(comparison_markdown(comparison, str(a.path), str(b.path), len(routes_a - routes_b),
+                                   len(routes_b - routes_a)), args.out)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    from lad_drive.errors import CommandError
     from lad_drive.eval.summarize import summarize_files, to_latex, to_markdown
 
+    if args.compare is not None:
+        return run_compare(args)
+    if not args.files:
+        raise CommandError("lad-eval summarize: give results files (or --compare A B)")
     summary = summarize_files(args.files, include_partial=args.include_partial)
     if args.format == "json":
         text = json.dumps(summary, indent=2) + "\n"
@@ -32,10 +75,7 @@ def run(args: argparse.Namespace) -> int:
         text = to_latex(summary, args.method)
     else:
         text = to_markdown(summary, args.method)
-    sys.stdout.write(text)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text, encoding="utf-8")
+    _write(text, args.out)
     for name in summary["excluded"]:
         problems = "; ".join(summary["runs"][name]["problems"])
         print(f"lad-eval summarize: warning: {name} is partial and was not averaged ({problems})", file=sys.stderr)
