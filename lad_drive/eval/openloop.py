@@ -20,7 +20,8 @@ from lad_drive.errors import ConfigError
 from lad_drive.eval.metrics import OpenLoopAccumulator
 
 
-def _data_config(run_cfg: Any, urls: str | None, batch_size: int | None):
+def eval_data_config(run_cfg: Any, urls: str | None, batch_size: int | None):
+    """The checkpoint's data config for evaluation: its validation shards (or ``urls``), one process."""
     if "data" not in run_cfg:
         raise ConfigError("the checkpoint carries no data config; pass --shards and retrain with lad-train")
     data = run_cfg.data.copy()
@@ -54,7 +55,7 @@ def evaluate_checkpoint(
 
     model, hparams = load_model_from_checkpoint(ckpt)
     run_cfg = OmegaConf.create(hparams.get("run_config") or {})
-    data_cfg = _data_config(run_cfg, urls, batch_size)
+    data_cfg = eval_data_config(run_cfg, urls, batch_size)
     training = hparams.get("training_cfg") or {}
     seed = int(training.get("eval_seed", 0)) if seed is None else int(seed)
     datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed)
