@@ -58,11 +58,16 @@ def paired_bootstrap(differences: np.ndarray, settings: BootstrapSettings) -> tu
 def compare_results(a: ResultsFile, b: ResultsFile, settings: BootstrapSettings | None = None) -> dict:
     """``{"routes": n, METRIC: {"mean_a", "mean_b", "mean_difference", "ci95": [lo, hi]}}`` for DS, RC and IS,
     difference = B − A over the routes both files drove (sorted by route id, so the order of records is moot)."""
+    return compare_route_scores(route_scores(a), route_scores(b), settings, names=(str(a.path), str(b.path)))
+
+
+def compare_route_scores(scores_a: dict[str, dict[str, float]], scores_b: dict[str, dict[str, float]],
+                         settings: BootstrapSettings | None = None, names: tuple[str, str] = ("A", "B")) -> dict:
+    """:func:`compare_results` on the per-route scores of :func:`route_scores` (for callers that keep them)."""
     settings = settings or BootstrapSettings()
-    scores_a, scores_b = route_scores(a), route_scores(b)
     shared = sorted(set(scores_a) & set(scores_b))
     if not shared:
-        raise CommandError(f"{a.path} and {b.path} share no route id: a paired comparison needs the same routes "
+        raise CommandError(f"{names[0]} and {names[1]} share no route id: a paired comparison needs the same routes "
                            f"(A drove {len(scores_a)}, B {len(scores_b)})")
     out: dict = {"routes": len(shared)}
     for metric in METRIC_SCORES:

@@ -39,7 +39,7 @@ def _write(text: str, out: Path | None) -> None:
 def run_compare(args: argparse.Namespace) -> int:
     from lad_drive.errors import CommandError
     from lad_drive.eval.leaderboard import read_results
-    from lad_drive.eval.paired import BootstrapSettings, compare_results, comparison_markdown, route_scores
+    from lad_drive.eval.paired import BootstrapSettings, compare_route_scores, comparison_markdown, route_scores
 
     if args.files:
         raise CommandError("lad-eval summarize: give either results files or --compare A B, not both")
@@ -50,13 +50,14 @@ def run_compare(args: argparse.Namespace) -> int:
         if results.partial:
             print(f"lad-eval summarize: warning: {results.path} is partial ({'; '.join(results.problems)}); "
                   "compared on the routes it has", file=sys.stderr)
-    comparison = compare_results(a, b, BootstrapSettings(resamples=args.resamples, seed=args.seed))
+    scores_a, scores_b = route_scores(a), route_scores(b)
+    comparison = compare_route_scores(scores_a, scores_b, BootstrapSettings(resamples=args.resamples, seed=args.seed),
+                                      names=(str(a.path), str(b.path)))
     if args.format == "json":
         _write(json.dumps(comparison, indent=2) + "\n", args.out)
     else:
-        routes_a, routes_b = set(route_scores(a)), set(route_scores(b))
-        _write(comparison_markdown(comparison, str(a.path), str(b.path), len(routes_a - routes_b),
-                                   len(routes_b - routes_a)), args.out)
+        _write(comparison_markdown(comparison, str(a.path), str(b.path), len(scores_a.keys() - scores_b.keys()),
+                                   len(scores_b.keys() - scores_a.keys())), args.out)
     return 0
 
 
