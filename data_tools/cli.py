@@ -15,6 +15,7 @@ from lad_drive.subcommands import run_subcommand
 # name -> (module, one-line help), in the order `--help` lists them.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "pack": ("data_tools.commands.pack", "LMDrive/GraphPilot routes -> webdataset clip shards + manifest"),
+    "pack-merge": ("data_tools.commands.pack_merge", "merge the folders of `pack --part i/n` into one shard set + manifest"),
     "label": ("data_tools.commands.label", "label lateral meta-actions from expert trajectories; confusion vs gt_command"),
     "anchors": ("data_tools.commands.anchors", "k-means trajectory anchors + normalisation statistics"),
     "verify": ("data_tools.commands.verify", "recount, checksum and decode every sample of a shard set"),

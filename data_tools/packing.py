@@ -7,10 +7,16 @@ a small record in ``OUT/.pack/``. A re-run reuses a shard only when its record's
 shard's clip specs, and the size and mtime of every source file it read) still matches and the shard on disk
 is the one the record describes; anything else is re-packed. One writer at a time holds ``OUT/.pack.lock``.
 The manifest accounts for every navigation line: written, or skipped with a reason.
+
+Parts (``part=(i, n)``, ``lad-data pack --part i/n``): every part plans the whole dataset the same way and packs
+only the shards whose index in the plan is ``i`` modulo ``n``, into its own folder (its own lock), leaving
+``part.json`` instead of a manifest. ``merge_pack_parts`` moves the parts' shards and records into one OUT and
+writes the manifest a single-node pack writes (every field but ``run``, which describes the invocation).
 """
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import hashlib
 import json
@@ -22,7 +28,7 @@ import shutil
 import time
 from collections import Counter
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager, nullcontext
+from contextlib import ExitStack, contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +45,8 @@ from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, fil
 from lad_drive.errors import CommandError, ConfigError
 
 STATE_DIR = ".pack"
+PART_FILE = "part.json"  # what a part folder holds instead of manifest.json
+PART_SCHEMA = "lad-drive-pack-part/1"
 LOCK_FILE = ".pack.lock"  # beside STATE_DIR, not in it: --overwrite deletes STATE_DIR while the lock is held
 SPLITS = ("train", "val")
 _SHARD_NAME = re.compile(rf"(?:{'|'.join(SPLITS)})-\d{{6}}\.tar")  # what _shard_name writes
@@ -333,7 +341,7 @@ def _run_jobs(jobs: list[dict], workers: int, total_clips: int, progress: bool,
 
 
 def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True, overwrite: bool = False,
-                 allow_outside_root: bool = False) -> dict:
+                 allow_outside_root: bool = False, part: tuple[int, int] | None = None) -> dict:
     """Pack the dataset root ``src`` into shards under ``out``; returns (and writes) the manifest.
 
     ``config``: None (``conf/pack/default.yaml``), a config name/path, or a mapping merged over the default.
@@ -342,8 +350,14 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
     ``overwrite=True`` (discard what OUT holds and start over) or a new ``out``. A ``route_path`` outside
     ``src`` is refused unless ``allow_outside_root``. With ``workers > 1`` the calling script needs the usual
     ``if __name__ == "__main__":`` guard (spawned worker processes).
+
+    ``part=(i, n)`` packs only part ``i`` of ``n`` (shards ``k`` of the plan with ``k % n == i``) into ``out``,
+    a folder of its own, and returns (and writes as ``out/part.json``) what ``merge_pack_parts`` needs instead
+    of a manifest.
     """
     t0 = time.perf_counter()
+    if part is not None:
+        part = _check_part(part)
     src, out = Path(src), Path(out)
     cfg = _resolve_config(config)
     _validate(cfg)
@@ -354,7 +368,8 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
     root.check_route_paths(entries)
     _make_out(out)
     with _exclusive_writer(out):
-        _prepare_out(out, fingerprint, overwrite)
+        _prepare_out(out, fingerprint if part is None else _digest({"pack": fingerprint, "part": list(part)}),
+                     overwrite)
         table = InstructionTable.load(cfg.get("instruction_table"))
         notices = root.notices()
         lengths = root.dataset_index()
@@ -371,7 +386,8 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
                 plan_skips.append(PlanSkip(spec.line, spec.route, "route_not_found", spec.route_path, spec.key))
             else:
                 located.append(spec)
-        jobs = _assign_shards(located, cfg, seed)
+        plan = _assign_shards(located, cfg, seed)
+        jobs = plan if part is None else [job for k, job in enumerate(plan) if k % part[1] == part[0]]
         removed = _remove_stale_shards(out, {job["name"] for job in jobs})
         for job in jobs:
             job.update(config=cfg, out=str(out), locations=locations, fingerprint=fingerprint)
@@ -385,10 +401,146 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
                "repacked_shards": [{"name": o["name"], "changed": o["changed"]} for o in outcomes
                                    if o["action"] == "repacked"],
                "removed_shards": removed, "seconds": round(time.perf_counter() - t0, 2)}
-        manifest = _manifest(jobs, records, malformed, plan_skips, source_clips=len(entries) + len(malformed),
-                             source_root=str(src.resolve()), fingerprint=fingerprint, config=cfg,
-                             warnings=list(root.warnings), run=run)
+        identity = {"source_clips": len(entries) + len(malformed), "source_root": str(src.resolve()),
+                    "fingerprint": fingerprint, "config": cfg, "warnings": list(root.warnings)}
+        plan_skipped = _plan_skipped(malformed, plan_skips)
+        if part is not None:
+            document = {"schema": PART_SCHEMA, "part": list(part), "plan": [[j["name"], j["split"]] for j in plan],
+                        "plan_skipped": plan_skipped, "identity": identity, "run": run}
+            write_json_atomic(out / PART_FILE, document)
+            return document
+        manifest = _manifest(jobs, records, plan_skipped, **identity, run=run)
         manifest.save(out)
+    return manifest.to_dict()
+
+
+def parse_part(text: str) -> tuple[int, int]:
+    """``"i/n"`` (0 <= i < n, as a SLURM array's ``$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT``) -> (i, n)."""
+    index, sep, count = str(text).partition("/")
+    try:
+        if not sep:
+            raise ValueError
+        return _check_part((int(index), int(count)))
+    except ValueError:
+        raise CommandError(f"--part {text!r}: expected i/n with 0 <= i < n, e.g. --part 0/4") from None
+
+
+def _check_part(part) -> tuple[int, int]:
+    index, count = (int(v) for v in part)
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"part {index}/{count}: expected 0 <= i < n")
+    return index, count
+
+
+def _read_part(folder: Path) -> dict:
+    path = folder / PART_FILE
+    try:
+        document = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CommandError(f"{folder} holds no {PART_FILE}: pack it with `lad-data pack SRC {folder} --part i/n` "
+                           "(or it was merged already)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CommandError(f"{path} is not readable JSON ({exc}); pack that part again") from None
+    if not isinstance(document, dict) or document.get("schema") != PART_SCHEMA:
+        raise CommandError(f"{path} is not a {PART_SCHEMA} file; pack that part again")
+    return document
+
+
+def _check_parts(parts: list[tuple[Path, dict]]) -> int:
+    """All parts come from one plan and together are each part of it exactly once; returns n."""
+    first_dir, first = parts[0]
+    count = int(first["part"][1])
+    seen: dict[int, Path] = {}
+    for folder, doc in parts:
+        if doc["identity"]["fingerprint"] != first["identity"]["fingerprint"] or doc["plan"] != first["plan"]:
+            raise CommandError(f"{folder} and {first_dir} were packed with different configs or sources; "
+                               "pack every part with the same SRC and config")
+        index, n = (int(v) for v in doc["part"])
+        if n != count:
+            raise CommandError(f"{folder} is part {index}/{n} but {first_dir} is one of {count} parts")
+        if index in seen:
+            raise CommandError(f"{folder} and {seen[index]} are both part {index}/{count}")
+        seen[index] = folder
+    missing = sorted(set(range(count)) - set(seen))
+    if missing:
+        raise CommandError(f"parts {', '.join(f'{i}/{count}' for i in missing)} are missing; pack them "
+                           "(`lad-data pack SRC DIR --part i/n`) and pass their folders")
+    return count
+
+
+def _move(src: Path, dst: Path, copy: bool) -> None:
+    """Move (or copy) one file keeping its mtime, which its record's stamp names; across file systems, copy."""
+    if not copy:
+        try:
+            os.replace(src, dst)
+            return
+        except OSError as exc:
+            if exc.errno != errno.EXDEV:
+                raise
+    tmp = dst.parent / f".{dst.name}.tmp"
+    shutil.copy2(src, tmp)
+    os.replace(tmp, dst)
+    if not copy:
+        src.unlink()
+
+
+def merge_pack_parts(out, part_dirs, overwrite: bool = False, copy: bool = False) -> dict:
+    """Merge the folders of ``lad-data pack --part i/n`` (all n parts) into ``out``; returns the manifest.
+
+    Shards and their records are moved (``copy=True``: copied) into ``out`` unchanged, and the manifest is built
+    from the same plan and records as a single-node pack, so shards and manifest equal that pack's (all but
+    ``run``). Each part's lock is held while it is read, so a part still being packed is refused; a later plain
+    ``lad-data pack SRC OUT`` resumes from the merged folder. Moved-from part folders are emptied of what
+    ``pack`` wrote there.
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    folders = [Path(p) for p in part_dirs]
+    if not folders:
+        raise CommandError("no part folders given")
+    if any(f.resolve() == out.resolve() for f in folders):
+        raise CommandError(f"OUT {out} is one of the part folders; merge into a folder of its own")
+    with ExitStack() as locks:
+        for folder in folders:
+            if not folder.is_dir():
+                raise CommandError(f"{folder}: no such part folder")
+            locks.enter_context(_exclusive_writer(folder))
+        parts = sorted(((f, _read_part(f)) for f in folders), key=lambda fp: int(fp[1]["part"][0]))
+        count = _check_parts(parts)
+        records: dict[str, dict] = {}
+        source: dict[str, Path] = {}
+        for folder, doc in parts:
+            index = int(doc["part"][0])
+            for k, (name, _) in enumerate(doc["plan"]):
+                if k % count != index:
+                    continue
+                record = _read_record(folder, name)
+                if record is None or file_stamp(folder / name) != _record_stamp(record):
+                    raise CommandError(f"{folder}: shard {name} of part {index}/{count} is missing or changed; "
+                                       f"run its `lad-data pack ... --part {index}/{count}` again")
+                records[name], source[name] = record, folder
+        first = parts[0][1]
+        identity = first["identity"]
+        _make_out(out)
+        with _exclusive_writer(out):
+            _prepare_out(out, identity["fingerprint"], overwrite)
+            jobs = [{"name": name, "split": split} for name, split in first["plan"]]
+            removed = _remove_stale_shards(out, set(records))
+            for name, folder in source.items():
+                _move(folder / name, out / name, copy)
+                _move(folder / STATE_DIR / f"{name}.json", out / STATE_DIR / f"{name}.json", copy)
+            _check_on_disk(out, records)
+            runs = [doc["run"] for _, doc in parts]
+            run = {"parts": count, "workers": [r["workers"] for r in runs],
+                   "resumed_shards": sum(r["resumed_shards"] for r in runs),
+                   "repacked_shards": [s for r in runs for s in r["repacked_shards"]], "removed_shards": removed,
+                   "part_seconds": [r["seconds"] for r in runs], "seconds": round(time.perf_counter() - t0, 2)}
+            manifest = _manifest(jobs, records, first["plan_skipped"], **identity, run=run)
+            manifest.save(out)
+        if not copy:
+            for folder, _ in parts:
+                (folder / PART_FILE).unlink(missing_ok=True)
+                shutil.rmtree(folder / STATE_DIR, ignore_errors=True)
     return manifest.to_dict()
 
 
@@ -432,7 +584,7 @@ def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
     """Refuse shards of another config/source unless ``overwrite`` (which always starts over); clear leftovers."""
     plan = out / STATE_DIR / "plan.json"
     if overwrite:
-        for p in list(out.glob("*.tar")) + [out / MANIFEST_NAME]:
+        for p in list(out.glob("*.tar")) + [out / MANIFEST_NAME, out / PART_FILE]:
             p.unlink(missing_ok=True)
         shutil.rmtree(out / STATE_DIR, ignore_errors=True)
     elif plan.is_file() and json.loads(plan.read_text()).get("fingerprint") != fingerprint:
@@ -464,13 +616,19 @@ def _check_on_disk(out: Path, records: dict[str, dict]) -> None:
             raise CommandError(f"{out / name} changed on disk while packing; run `lad-data pack` again")
 
 
-def _manifest(jobs, records, malformed, plan_skips, source_clips: int, **identity) -> ShardManifest:
-    """Shards, splits and the account of every source clip; ``identity``: source root, fingerprint, config,
-    warnings, run."""
+def _plan_skipped(malformed, plan_skips) -> list[dict]:
+    """The skip records planning made (malformed navigation lines, clips planning could not place)."""
     skipped = [{"key": "", "line": m.line, "route": "", "reason": "malformed_navigation_entry", "detail": m.detail}
                for m in malformed]
     skipped += [{"key": s.key, "line": s.line, "route": s.route, "reason": s.reason, "detail": s.detail}
                 for s in plan_skips]
+    return skipped
+
+
+def _manifest(jobs, records, plan_skipped: list[dict], source_clips: int, **identity) -> ShardManifest:
+    """Shards, splits and the account of every source clip; ``identity``: source root, fingerprint, config,
+    warnings, run."""
+    skipped = list(plan_skipped)
     shards = []
     for job in jobs:
         rec = records[job["name"]]

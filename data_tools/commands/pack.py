@@ -24,15 +24,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-outside-root", action="store_true",
                         help="follow navigation route_paths that are absolute or lead out of SRC with ..")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--part", default=None, metavar="I/N",
+                        help="pack only part I of N (0 <= I < N; shards k with k %% N == I) into OUT, a folder of "
+                             "its own; merge the N folders with `lad-data pack-merge`")
 
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from data_tools.packing import load_pack_config, pack_dataset
+    from data_tools.packing import load_pack_config, pack_dataset, parse_part
 
     if args.workers < 1:
         raise CommandError("--workers must be >= 1")
+    part = parse_part(args.part) if args.part is not None else None
     overrides: dict = {}
     if args.seed is not None:
         overrides["seed"] = args.seed
@@ -45,10 +49,16 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = load_pack_config(args.config, overrides, labeling=args.labeling)
         manifest = pack_dataset(args.src, args.out, cfg, workers=args.workers, progress=not args.no_progress,
-                                overwrite=args.overwrite, allow_outside_root=args.allow_outside_root)
+                                overwrite=args.overwrite, allow_outside_root=args.allow_outside_root, part=part)
     except ConfigError as exc:
         raise CommandError(str(exc)) from exc
     console = Console()
+    if part is not None:
+        mine = [name for k, (name, _) in enumerate(manifest["plan"]) if k % part[1] == part[0]]
+        console.print(f"part {part[0]}/{part[1]}: {len(mine)} of {len(manifest['plan'])} shards "
+                      f"({manifest['run']['seconds']} s, {manifest['run']['resumed_shards']} resumed); "
+                      f"merge all parts with `lad-data pack-merge OUT PART_DIR...`")
+        return 0
     for split, info in manifest["splits"].items():
         console.print(f"{split}: {info['num_samples']} clips in {len(info['shards'])} shards")
     console.print(f"source clips {manifest['source_clips']} = written {manifest['written_clips']} "
