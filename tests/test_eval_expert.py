@@ -4,13 +4,23 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from lad_drive.eval.expert import run_expert_suite
-from lad_drive.eval.leaderboard import read_results
+from lad_drive.eval.leaderboard import RouteOutcome, read_results, results_document, route_record, write_results
+from lad_drive.eval.summarize import EXPERT_ROW, summarize_files, to_markdown
 
 
-def test_the_expert_drives_the_suite_through_the_same_scorer(tmp_path):
-    out = tmp_path / "expert" / "tiny_seed0.json"
-    document = run_expert_suite("tiny", seed=0, out_path=out, max_routes=1, progress=False)
+@pytest.fixture(scope="module")
+def expert_run(tmp_path_factory):
+    """The expert on the first tiny route, written where ``make train``'s expert stage writes it."""
+    run_dir = tmp_path_factory.mktemp("run")
+    out = run_dir / "eval" / "expert" / "tiny_seed0.json"
+    return run_dir, out, run_expert_suite("tiny", seed=0, out_path=out, max_routes=1, progress=False)
+
+
+def test_the_expert_drives_the_suite_through_the_same_scorer(expert_run):
+    _, out, document = expert_run
     assert json.loads(out.read_text()) == json.loads(json.dumps(document))
     record = document["_checkpoint"]["records"][0]
     assert document["lad_drive"]["checkpoint"] == "<privileged expert>"
@@ -18,3 +28,14 @@ def test_the_expert_drives_the_suite_through_the_same_scorer(tmp_path):
     assert record["status"] == "Completed" and record["scores"]["score_route"] == 100.0
     parsed = read_results(out)  # what `lad-eval summarize` reads: a complete, valid results file
     assert not parsed.partial and [r["route_id"] for r in parsed.records] == [record["route_id"]]
+
+
+def test_summarize_prints_the_expert_beside_the_run_it_belongs_to(expert_run):
+    run_dir, _, document = expert_run
+    route_id = document["_checkpoint"]["records"][0]["route_id"]
+    model = write_results(run_dir / "eval" / "closed_loop" / "tiny_seed0.json", results_document(
+        [route_record(RouteOutcome(route_id, 0, 100.0, 40.0, False))], 1, extra={"checkpoint": "last.ckpt"}))
+    summary = summarize_files([str(model)])
+    assert summary["table"]["tiny"]["DS"] == pytest.approx(40.0)
+    assert summary["expert"]["table"]["tiny"]["DS"] == pytest.approx(100.0)
+    assert f"| {EXPERT_ROW} | 100.0 | 100.0 | 1.00 |" in to_markdown(summary)

@@ -6,6 +6,10 @@ Infractions come in two forms: ``infractions_lb1`` reproduces leaderboard 1.0 (�
 published tables; ``infractions_per_km`` is the corrected rate Σ counts / Σ km actually driven, with
 km = (RC / 100) · length / 1000. Per track, values are means over runs; the Mean column averages the tracks.
 Partial files are reported as such and kept out of the averages unless explicitly included.
+
+The privileged expert's files (``--expert``, a given file whose ``lad_drive.checkpoint`` says so, or the
+``eval/expert/<same name>`` file beside a run's ``eval/closed_loop/`` file, as ``make train`` writes them) are never
+averaged with the models: they are the ceiling row printed beside them.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from lad_drive.eval.leaderboard import (
 TRACK_ORDER: tuple[str, ...] = ("tiny", "short", "long")
 _TRACK_WORD = re.compile(r"(?<![a-z])(tiny|short|long)(?![a-z])")
 METRICS: tuple[str, ...] = ("DS", "RC", "IS")
+EXPERT_CHECKPOINT = "<privileged expert>"  # what lad_drive.eval.expert writes as lad_drive.checkpoint
+EXPERT_ROW = "Expert (privileged)"
 
 
 @dataclass
@@ -145,17 +151,82 @@ def _unique_names(pairs: list[tuple[str, Path]]) -> list[str]:
     return [str(p) for _, p in pairs]
 
 
-def summarize_files(arguments: Sequence[str], include_partial: bool = False) -> dict:
+def is_expert_file(path: str | Path) -> bool:
+    """A results file the privileged expert drove (``lad_drive.checkpoint`` of ``lad_drive.eval.expert``)."""
+    import json
+
+    try:
+        document = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False  # read_results reports it
+    block = document.get("lad_drive") if isinstance(document, dict) else None
+    return isinstance(block, dict) and block.get("checkpoint") == EXPERT_CHECKPOINT
+
+
+def sibling_expert_file(path: str | Path) -> Path | None:
+    """``<run>/eval/expert/NAME`` beside ``<run>/eval/closed_loop/NAME`` (the layout ``make train`` writes)."""
+    path = Path(path)
+    if path.parent.name != "closed_loop":
+        return None
+    candidate = path.parent.parent / "expert" / path.name
+    return candidate if candidate.is_file() and is_expert_file(candidate) else None
+
+
+def _split_expert(pairs: list[tuple[str, Path]], expert: Sequence[str] | None, find_expert: bool
+                  ) -> tuple[list[tuple[str, Path]], list[tuple[str, Path]]]:
+    """(model files, expert files): explicit ``expert`` arguments, expert files given as runs, and (with
+    ``find_expert``, when no expert file is named) the ``eval/expert/`` files beside the runs."""
+    experts = parse_file_arguments(expert or [])
+    models = []
+    for track, path in pairs:
+        (experts if is_expert_file(path) else models).append((track, path))
+    if find_expert and not experts:
+        for track, path in models:
+            found = sibling_expert_file(path)
+            if found is not None:
+                experts.append((track, found))
+    unique, seen = [], set()
+    for track, path in experts:
+        if (track, path.resolve()) not in seen:
+            seen.add((track, path.resolve()))
+            unique.append((track, path))
+    return models, unique
+
+
+def _track_table(summaries: list[FileSummary]) -> dict[str, dict]:
+    """{TRACK: {DS, RC, IS}} (means over the runs of each track) plus "mean" over the tracks."""
+    tracks = [t for t in TRACK_ORDER if any(s.track == t for s in summaries)]
+    tracks += sorted({s.track for s in summaries} - set(tracks))
+    table = {t: {m: _mean(getattr(s, m) for s in summaries if s.track == t) for m in METRICS} for t in tracks}
+    if tracks:
+        table["mean"] = {m: _mean(table[t][m] for t in tracks) for m in METRICS}
+    return table
+
+
+def _expert_summary(pairs: list[tuple[str, Path]], include_partial: bool) -> dict:
+    summaries = [summarize_results(read_results(path), track, name)
+                 for (track, path), name in zip(pairs, _unique_names(pairs))]
+    used = [s for s in summaries if include_partial or not s.partial]
+    return {"table": _track_table(used),
+            "runs": {s.name: {**s.run_info(), **{m: getattr(s, m) for m in METRICS}} for s in summaries},
+            "excluded": [s.name for s in summaries if s not in used]}
+
+
+def summarize_files(arguments: Sequence[str], include_partial: bool = False, expert: Sequence[str] | None = None,
+                    find_expert: bool = True) -> dict:
     """The JSON summary of ``lad-eval summarize``.
 
     ``{"files": {NAME: {DS, RC, IS, infractions_lb1: {KEY: v}, infractions_per_km: {KEY: v}}},
     "table": {TRACK: {DS, RC, IS}, "mean": {DS, RC, IS}}}`` plus ``runs`` (per file: track, routes, km driven,
     partial, problems), ``runs_per_track``, ``infractions`` (Table 2: {TRACK|"mean": {"lb1", "per_km"}}) and
-    ``excluded`` (partial files left out of the averages).
+    ``excluded`` (partial files left out of the averages). With an expert file (``expert`` arguments ``[TRACK=]FILE``,
+    expert files among ``arguments``, or with ``find_expert`` the ``eval/expert/`` file beside a run) also
+    ``expert``: ``{"table": {TRACK: {DS, RC, IS}, "mean"}, "runs": {NAME: {...}}, "excluded": [...]}``, kept out of
+    every model average.
     """
-    pairs = parse_file_arguments(arguments)
+    pairs, experts = _split_expert(parse_file_arguments(arguments), expert, find_expert)
     if not pairs:
-        raise CommandError("no results files given")
+        raise CommandError("no results files of a model given" if experts else "no results files given")
     summaries = [
         summarize_results(read_results(path), track, name) for (track, path), name in zip(pairs, _unique_names(pairs))
     ]
@@ -183,7 +254,7 @@ def summarize_files(arguments: Sequence[str], include_partial: bool = False) -> 
             form: {k: _mean(infractions[t][form][k] for t in tracks) for k in INFRACTION_KEYS}
             for form in ("lb1", "per_km")
         }
-    return {
+    summary = {
         "files": files,
         "table": table,
         "runs": runs_info,
@@ -191,6 +262,9 @@ def summarize_files(arguments: Sequence[str], include_partial: bool = False) -> 
         "infractions": infractions,
         "excluded": excluded,
     }
+    if experts:
+        summary["expert"] = _expert_summary(experts, include_partial)
+    return summary
 
 
 # --- rendering ------------------------------------------------------------------------------------------------
@@ -212,18 +286,45 @@ def _problem_lines(summary: dict) -> list[str]:
         if info["problems"]:
             state = "excluded" if name in summary["excluded"] else "included"
             lines.append(f"partial: {name} ({state}): " + "; ".join(info["problems"]))
+    for name, info in _expert_runs(summary):
+        if info["problems"]:
+            state = "excluded" if name in summary["expert"]["excluded"] else "included"
+            lines.append(f"partial: expert {name} ({state}): " + "; ".join(info["problems"]))
     return lines
 
 
+def _expert_cells(summary: dict, columns: list[str]) -> list[str] | None:
+    """The expert's DS / RC / IS under the model's columns (its Mean over those tracks); None without an expert."""
+    expert = summary.get("expert")
+    if not expert:
+        return None
+    table = expert["table"]
+    tracks = [t for t in columns if t != "mean"]
+    values = {t: table.get(t, {}) for t in tracks}
+    values["mean"] = {m: (_mean(values[t].get(m) for t in tracks) if all(values[t] for t in tracks) else None)
+                      for m in METRICS}
+    return [_fmt(values[t].get(m), m) for t in columns for m in METRICS]
+
+
+def _expert_runs(summary: dict) -> list[tuple[str, dict]]:
+    expert = summary.get("expert") or {}
+    return list(expert.get("runs", {}).items())
+
+
 def to_markdown(summary: dict, method: str = "LAD-Drive") -> str:
-    """Table 1 (tracks + Mean), Table 2 (infractions, both forms) and the per-run rows, as Markdown."""
+    """Table 1 (tracks + Mean, the expert's ceiling row beside the model's), Table 2 (infractions, both forms) and
+    the per-run rows, as Markdown."""
     table = summary["table"]
     columns = [t for t in table if t != "mean"] + (["mean"] if "mean" in table else [])
     out = ["## Table 1: driving score (DS), route completion (RC), infraction score (IS)", ""]
     header = "| | " + " | ".join(f"{_track_label(t)} {m}" for t in columns for m in METRICS) + " |"
     out += [header, "|---|" + "---|" * (len(columns) * len(METRICS))]
     cells = [_fmt(table[t][m], m) for t in columns for m in METRICS]
-    out += [f"| {method} | " + " | ".join(cells) + " |", ""]
+    out += [f"| {method} | " + " | ".join(cells) + " |"]
+    expert_cells = _expert_cells(summary, columns)
+    if expert_cells is not None:
+        out += [f"| {EXPERT_ROW} | " + " | ".join(expert_cells) + " |"]
+    out.append("")
 
     short = [INFRACTION_SHORT[k] for k in INFRACTION_KEYS]
     for form, title in (("lb1", "as leaderboard 1.0 computes them"), ("per_km", "corrected, per km driven")):
@@ -243,6 +344,13 @@ def to_markdown(summary: dict, method: str = "LAD-Drive") -> str:
             f"| {name} | {info['track']} | {info['routes']} | {_fmt(scores['DS'], 'DS')} | "
             f"{_fmt(scores['RC'], 'RC')} | {_fmt(scores['IS'], 'IS')} | {info['km_driven']:.3f} | {status} |"
         )
+    for name, info in _expert_runs(summary):
+        status = "expert" + ((", excluded: partial" if name in summary["expert"]["excluded"] else ", partial")
+                             if info["partial"] else "")
+        out.append(
+            f"| {name} | {info['track']} | {info['routes']} | {_fmt(info['DS'], 'DS')} | {_fmt(info['RC'], 'RC')} | "
+            f"{_fmt(info['IS'], 'IS')} | {info['km_driven']:.3f} | {status} |"
+        )
     problems = _problem_lines(summary)
     if problems:
         out += [""] + [f"- {line}" for line in problems]
@@ -259,6 +367,9 @@ def to_latex(summary: dict, method: str = "LAD-Drive") -> str:
     out.append("  & " + " & ".join("DS $\\uparrow$ & RC $\\uparrow$ & IS $\\uparrow$" for _ in columns) + " \\\\")
     out.append("  \\midrule")
     out.append(f"  {method} & " + " & ".join(_fmt(table[t][m], m) for t in columns for m in METRICS) + " \\\\")
+    expert_cells = _expert_cells(summary, columns)
+    if expert_cells is not None:
+        out.append(f"  \\textit{{{EXPERT_ROW}}} & " + " & ".join(expert_cells) + " \\\\")
     out += ["  \\bottomrule", "\\end{tabular}", ""]
 
     short = [INFRACTION_SHORT[k] for k in INFRACTION_KEYS]

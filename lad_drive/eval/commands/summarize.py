@@ -2,7 +2,9 @@
 
 Files are grouped by track from ``TRACK=FILE`` or the word tiny/short/long in the file name; each file is one run
 and runs of a track are averaged. Partial files (unfinished progress, missing records, unknown statuses) are
-listed with their problems and left out of the averages unless ``--include-partial`` is given.
+listed with their problems and left out of the averages unless ``--include-partial`` is given. The privileged
+expert's files (``--expert``, expert files among FILE, or the ``eval/expert/`` file beside a run's
+``eval/closed_loop/`` file) are the ceiling row beside the model, never part of its averages.
 
 ``--compare A B`` instead compares two results files route by route (lad_drive/eval/paired.py): the mean
 difference B − A of DS / RC / IS over the routes both drove, with a paired bootstrap 95 % interval.
@@ -27,6 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="average partial files too (they are still marked as partial)")
     parser.add_argument("--out", type=Path, default=None, help="also write the output to this file")
     parser.add_argument("--method", default="LAD-Drive", help="row label of Table 1 (markdown / latex)")
+    parser.add_argument("--expert", nargs="+", action="extend", default=[], metavar="[TRACK=]FILE",
+                        help="the privileged expert's results files: its DS / RC / IS row beside the model's")
+    parser.add_argument("--no-find-expert", action="store_true",
+                        help="do not look for eval/expert/<name> beside each eval/closed_loop/<name> file")
 
 
 def _write(text: str, out: Path | None) -> None:
@@ -69,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         return run_compare(args)
     if not args.files:
         raise CommandError("lad-eval summarize: give results files (or --compare A B)")
-    summary = summarize_files(args.files, include_partial=args.include_partial)
+    summary = summarize_files(args.files, include_partial=args.include_partial, expert=args.expert,
+                              find_expert=not args.no_find_expert)
     if args.format == "json":
         text = json.dumps(summary, indent=2) + "\n"
     elif args.format == "latex":
