@@ -39,3 +39,15 @@ def test_summarize_prints_the_expert_beside_the_run_it_belongs_to(expert_run):
     assert summary["table"]["tiny"]["DS"] == pytest.approx(40.0)
     assert summary["expert"]["table"]["tiny"]["DS"] == pytest.approx(100.0)
     assert f"| {EXPERT_ROW} | 100.0 | 100.0 | 1.00 |" in to_markdown(summary)
+
+
+def test_the_expert_drives_the_benchmark_tracks_through_the_same_scorer(tmp_path):
+    """A benchmark track is a suite name like any other; its records carry what the track adds (notices,
+    misleading instructions given), and its route ids do not depend on the run's seed."""
+    notice = run_expert_suite("notice", seed=3, out_path=tmp_path / "notice_seed3.json", max_routes=1, progress=False)
+    record = notice["_checkpoint"]["records"][0]
+    assert record["route_id"] == "notice_v1_0000" and record["status"] == "Completed"
+    assert record["meta"]["notices"] and not any(record["infractions"].values())  # the expert yields
+    misleading = run_expert_suite("misleading", seed=4, max_routes=1, progress=False)
+    assert misleading["_checkpoint"]["records"][0]["route_id"] == "misleading_v1_0000"
+    assert "misleading" in misleading["_checkpoint"]["records"][0]["meta"]

@@ -56,8 +56,8 @@ def outcome_from_world_record(raw: dict, index: int, duration_system: float, ext
     completed = status == STATUS_COMPLETED
     prefix = STATUS_FAILED + " - "
     failure = status[len(prefix):] if status.startswith(prefix) else ""
-    meta = {key: raw[key] for key in ("driven_distance", "ticks", "tick_s", "town_id", "weather_id", "family")
-            if key in raw}
+    meta = {key: raw[key] for key in ("driven_distance", "ticks", "tick_s", "town_id", "weather_id", "family",
+                                      "misleading", "notices") if key in raw}  # the last two: benchmark tracks only
     meta.update(extra_meta or {})
     return RouteOutcome(
         route_id=str(raw["route_id"]),

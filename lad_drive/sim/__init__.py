@@ -1,6 +1,7 @@
 """The embedded language-driving world on highway-env: scenarios, sensors, expert, recorder, infractions.
 
-Closed-loop API (contract C4): ``EmbeddedWorld(cfg)``, ``load_suite(name, seed)``, ``world.reset(route)``,
+Closed-loop API (contract C4): ``EmbeddedWorld(cfg)``, ``load_suite(name, seed)`` (a suite of ``conf/sim/suites.yaml``
+or a benchmark track of ``conf/benchmark``), ``world.reset(route)``,
 ``world.step(control)``, ``world.route_record()``. The dataclasses live in :mod:`lad_drive.sim.types`, which does
 not import highway-env/pygame; the world itself is imported lazily on first use.
 """
@@ -23,7 +24,7 @@ __all__ = [
 
 _LAZY = {
     "EmbeddedWorld": ("lad_drive.sim.world", "EmbeddedWorld"),
-    "load_suite": ("lad_drive.sim.suites", "load_suite"),
+    "load_suite": ("lad_drive.sim.benchmark", "load_routes"),  # suites, and the opt-in benchmark tracks
     "load_sim_config": ("lad_drive.sim.config", "load_sim_config"),
 }
 

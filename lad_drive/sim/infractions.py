@@ -1,8 +1,9 @@
 """Leaderboard-1.0 style infraction detection for the embedded world.
 
 Raw events with LB1.0 messages and keys; turning them into scores and results files is ``lad_drive.eval``'s job.
-The embedded world has no pedestrians or stop signs, so those lists stay empty (the keys exist); red lights are
-checked by the world, which knows the light states (``red_light``).
+The embedded world has no stop signs, so that list stays empty (the key exists); pedestrians exist only on the
+benchmark tracks with crossings (``lad_drive.sim.walkers``); red lights are checked by the world, which knows the
+light states (``red_light``).
 """
 
 from __future__ import annotations
@@ -50,8 +51,8 @@ class InfractionMonitor:
         self.timeout_s = (float(self.cfg.timeout_s_per_m) * self.route.length + float(self.cfg.timeout_offset_s)) \
             * float(self.cfg.max_route_time_factor)
 
-    def update(self, ego, others: list) -> None:
-        """Advance by one world tick after the physics step."""
+    def update(self, ego, others: list, crossers: list = ()) -> None:
+        """Advance by one world tick after the physics step; ``crossers``: crossing pedestrians / cyclists."""
         if self.done:
             return
         cfg = self.cfg
@@ -65,6 +66,8 @@ class InfractionMonitor:
         if not self.raster.lookup(self.raster.route_lanes, xy[None])[0]:
             self.outside_distance += step
         self._collisions(ego, others)
+        if crossers:
+            self._crossing_collisions(ego, crossers)
         if dist > float(cfg.offroad_max_m):
             self._event("route_dev", f"Agent deviated from the route at {_at(xy)}", xy)
             return self._finish(STATUS_DEVIATED)
@@ -106,6 +109,22 @@ class InfractionMonitor:
             self._event("collisions_layout",
                         f"Agent collided against object with type=static.roadedge and id={LAYOUT_ID} "
                         f"at {_at(ego.position)}", ego.position, other=LAYOUT_ID)
+
+    def _crossing_collisions(self, ego, crossers) -> None:
+        """Contacts with crossing actors: a pedestrian is LB1.0's ``collisions_pedestrian`` (x 0.50), a cyclist —
+        a vehicle in CARLA — ``collisions_vehicle`` (x 0.60)."""
+        from lad_drive.sim.walkers import CARLA_TYPES, COLLISION_KEYS
+
+        cooldown = float(self.cfg.collision_cooldown_s)
+        ego_poly = ego.polygon()
+        for a in crossers:
+            if np.linalg.norm(a.position - ego.position) > (ego.diagonal + a.diagonal) / 2.0:
+                continue
+            hit, _, _ = hw_utils.are_polygons_intersecting(ego_poly, a.polygon(), np.zeros(2), np.zeros(2))
+            if hit and self._new_contact(int(a.actor_id), cooldown):
+                self._event(COLLISION_KEYS[a.kind],
+                            f"Agent collided against object with type={CARLA_TYPES[a.kind]} and id={int(a.actor_id)} "
+                            f"at {_at(ego.position)}", ego.position, other=int(a.actor_id))
 
     @property
     def _layout_mask(self) -> np.ndarray:

@@ -33,6 +33,11 @@ FOLLOW_PLAIN = (("Follow-02-s1", 38), ("Follow-03-s1", 42))
 FOLLOW_DISTANCE = (("Follow-02-s1-dis", 40), ("Follow-03-s1-dis", 44))
 NOTICE_BRAKING = ("Notice-03", 52)  # "the vehicle ahead brakes sharply"
 NOTICE_LIGHT = {0: ("Notice-08-R", 57), 2: ("Notice-08-G", 58), 1: ("Notice-08-Y", 59)}  # by light state
+NOTICE_CROSSING = {"pedestrian": ("Notice-01", 50), "cyclist": ("Notice-02", 51)}
+# Misleading instructions (LMDrive's agent gives one on an instruction change with p = 0.2, for 20 steps): one the
+# road cannot satisfy where it is given.
+MISLEADING_STRAIGHT = ("Turn-02-S", 6)  # at a T-junction: there is no straight on
+MISLEADING_LANE = {"L": ("Follow-01-L", 34), "R": ("Follow-01-R", 35)}  # towards a side with no lane of ours
 
 
 @dataclass(frozen=True)
@@ -83,6 +88,20 @@ def _follow(start: float, end: float, rng: np.random.Generator, distance_prob: f
         return Stretch(start, end, rule, iid, (int(round(end - start)),))
     rule, iid = FOLLOW_PLAIN[variant]
     return Stretch(start, end, rule, iid, ())
+
+
+def misleading_instruction(rule: str, lane_id: int, lanes: int) -> tuple[str, int] | None:
+    """(rule, id) of an instruction the road cannot satisfy while the true one is ``rule`` and the ego drives in
+    lane ``lane_id`` of the ``lanes`` lanes of its direction (ids grow to the right): "go straight" towards a
+    T-junction, else a lane change towards a side with no lane of its direction (the oncoming lanes or the road
+    edge); None in a middle lane, where both lane changes are possible."""
+    if rule.startswith("Turn-04"):
+        return MISLEADING_STRAIGHT
+    if lane_id == 0:
+        return MISLEADING_LANE["L"]
+    if lane_id == lanes - 1:
+        return MISLEADING_LANE["R"]
+    return None
 
 
 def stretch_at(stretches: list[Stretch], s: float) -> int:

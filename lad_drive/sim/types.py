@@ -53,6 +53,7 @@ class Observation:
     tick: int
     command: int = -1  # RoadOption (1..6) of the route planner's near node: privileged, not for sensor-only agents
     notice_text: str | None = None
+    notice_id: int | None = None  # LMDrive id of ``notice_text`` (50 pedestrian, 51 bicycle, ...)
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,10 @@ class RouteSpec:
     """A seeded, self-contained description of one route: road pieces, traffic seed, labels.
 
     ``scene_seed`` drives traffic and appearance; routes that share it and their road pieces differ only by the
-    instruction (the instruction-following family uses this).
+    instruction (the instruction-following family uses this). The benchmark tracks (``lad_drive.sim.benchmark``)
+    may add ``misleading`` (``{"probability", "steps"}``: misleading instructions on instruction changes) and
+    ``crossings`` (pedestrians / cyclists crossing the route, one dict each); both are left out of ``to_dict``
+    when unset, so the default suites' specs (and every file that records them) are unchanged.
     """
 
     route_id: str
@@ -79,10 +83,18 @@ class RouteSpec:
     weather_id: int
     traffic_density: float
     family: str = "mixed"
+    misleading: dict[str, Any] | None = None
+    crossings: tuple[dict[str, Any], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
         data["modules"] = [{"kind": m.kind, "params": dict(m.params)} for m in self.modules]
+        if self.misleading is None:
+            del data["misleading"]
+        if self.crossings:
+            data["crossings"] = [dict(c) for c in self.crossings]
+        else:
+            del data["crossings"]
         return data
 
     @classmethod
@@ -97,4 +109,6 @@ class RouteSpec:
             weather_id=int(data["weather_id"]),
             traffic_density=float(data["traffic_density"]),
             family=str(data.get("family", "mixed")),
+            misleading=dict(data["misleading"]) if data.get("misleading") is not None else None,
+            crossings=tuple(dict(c) for c in data.get("crossings") or ()),
         )

@@ -21,11 +21,12 @@ from lad_drive.sim.expert import Expert
 from lad_drive.sim.infractions import InfractionMonitor
 from lad_drive.sim.lidar import Lidar, barrier_segments
 from lad_drive.sim.lights import RED, LightController
-from lad_drive.sim.navigation import Stretch, plan_instructions, stretch_at
+from lad_drive.sim.navigation import Stretch, misleading_instruction, plan_instructions, stretch_at
 from lad_drive.sim.raster import build_raster
 from lad_drive.sim.scene import Scene, build_scene
 from lad_drive.sim.types import Control, Observation, RouteSpec
 from lad_drive.sim.vehicles import EgoVehicle, TrafficVehicle, as_box, spawn_traffic
+from lad_drive.sim.walkers import ACTORS_TPE, CROSSING, spawn_crossings
 from lad_drive.sim.weather import weather_parameters
 
 
@@ -86,6 +87,19 @@ class EmbeddedWorld:
         self._texts: dict[int, str] = {}
         self._nodes = self._route_nodes()
         self._expert: Expert | None = None
+        # Benchmark tracks only (lad_drive.sim.benchmark): crossing pedestrians / cyclists with their notices, and
+        # misleading instructions. A default route has neither, and none of this touches its RNG streams.
+        self.crossers = spawn_crossings(route.crossings, r) if route.crossings else []
+        self._notices_due = sorted((float(c["route_s"]) - float(c["notice"]["lead_m"]), k)
+                                   for k, c in enumerate(route.crossings) if c.get("notice"))
+        self._notice: list | None = None  # [id, text, ticks left]
+        self._notice_text_rng = np.random.default_rng(_seed("notice", route.route_id))  # navigation texts unshifted
+        self.notices: list[dict] = []
+        self._mislead_rng = (np.random.default_rng(_seed("misleading", route.route_id, route.scene_seed))
+                             if route.misleading else None)
+        self._shown_stretch: int | None = None
+        self._mislead: list | None = None  # [id, args, text, observations left]
+        self.misleading_events: list[dict] = []
         self.tick = 0
         self.last_control = Control()
         self._odd = self._lidar(half=1)
@@ -99,6 +113,10 @@ class EmbeddedWorld:
         record = self.monitor.record(self.spec.route_id)
         record.update({"suite": self.spec.suite, "town_id": self.spec.town_id, "weather_id": self.spec.weather_id,
                        "family": self.spec.family, "ticks": self.tick, "tick_s": self.tick_s})
+        if self.spec.misleading:
+            record["misleading"] = list(self.misleading_events)
+        if self._notices_due or self.notices:
+            record["notices"] = list(self.notices)
         return record
 
     # --- privileged hooks (expert, recorder, tests) ---------------------------------------------------------
@@ -122,7 +140,13 @@ class EmbeddedWorld:
             self._odd = self._lidar(half=1)
         self._despawn()
         self.tick += 1
-        self.monitor.update(self.ego, self.traffic)
+        if self.crossers:
+            for actor in self.crossers:
+                actor.update(self.monitor.progress, self.tick_s)
+            self.monitor.update(self.ego, self.traffic, [a for a in self.crossers if a.present])
+            self._issue_notices()
+        else:
+            self.monitor.update(self.ego, self.traffic)
         for light in self.scene.lights:  # crossing a stop line on red (LB1.0 RunningRedLightTest)
             if light.route_s is not None and before < light.route_s <= self.monitor.progress \
                     and self.lights.state(light, self.monitor.game_time) == RED:
@@ -147,8 +171,9 @@ class EmbeddedWorld:
         light = self.lights.next_on_route(self.progress, float(self.cfg.world.traffic_lights.affect_distance_m))
         light_ahead = None if light is None else (light.light_id, float(light.route_s),
                                                   self.lights.state(light, self.monitor.game_time))
+        others = self.traffic + [a for a in self.crossers if a.present] if self.crossers else self.traffic
         return self._expert.act(self.ego.position, float(self.ego.heading), float(self.ego.speed), self.progress,
-                                self.traffic, light_ahead)
+                                others, light_ahead)
 
     @property
     def expert_state(self):
@@ -205,10 +230,10 @@ class EmbeddedWorld:
             "is_junction": bool(r.junction[here]),
             "is_vehicle_present": sorted(set(state.hazard_ids) | ({state.lead_id} if state and state.lead_id else set()))
             if state else [],
-            "is_bike_present": [],
+            "is_bike_present": self._crossing_ids("cyclist"),
             "is_lane_vehicle_present": lane_ids,
             "is_junction_vehicle_present": junction_ids,
-            "is_pedestrian_present": [],
+            "is_pedestrian_present": self._crossing_ids("pedestrian"),
             "is_red_light_present": [light.light_id] if light is not None and light_state == RED else [],
             "is_stop_sign_present": [],
             "should_slow": bool(state.should_slow) if state else False,
@@ -244,6 +269,17 @@ class EmbeddedWorld:
                 "vel": [0.0, 0.0, 0.0],
                 "tpe": 2,
                 "sta": int(self.lights.state(light, self.monitor.game_time)),
+            }
+        for a in self.crossers:
+            if not a.present or np.linalg.norm(a.position - self.ego.position) > radius:
+                continue
+            vel = a.velocity
+            out[str(a.actor_id)] = {
+                "loc": [float(a.position[0]), float(a.position[1]), 0.0],
+                "ori": [math.cos(a.heading), math.sin(a.heading), 0.0],
+                "box": [a.LENGTH / 2.0, a.WIDTH / 2.0, a.HEIGHT / 2.0],
+                "vel": [float(vel[0]), float(vel[1]), 0.0],
+                "tpe": ACTORS_TPE[a.kind],
             }
         return out
 
@@ -305,7 +341,32 @@ class EmbeddedWorld:
         return out
 
     def _actors(self):
-        return [as_box(v) for v in self.traffic]
+        boxes = [as_box(v) for v in self.traffic]
+        if self.crossers:
+            boxes += [a.box() for a in self.crossers if a.present]
+        return boxes
+
+    def _crossing_ids(self, kind: str) -> list[int]:
+        """Crossing actors of ``kind`` on their way within the expert's hazard scan (LMDrive ``is_*_present``)."""
+        scan = float(self.cfg.expert.hazard_scan_m)
+        return [a.actor_id for a in self.crossers if a.kind == kind and a.state == CROSSING
+                and np.linalg.norm(a.position - self.ego.position) <= scan]
+
+    def _issue_notices(self) -> None:
+        """A crossing's notice (LMDrive 50 pedestrian / 51 bicycle) once the ego is ``lead_m`` before it, held for
+        ``ticks`` ticks; a later notice replaces an earlier one."""
+        if self._notice is not None:
+            self._notice[2] -= 1
+            if self._notice[2] <= 0:
+                self._notice = None
+        while self._notices_due and self.progress >= self._notices_due[0][0]:
+            _, k = self._notices_due.pop(0)
+            notice = self.spec.crossings[k]["notice"]
+            iid = int(notice["instruction_id"])
+            text = self._render(iid, [], self._notice_text_rng)
+            self._notice = [iid, text, int(notice["ticks"])]
+            self.notices.append({"tick": self.tick, "instruction_id": iid, "text": text,
+                                 "actor_id": self.crossers[k].actor_id})
 
     def _visible_actors(self):
         """Vehicles plus traffic-light poles and heads (cameras only; LiDAR sees vehicles and road edges)."""
@@ -333,19 +394,49 @@ class EmbeddedWorld:
             gx, gy = gx + float(nx), gy + float(ny)
         return gx, gy
 
+    def _render(self, instruction_id: int, args: list, rng: np.random.Generator) -> str:
+        if self._table is None:
+            from lad_drive.data.instructions import InstructionTable
+
+            self._table = InstructionTable.load()
+        return self._table.render(instruction_id, args, rng)
+
     def _instruction_text(self, index: int) -> str:
         if index not in self._texts:
-            if self._table is None:
-                from lad_drive.data.instructions import InstructionTable
-
-                self._table = InstructionTable.load()
             st = self.stretches[index]
-            self._texts[index] = self._table.render(st.instruction_id, list(st.args), self._text_rng)
+            self._texts[index] = self._render(st.instruction_id, list(st.args), self._text_rng)
         return self._texts[index]
+
+    def _instruction(self, index: int) -> tuple[int, list, str]:
+        """(id, args, text) the agent is given on stretch ``index``: the stretch's own instruction, or — on a route
+        with ``misleading`` — with probability ``probability`` after an instruction change, for ``steps``
+        observations, one the road here cannot satisfy (``navigation.misleading_instruction``)."""
+        st = self.stretches[index]
+        if self._mislead_rng is not None:
+            changed = self._shown_stretch is not None and index != self._shown_stretch
+            self._shown_stretch = index
+            if changed:
+                self._mislead = None  # a new instruction always ends a misleading one
+                if self._mislead_rng.random() < float(self.spec.misleading["probability"]):
+                    from_, to, lane_id = self.ego.lane_index
+                    lanes = len(self.scene.network.graph[from_][to])
+                    choice = misleading_instruction(st.rule, int(lane_id), lanes)
+                    if choice is not None:
+                        rule, iid = choice
+                        text = self._render(iid, [], self._mislead_rng)
+                        self._mislead = [iid, [], text, int(self.spec.misleading["steps"])]
+                        self.misleading_events.append({"tick": self.tick, "rule": rule, "instruction_id": iid,
+                                                       "instead_of": int(st.instruction_id),
+                                                       "steps": int(self.spec.misleading["steps"])})
+            if self._mislead is not None:
+                iid, args, text, left = self._mislead
+                self._mislead = [iid, args, text, left - 1] if left > 1 else None
+                return iid, list(args), text
+        return int(st.instruction_id), list(st.args), self._instruction_text(index)
 
     def _observe(self) -> Observation:
         index = stretch_at(self.stretches, self.progress)
-        st = self.stretches[index]
+        instruction_id, instruction_args, instruction_text = self._instruction(index)
         _, far = self.route_nodes()
         tp = carla_world_to_gps(*self.scene.route.points[far])
         actors = self._actors()
@@ -358,9 +449,11 @@ class EmbeddedWorld:
             compass=self.compass(),
             gps=self._noisy_gps(),
             target_point=(float(tp[0]), float(tp[1])),
-            instruction_id=int(st.instruction_id),
-            instruction_args=list(st.args),
-            instruction_text=self._instruction_text(index),
+            instruction_id=instruction_id,
+            instruction_args=instruction_args,
+            instruction_text=instruction_text,
             tick=self.tick,
             command=int(self.scene.route.options[self.scene.route.at(self.progress)]),
+            notice_text=None if self._notice is None else self._notice[1],
+            notice_id=None if self._notice is None else self._notice[0],
         )

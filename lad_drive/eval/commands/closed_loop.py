@@ -12,7 +12,9 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ckpt", required=True, type=Path, help="Lightning checkpoint written by lad-train")
-    parser.add_argument("--suite", default="tiny", help="route suite of conf/sim/suites.yaml (tiny, short, long, ...)")
+    parser.add_argument("--suite", default="tiny",
+                        help="route suite of conf/sim/suites.yaml (tiny, short, long, ...) or benchmark track of "
+                             "conf/benchmark (langauto_tiny, langauto_short, langauto_long, notice, misleading)")
     parser.add_argument("--out", type=Path, default=None, help="results file (default: $LAD_OUTPUT_DIR/closed_loop/)")
     parser.add_argument("--seed", type=int, default=0, help="suite and diffusion-noise seed (one noise seed per route)")
     parser.add_argument("--gif", action="store_true", help="also write a bird's-eye GIF per route")
