@@ -189,3 +189,13 @@ def test_the_quick_training_commands_compose_with_hydra(lad_env):
         assert stages == (["regression"] if run.experiment == "table3_baseline"
                           else ["spatial_grounding", "semantic_alignment"])
     assert compose(P.data_command(cfg, lad_env)[1:]).pipeline.stages == ["data", "pretrain_encoder"]
+
+
+def test_the_langauto_study_drives_every_route_of_the_langauto_sized_tracks(tmp_path):
+    """Opt-in (`--config langauto`): the default study and make train keep the embedded tiny / short suites."""
+    cfg, default = load_study_config("langauto"), load_study_config()
+    assert list(cfg.suites) == ["langauto_tiny", "langauto_short"] and list(default.suites) == ["tiny", "short"]
+    run = P.StudyRun("table3", "table3_lat_ego", "LAD-Drive", 2)
+    argv = P.closed_loop_command(cfg, tmp_path, run, "langauto_tiny")
+    assert argv[argv.index("--suite") + 1] == "langauto_tiny" and "--max-routes" not in argv
+    assert cfg.output_subdir != default.output_subdir and cfg.results_doc != default.results_doc
