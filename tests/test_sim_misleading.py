@@ -105,3 +105,29 @@ def test_the_misleading_track_is_the_tiny_routes_with_lmdrive_settings():
     base = load_suite("langauto_tiny", seed=0)
     assert [dataclasses.replace(r, route_id="", suite="", misleading=None) for r in routes] == \
         [dataclasses.replace(r, route_id="", suite="") for r in base]  # same roads as langauto_tiny
+
+
+class ToldAgent:
+    """The closed loop's agent interface (reset, step, last), driving straight on and noting what it is told."""
+
+    last = None
+
+    def reset(self, noise_seed: int) -> None:
+        self.told: list[int] = []
+
+    def step(self, obs, timestamp: float) -> Control:
+        self.told.append(obs.instruction_id)
+        return Control(0.0, 0.5 if obs.speed < 5.0 else 0.0, 0.0)
+
+
+def test_the_closed_loop_hands_the_agent_the_misleading_instruction_and_records_it(world, tmp_path):
+    from lad_drive.agent.config import load_agent_config
+    from lad_drive.eval.closed_loop import _drive_route
+
+    agent = ToldAgent()
+    record = _drive_route(agent, world, route({"probability": 1.0, "steps": STEPS}), 0, 0,
+                          load_agent_config().closed_loop, "misleading", tmp_path / "misleading_seed0.json", False)
+    first = record["meta"]["misleading"][0]
+    t = first["tick"]
+    assert first["instruction_id"] not in (agent.told[t - 1], first["instead_of"])  # the change, misled
+    assert agent.told[t:t + STEPS] == [first["instruction_id"]] * STEPS and agent.told[t + STEPS] == first["instead_of"]
