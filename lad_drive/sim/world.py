@@ -93,7 +93,8 @@ class EmbeddedWorld:
         self._notices_due = sorted((float(c["route_s"]) - float(c["notice"]["lead_m"]), k)
                                    for k, c in enumerate(route.crossings) if c.get("notice"))
         self._notice: list | None = None  # [id, text, ticks left]
-        self._notice_text_rng = np.random.default_rng(_seed("notice", route.route_id))  # navigation texts unshifted
+        self._notice_text_rng = (np.random.default_rng(_seed("notice", route.route_id))  # own stream: the navigation
+                                 if self._notices_due else None)                       # texts stay as they are
         self.notices: list[dict] = []
         self._mislead_rng = (np.random.default_rng(_seed("misleading", route.route_id, route.scene_seed))
                              if route.misleading else None)
