@@ -175,10 +175,15 @@ def _stage_cache_features(cfg: DictConfig, context: dict) -> dict:
 
 
 def _cache_has_mirrored(manifest: Path, cfg: DictConfig) -> bool:
-    """False when mirror augmentation is on but the cache was built without the mirrored tokens."""
+    """False when mirror augmentation is on but the cache was built without the mirrored tokens, or when its
+    yaw-rotated tokens are not those of ``data.features.augment.yaw``."""
+    from lad_drive.data.yaw_rotation import yaw_offsets
     from lad_drive.training.feature_cache import cache_needs_mirrored
 
-    return not cache_needs_mirrored(cfg) or bool(json.loads(manifest.read_text()).get("mirrored", False))
+    cached = json.loads(manifest.read_text())
+    if [float(d) for d in cached.get("yaw_offsets_deg", [])] != list(yaw_offsets(cfg.data.features)):
+        return False  # yaw augmentation needs the rotated tokens of exactly its offsets (or none: smaller cache)
+    return not cache_needs_mirrored(cfg) or bool(cached.get("mirrored", False))
 
 
 def _dotted(tree: dict, prefix: str = "") -> dict:

@@ -1,7 +1,7 @@
 """Where a closed-loop failure comes from: the control law, the model's trajectories, or the states the model visits.
 
 Drives every route of a suite three ways through the agent's own ``WaypointController`` and prints, per route, the
-driving score and the aim point's lateral error (mean of waypoints ``agent.controller.aim_waypoints``) against the
+driving score, the car's heading error against the road away from junctions (degrees), and the aim point's lateral error (mean of waypoints ``agent.controller.aim_waypoints``) against the
 route sampled at the expert's target speed (the "oracle" waypoints):
 
 * ``oracle``: the oracle waypoints drive (is the control law able to keep the lane?);
@@ -48,6 +48,18 @@ def to_ego(world, points: np.ndarray) -> np.ndarray:
     return np.stack([d @ np.array([math.cos(h), math.sin(h)]), d @ np.array([math.sin(h), -math.cos(h)])], axis=-1)
 
 
+def heading_error_deg(world) -> float | None:
+    """The car's heading minus the route's at its progress (degrees, + = turned left of the road), away from
+    junctions only (inside one the route's heading turns by design); None inside a junction."""
+    route = world.scene.route
+    i = route.at(world.progress)
+    if bool(route.junction[i]):
+        return None
+    # highway-env's world is y-down: its heading grows clockwise on screen, so left of the road is negative there.
+    return -math.degrees(math.atan2(math.sin(world.ego.heading - route.heading[i]),
+                                    math.cos(world.ego.heading - route.heading[i])))
+
+
 def trace_line(world, agent, oracle: np.ndarray) -> str:
     """One tick of ``--trace``: the car's offset from the route (m, + = left), the model's waypoints (ego frame),
     the oracle's lateral offsets and p̂."""
@@ -68,7 +80,7 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
         obs = world.reset(route)
         controller.reset()
         agent.reset(route_noise_seed(seed, route.route_id))
-        errors, started, done = [], time.perf_counter(), False
+        errors, headings, started, done = [], [], time.perf_counter(), False
         while not done and world.tick < world.max_ticks():
             oracle = oracle_waypoints(world)
             if mode == "oracle":
@@ -85,13 +97,17 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                         print(f"[{mode} {route.route_id}] {trace_line(world, agent, oracle)}")
                 if mode == "expert":
                     control = world.expert_control()
+            headings.append(heading_error_deg(world))
             obs, done = world.step(control)
         record = route_record(outcome_from_world_record(world.route_record(), index, time.perf_counter() - started))
         err = np.abs(np.asarray(errors)) if errors else np.array([np.nan])
+        away = np.abs([h for h in headings if h is not None]) if any(h is not None for h in headings) \
+            else np.array([np.nan])
         rows.append({"route": route.route_id, "DS": record["scores"]["score_composed"],
                      "RC": record["scores"]["score_route"],
                      "infractions": sorted(k for k, v in record["infractions"].items() if v),
-                     "lat_mean": float(np.mean(err)), "lat_p90": float(np.percentile(err, 90))})
+                     "lat_mean": float(np.mean(err)), "lat_p90": float(np.percentile(err, 90)),
+                     "head_mean": float(np.mean(away)), "head_p90": float(np.percentile(away, 90))})
     return rows
 
 
@@ -119,10 +135,13 @@ def main() -> None:
     for mode in args.modes:
         rows = drive(mode, routes, world, agent, controller, args.seed, aim, args.trace)
         print(f"\n{mode}: mean DS {np.mean([r['DS'] for r in rows]):.1f}")
-        print(f"{'route':<16} {'DS':>6} {'RC':>6} {'lat mean':>9} {'lat p90':>8}  infractions")
+        print(f"{'route':<16} {'DS':>6} {'RC':>6} {'lat mean':>9} {'lat p90':>8} {'|head| mean':>11} "
+              f"{'|head| p90':>10}  infractions")
         for r in rows:
-            print(f"{r['route']:<16} {r['DS']:6.1f} {r['RC']:6.1f} {r['lat_mean']:9.2f} {r['lat_p90']:8.2f}  "
-                  f"{', '.join(r['infractions']) or '-'}")
+            print(f"{r['route']:<16} {r['DS']:6.1f} {r['RC']:6.1f} {r['lat_mean']:9.2f} {r['lat_p90']:8.2f} "
+                  f"{r['head_mean']:11.1f} {r['head_p90']:10.1f}  {', '.join(r['infractions']) or '-'}")
+        print(f"{'all':<16} {np.mean([r['DS'] for r in rows]):6.1f} {np.mean([r['RC'] for r in rows]):6.1f} "
+              f"{np.nanmean([r['lat_mean'] for r in rows]):9.2f} {'':>8} {np.nanmean([r['head_mean'] for r in rows]):11.1f}")
 
 
 if __name__ == "__main__":

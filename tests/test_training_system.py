@@ -241,3 +241,61 @@ def test_mirror_augmentation_caches_the_mirrored_tokens_and_trains_on_them(train
         cfg.data.features_dir = str(cache)
     result = _fit(cfg)
     assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])
+
+
+def test_yaw_augmentation_caches_the_rotated_tokens_and_trains_on_them(trained, tmp_path, lad_roots):
+    """With ``augment.yaw.probability`` > 0 the cache also stores the encoder's tokens of the sensors turned by
+    every offset ([K, T, N, C], train shards only: validation never rotates), equal to encoding the rotated clip; the
+    manifest names the offsets, and a fit on that cache runs."""
+    import math
+
+    import webdataset as wds
+
+    from lad_drive.data.feature_cache import decode_feature_clip, read_cache_manifest
+    from lad_drive.data.features import ClipFeatureBuilder
+    from lad_drive.data.reader import decode_clip
+    from lad_drive.data.sensors import CameraSizes
+    from lad_drive.data.shards import ShardManifest
+    from lad_drive.data.yaw_rotation import YAW_TOKENS, rotate_clip, view_focal_lengths
+    from lad_drive.models.checkpoints import build_encoder
+    from lad_drive.models.tokenizer import build_tokenizer
+    from lad_drive.models.vision import build_vision_encoder
+    from lad_drive.training.feature_cache import ALL_FRAMES, EncoderOnly, build_feature_cache, encode_clip_tokens
+    from lad_drive.training.pretrain_encoder import save_encoder
+
+    root, _, _ = trained
+    lad_roots(root, tmp_path / "outputs")
+    cfg = micro_config(root)
+    shards = Path(str(cfg.data.shards_dir))
+    manifest = ShardManifest.load(shards)
+    sizes = {"front_resize": [64, 48], "front_crop": 48, "side_resize": [48, 36], "side_crop": 32,
+             "center_fraction": 0.25, "center_size": 32}
+    manifest.config = {**manifest.config, "cameras": sizes}  # what `lad-data pack` records; the rotation needs it
+    manifest.save(shards)
+    torch.manual_seed(0)
+    encoder_path = save_encoder(build_vision_encoder(cfg.model.vision_encoder), tmp_path / "enc.pt", {})
+    cfg = micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1",
+                              "data.features.augment.yaw.probability=0.5", "data.features.augment.yaw.offsets_deg=[-6.0,6.0]"])
+    cache = tmp_path / "features"
+    build_feature_cache(cfg, cache, progress=False)
+    written = read_cache_manifest(cache)
+    assert written["yaw_offsets_deg"] == [-6.0, 6.0]
+    train_entry = next(e for e in written["shards"] if e["split"] == "train")
+    val_entry = next(e for e in written["shards"] if e["split"] == "val")
+    raw = next(iter(wds.WebDataset([str(cache / train_entry["name"])], shardshuffle=False, empty_check=False)))
+    cached = decode_feature_clip(raw)
+    assert cached[YAW_TOKENS].shape == (2, *cached["vision_tokens"].shape)
+    source = next(iter(wds.WebDataset([train_entry["source"]], shardshuffle=False, empty_check=False)))
+    builder = ClipFeatureBuilder(OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES}),
+                                 build_tokenizer(cfg.model.tokenizer, cfg.model.llm))
+    model = EncoderOnly(build_encoder(cfg.model), 64)
+    focal = view_focal_lengths(CameraSizes.from_config(sizes), 100.0)
+    expected = encode_clip_tokens(model, builder, rotate_clip(decode_clip(source), math.radians(6.0), focal))
+    np.testing.assert_allclose(cached[YAW_TOKENS][1].astype(np.float32), expected, atol=2e-2, rtol=1e-2)
+    assert not np.allclose(cached[YAW_TOKENS][1], cached["vision_tokens"])
+    val_raw = next(iter(wds.WebDataset([str(cache / val_entry["name"])], shardshuffle=False, empty_check=False)))
+    assert YAW_TOKENS not in decode_feature_clip(val_raw)
+    with open_dict(cfg):
+        cfg.data.features_dir = str(cache)
+    result = _fit(cfg)
+    assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])

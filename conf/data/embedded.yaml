@@ -50,3 +50,8 @@ features:
     scale_jitter: [0.95, 1.05]
     mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too
     mirror_trajectories: true # false: mirrored clips train the action head only (their waypoints are masked)
+    yaw:                      # the car's heading turned by an offset: the road seen at an angle and the expert's path
+                              # back to it (lad_drive/data/yaw_rotation.py; exact for cameras and LiDAR)
+      probability: 0.0        # share of training windows rotated (> 0 caches the rotated tokens of every offset)
+      offsets_deg: [-8.0, -4.0, 4.0, 8.0]   # + = turned left
+      camera_fov_deg: 100.0   # horizontal FOV of the raw cameras (conf/sim/sensors.yaml, LMDrive: 100)

@@ -37,3 +37,7 @@ features:
     scale_jitter: [0.95, 1.05]
     mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too
     mirror_trajectories: true # false: mirrored clips train the action head only (their waypoints are masked)
+    yaw:                      # the car's heading turned by an offset (lad_drive/data/yaw_rotation.py; docs/data.md)
+      probability: 0.0
+      offsets_deg: [-8.0, -4.0, 4.0, 8.0]   # + = turned left
+      camera_fov_deg: 100.0   # LMDrive's cameras

@@ -31,6 +31,7 @@ from lad_drive.data.collate import ClipCollator
 from lad_drive.data.feature_cache import CACHE_SCHEMA, read_cache_manifest
 from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
+from lad_drive.data.yaw_rotation import camera_sizes_of_shards, yaw_offsets
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 
@@ -105,7 +106,9 @@ class _SampleStage:
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
-                window = self.builder.maybe_mirror(window, gen)
+                mirrored = self.builder.maybe_mirror(window, gen)
+                # Either mirrored or yaw-rotated, never both: a feature cache holds tokens of each alone.
+                window = mirrored if mirrored is not window else self.builder.maybe_rotate(window, gen)
                 sample = self.builder.sample(window, generator=gen if self.builder.train else None)
                 sample["key"] = sample["key"] or str(raw.get("__key__", ""))
                 if start:  # a window that does not start the clip is a sample of its own
@@ -131,7 +134,10 @@ class ClipDataModule(pl.LightningDataModule):
         self.batch_size = int(data_cfg.batch_size)
         self.num_workers = int(data_cfg.get("num_workers", 0))
         self.shuffle_buffer = int(data_cfg.get("shuffle_buffer", 100))
-        self.train_builder = ClipFeatureBuilder(data_cfg.features, tokenizer, train=True)
+        camera_sizes = None
+        if yaw_offsets(data_cfg.features) and not data_cfg.get("features_dir"):
+            camera_sizes = camera_sizes_of_shards(data_cfg.get("shards_dir"))  # rotating images needs their focal length
+        self.train_builder = ClipFeatureBuilder(data_cfg.features, tokenizer, train=True, camera_sizes=camera_sizes)
         self.val_builder = ClipFeatureBuilder(data_cfg.features, tokenizer, train=False)
         self.collate = ClipCollator(self.val_builder.pad_token_id)
         self.rank, self.world_size = 0, 1

@@ -8,6 +8,7 @@ dict (``lad_drive.data.read_clips``); the agent turns its frame buffer into the 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,6 +20,7 @@ from lad_drive.config import select
 from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
+from lad_drive.data.yaw_rotation import choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 
@@ -81,10 +83,11 @@ class ClipFeatureBuilder:
     ``cfg`` is the ``data.features`` config node (see conf/data/*.yaml): ``cameras``, ``image_sizes``,
     ``lidar_max_points``, ``max_instruction_tokens``, ``max_frames``, ``seed`` and ``augment``
     (``scale_jitter: [lo, hi]`` — LMDrive's RandomResize range, which upstream configured but never applied).
-    ``train=True`` enables augmentation; validation and the agent are deterministic.
+    ``train=True`` enables augmentation; validation and the agent are deterministic. ``camera_sizes`` (the packed
+    views' sizes, from the shard manifest) is needed only to yaw-rotate camera images (``augment.yaw``).
     """
 
-    def __init__(self, cfg: Any, tokenizer: Any = None, train: bool = False):
+    def __init__(self, cfg: Any, tokenizer: Any = None, train: bool = False, camera_sizes: Any = None):
         self.cameras: tuple[str, ...] = tuple(select(cfg, "cameras", CAMERA_VIEWS))
         unknown = [c for c in self.cameras if c not in CAMERA_VIEWS]
         if unknown:
@@ -114,6 +117,12 @@ class ClipFeatureBuilder:
             self.scale_jitter = (lo, hi)
         self.mirror_probability = mirror_probability(cfg)
         self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
+        self.yaw_offsets = yaw_offsets(cfg)
+        yaw_cfg = select(augment, "yaw", {}) or {}
+        self.yaw_probability = float(select(yaw_cfg, "probability", 0.0) or 0.0)
+        self.yaw_focal_px = None
+        if self.yaw_offsets and camera_sizes is not None:
+            self.yaw_focal_px = view_focal_lengths(camera_sizes, float(select(yaw_cfg, "camera_fov_deg", 100.0)))
         self.tokenizer = tokenizer
         self.train = train
         self._mean = torch.tensor(IMAGENET_MEAN, dtype=torch.float32).view(1, 3, 1, 1)
@@ -167,6 +176,18 @@ class ClipFeatureBuilder:
         if not mirrorable(clip):
             return clip
         return mirror_clip(clip, supervise_trajectory=self.mirror_trajectories)
+
+    def maybe_rotate(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
+        """In training, with probability ``augment.yaw.probability``, the clip seen with the car's heading turned by
+        one of ``augment.yaw.offsets_deg`` (lad_drive.data.yaw_rotation): the road at an angle and the expert's
+        path back to it. Validation and the agent never rotate."""
+        if not (self.train and self.yaw_offsets):
+            return clip
+        draw, pick = (float(v) for v in torch.rand(2, generator=generator))
+        index = choose_offset(self.yaw_offsets, self.yaw_probability, draw, pick)
+        if index is None:
+            return clip
+        return rotate_clip(clip, math.radians(self.yaw_offsets[index]), self.yaw_focal_px, token_index=index)
 
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Model inputs of one clip; keys and shapes of contract C2 without the batch dimension."""

@@ -7,6 +7,7 @@ weights hash (``manifest.json``) differs from the encoder it would load.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -19,10 +20,13 @@ from lad_drive.data.feature_cache import (
     DROPPED_MEMBER_PREFIXES,
     MIRRORED_TOKENS_MEMBER,
     TOKENS_MEMBER,
+    YAW_TOKENS_MEMBER,
     write_cache_manifest,
 )
 from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.shards import ShardWriter, npy_bytes
+from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, view_focal_lengths, yaw_offsets
+from lad_drive.errors import ConfigError
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
@@ -44,10 +48,13 @@ def cache_shard(
     builder,
     on_clip: Callable[[], None] | None = None,
     mirrored: bool = False,
+    yaw_offsets_deg: Sequence[float] = (),
+    focal_px: dict | None = None,
 ) -> int:
     """Write the feature shard of one clip shard (atomically: temp name + rename); returns the clip count.
 
-    ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them)."""
+    ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them),
+    ``yaw_offsets_deg`` those of the sensors turned by each offset (yaw augmentation; ``focal_px`` per view)."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
@@ -62,6 +69,10 @@ def cache_shard(
             if mirrored:
                 kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
                     encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
+            if yaw_offsets_deg:
+                rotated = [encode_clip_tokens(model, builder, rotate_clip(clip, math.radians(d), focal_px))
+                           for d in yaw_offsets_deg]
+                kept[YAW_TOKENS_MEMBER] = npy_bytes(np.stack(rotated).astype(np.float16))
             writer.write(raw["__key__"], kept)
             if on_clip is not None:
                 on_clip()
@@ -99,6 +110,15 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False)
     sha = encoder_weights_sha256(encoder)
     mirrored = cache_needs_mirrored(cfg)
+    offsets = yaw_offsets(cfg.data.features)
+    focal_px = None
+    if offsets:
+        sizes = camera_sizes_of_shards(cfg.data.get("shards_dir"))
+        if sizes is None:
+            raise ConfigError(f"yaw augmentation needs the shard manifest's camera sizes: no manifest in "
+                              f"data.shards_dir={cfg.data.get('shards_dir')}")
+        fov = float(cfg.data.features.augment.yaw.get("camera_fov_deg", 100.0))
+        focal_px = view_focal_lengths(sizes, fov)
     entries = []
     urls_by_split = {split: expand_shards(cfg.data.get(f"{split}_urls"), f"data.{split}_urls") for split in splits}
     total = sum(manifest_sample_count(u) or 0 for u in urls_by_split.values()) or None
@@ -106,11 +126,12 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
         for split, urls in urls_by_split.items():
             for url in urls:
                 target = out_dir / Path(url).name
-                count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored)
+                count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored,
+                                    yaw_offsets_deg=offsets if split == "train" else (), focal_px=focal_px)
                 entries.append({"name": target.name, "split": split, "count": count, "source": url})
     source = {"model_vision_encoder": OmegaConf.to_container(cfg.model.vision_encoder, resolve=True),
               "data_features": OmegaConf.to_container(cfg.data.features, resolve=True)}
-    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored)
+    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored, yaw_offsets_deg=offsets)
 
 
 def cache_needs_mirrored(cfg: DictConfig) -> bool:

@@ -1,0 +1,158 @@
+"""Yaw-rotation augmentation: the clip as the car would have sensed it with its heading turned by δ, and the path
+the expert drove, seen from that heading.
+
+Why: the expert always drives along its lane, so every training frame looks down the road. Closed loop, a small
+bias in the predicted waypoints turns the car a few degrees off the road, and a model that has never seen the road
+from an angle keeps drawing "straight ahead" — in its own frame — and drives off (measured: docs/results.md §8, a
+straight two-lane road left at 12° with p̂ = LANEFOLLOW 0.99). Rotating the sensors about the vertical axis is
+exact for cameras (a homography, whatever the depth: K·R·K⁻¹) and for the LiDAR (a rotation of the points), and
+the expert's future positions are the same points in the turned frame — the way back to the lane — so the
+augmented clip is a true demonstration of turning back, with no simulator in the loop (the "shifted and rotated
+views" of Bojarski et al., "End to end learning for self-driving cars", 2016, rotation part only: a lateral shift
+would need depth).
+
+The rotation turns the car by δ counter-clockwise (left, the project's yaw sign) about its own origin; camera mount
+offsets (≈ 1.3 m ahead) make that a 0.2 m shift for 8°, which is neglected. Works on C1 clips and on feature-cache
+clips, whose encoder tokens of every configured offset are cached beside the plain ones (``vision_tokens_yaw``,
+[K, T, N, C] in the order of ``augment.yaw.offsets_deg``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from lad_drive.config import select
+from lad_drive.data.sensors import CameraSizes
+from lad_drive.errors import ConfigError
+
+YAW_TOKENS = "vision_tokens_yaw"
+
+
+def view_focal_lengths(sizes: CameraSizes, fov_deg: float) -> dict[str, float]:
+    """Focal length (px) of every packed view: front and side views are resized raw images (then centre-cropped,
+    which keeps the focal length), the centre view is a ``center_fraction`` crop of the raw front image resized to
+    ``center_size``. ``fov_deg`` is the raw cameras' horizontal field of view."""
+    if not 0.0 < float(fov_deg) < 180.0:
+        raise ConfigError(f"data.features.augment.yaw.camera_fov_deg must be in (0, 180), got {fov_deg}")
+    tan_half = math.tan(math.radians(float(fov_deg)) / 2.0)
+    front = float(sizes.front_resize[0]) / 2.0 / tan_half
+    side = float(sizes.side_resize[0]) / 2.0 / tan_half
+    center = float(sizes.center_size) / (2.0 * float(sizes.center_fraction) * tan_half)
+    return {"front": front, "left": side, "right": side, "rear": side, "center": center}
+
+
+def yaw_homography(delta_rad: float, focal_px: float, width: int, height: int) -> np.ndarray:
+    """3×3 map from a view's pixels to the pixels of the same camera turned left by ``delta_rad`` (principal point
+    at the image centre). A ray at horizontal angle θ (right positive) appears at θ + δ: things move right."""
+    c, s, f = math.cos(delta_rad), math.sin(delta_rad), float(focal_px)
+    centred = np.array([[c, 0.0, f * s], [0.0, 1.0, 0.0], [-s / f, 0.0, c]])
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    shift = np.array([[1.0, 0.0, cx], [0.0, 1.0, cy], [0.0, 0.0, 1.0]])
+    unshift = np.array([[1.0, 0.0, -cx], [0.0, 1.0, -cy], [0.0, 0.0, 1.0]])
+    return shift @ centred @ unshift
+
+
+def rotate_images(images: np.ndarray, delta_rad: float, focal_px: float) -> np.ndarray:
+    """uint8 [T, H, W, 3] seen by the camera turned left by ``delta_rad``; pixels from outside the original view
+    repeat its border."""
+    import cv2
+
+    images = np.asarray(images)
+    if images.ndim != 4 or images.dtype != np.uint8:
+        raise ValueError(f"expected uint8 [T, H, W, 3] images, got {images.dtype} {images.shape}")
+    h, w = images.shape[1:3]
+    matrix = yaw_homography(delta_rad, focal_px, w, h)
+    return np.stack([cv2.warpPerspective(frame, matrix, (w, h), flags=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_REPLICATE) for frame in images])
+
+
+def rotate_xy(array: np.ndarray, delta_rad: float) -> np.ndarray:
+    """Points whose last axis starts with (x forward, y left) in the frame turned left by ``delta_rad``
+    (R(−δ)·p); further columns are kept."""
+    out = np.array(array, dtype=np.asarray(array).dtype, copy=True)
+    if out.size == 0:
+        return out
+    c, s = math.cos(delta_rad), math.sin(delta_rad)
+    x, y = np.asarray(array)[..., 0], np.asarray(array)[..., 1]
+    out[..., 0] = c * x + s * y
+    out[..., 1] = -s * x + c * y
+    return out
+
+
+def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str, float] | None,
+                token_index: int | None = None) -> dict[str, Any]:
+    """The clip of the same drive with the car's heading turned left by ``delta_rad`` (a new dict).
+
+    Cameras by their homography (``focal_px`` per view), LiDAR points and actor boxes rotated, the waypoints, the
+    target point and the route ahead rotated (the same places, seen from the turned car), the ego yaw + δ (the
+    ego status reads yaw changes only, so it is unchanged). Labels stay: the manoeuvre is the same. A feature-cache
+    clip takes the cached tokens of offset ``token_index`` instead of rotating sensors."""
+    out = dict(clip)
+    for name in ("waypoints", "target_point", "route_ahead"):
+        if name in clip:
+            out[name] = rotate_xy(clip[name], delta_rad)
+    if "yaw" in clip:
+        out["yaw"] = np.asarray(clip["yaw"], dtype=np.float64) + delta_rad
+    if clip.get("lidar") is not None:
+        out["lidar"] = [rotate_xy(points, delta_rad) for points in clip["lidar"]]
+    if clip.get("actors") is not None:
+        boxes = []
+        for rows in clip["actors"]:
+            rotated = rotate_xy(rows, delta_rad)
+            if rotated.size:
+                rotated[:, 2] = np.asarray(rows)[:, 2] - delta_rad  # (x, y, yaw, ...): headings seen from the turned car
+            boxes.append(rotated)
+        out["actors"] = boxes
+    if "vision_tokens" in clip:
+        if YAW_TOKENS not in clip or token_index is None:
+            raise ConfigError("data.features.augment.yaw.probability > 0 on a feature cache built without its rotated "
+                              "tokens: rebuild it (the pipeline's cache_features stage does when the offsets change)")
+        out["vision_tokens"] = np.asarray(clip[YAW_TOKENS][token_index])
+        return out
+    if focal_px is None:
+        raise ConfigError("yaw rotation of camera images needs the packed views' focal lengths (the shard "
+                          "manifest's camera sizes and augment.yaw.camera_fov_deg)")
+    for key in [k for k in clip if k.startswith("rgb_")]:
+        view = key[len("rgb_"):]
+        if view not in focal_px:
+            raise ConfigError(f"yaw rotation: no focal length for camera view {view!r}")
+        out[key] = rotate_images(np.asarray(clip[key]), delta_rad, focal_px[view])
+    return out
+
+
+def yaw_offsets(features_cfg: Any) -> tuple[float, ...]:
+    """``augment.yaw.offsets_deg`` of a ``data.features`` node when ``augment.yaw.probability`` > 0, else () — the
+    offsets (degrees) a feature cache must hold tokens for."""
+    yaw = select(select(features_cfg, "augment", {}) or {}, "yaw", {}) or {}
+    p = float(select(yaw, "probability", 0.0) or 0.0)
+    if not 0.0 <= p <= 1.0:
+        raise ConfigError(f"data.features.augment.yaw.probability must be in [0, 1], got {p}")
+    if p == 0.0:
+        return ()
+    offsets = tuple(float(d) for d in (select(yaw, "offsets_deg", ()) or ()))
+    if not offsets or any(d == 0.0 or abs(d) >= 45.0 for d in offsets):
+        raise ConfigError(f"data.features.augment.yaw.offsets_deg must be non-zero angles under 45°, got {list(offsets)}")
+    return offsets
+
+
+def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes | None:
+    """The packed views' sizes recorded in the shard manifest (None when there is no manifest to read)."""
+    from pathlib import Path
+
+    from lad_drive.data.shards import ShardManifest
+
+    if not shards_dir or not (Path(str(shards_dir)) / "manifest.json").is_file():
+        return None
+    cameras = ShardManifest.load(str(shards_dir)).config.get("cameras")
+    return CameraSizes.from_config(cameras) if cameras else None
+
+
+def choose_offset(offsets: Sequence[float], probability: float, draw: float, pick: float) -> int | None:
+    """Index of the offset to apply for uniform draws ``draw`` (rotate when < probability) and ``pick``."""
+    if not offsets or draw >= probability:
+        return None
+    return min(int(pick * len(offsets)), len(offsets) - 1)
