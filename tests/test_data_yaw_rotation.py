@@ -1,7 +1,7 @@
 """Yaw-rotation augmentation (lad_drive/data/yaw_rotation.py): the same drive seen from a car turned by δ.
 
 Contracts: a car turned left sees what was ahead to its right — in the LiDAR, the targets and the cameras (by the
-exact rotation homography, a shift of f·tan δ at the image centre); labels and the ego status (yaw changes only)
+exact rotation homography, a shift of f·tan δ at the image centre); labels and the ego yaw (relative to the clip's start)
 are unchanged; turning back gives the clip again; feature-cache clips take the cached tokens of the offset; only
 training rotates, at the configured rate."""
 
@@ -67,8 +67,9 @@ def test_a_rotated_clip_turns_sensors_and_targets_together():
         np.testing.assert_allclose(np.linalg.norm(r[name], axis=-1), np.linalg.norm(clip[name], axis=-1), atol=1e-5)
     np.testing.assert_allclose(r["lidar"][0][:, :2], rotate_xy(clip["lidar"][0], DELTA)[:, :2], atol=1e-6)
     np.testing.assert_allclose(r["actors"][0][0, 2], clip["actors"][0][0, 2] - DELTA, atol=1e-6)
-    np.testing.assert_allclose(r["yaw"], clip["yaw"] + DELTA, atol=1e-6)
-    # What the model reads of the ego motion (yaw changes) and the manoeuvre are the same drive's.
+    # The yaw is relative to the clip's first frame and the turn is the same on every frame: the ego motion the model
+    # reads and the manoeuvre are the same drive's.
+    np.testing.assert_array_equal(r["yaw"], clip["yaw"])
     np.testing.assert_allclose(ego_status(r["speed"], r["yaw"]), ego_status(clip["speed"], clip["yaw"]), atol=1e-6)
     np.testing.assert_array_equal(r["lateral_action"], clip["lateral_action"])
     assert r["instruction"] == clip["instruction"] and r["rgb_front"].shape == clip["rgb_front"].shape
@@ -101,8 +102,9 @@ def test_only_training_rotates_at_the_configured_rate():
     drawn = [half.maybe_rotate(clip, gen) for _ in range(400)]
     rotated = [d for d in drawn if d is not clip]
     assert 0.4 < len(rotated) / len(drawn) < 0.6
-    # Both offsets are drawn: the target point turns right (left turn of the car) or left.
-    sides = {float(np.sign(d["yaw"][0] - clip["yaw"][0])) for d in rotated}
+    # Both offsets are drawn: seen from a car turned left the target point moves right, turned right it moves left.
+    turn = np.arctan2(clip["target_point"][0, 1], clip["target_point"][0, 0])
+    sides = {float(np.sign(turn - np.arctan2(d["target_point"][0, 1], d["target_point"][0, 0]))) for d in rotated}
     assert sides == {-1.0, 1.0}
     assert yaw_offsets(features_cfg(0.0)) == () and yaw_offsets(features_cfg(0.3)) == (-8.0, 8.0)
     with pytest.raises(ConfigError, match="offsets_deg"):

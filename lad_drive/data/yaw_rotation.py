@@ -95,8 +95,6 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = rotate_xy(clip[name], delta_rad)
-    if "yaw" in clip:
-        out["yaw"] = np.asarray(clip["yaw"], dtype=np.float64) + delta_rad
     if clip.get("lidar") is not None:
         out["lidar"] = [rotate_xy(points, delta_rad) for points in clip["lidar"]]
     if clip.get("actors") is not None:
