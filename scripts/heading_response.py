@@ -1,0 +1,90 @@
+"""Does the model see the road's direction? Its trajectory's response to a car turned off the road, open loop.
+
+Closed loop, a car that has turned a few degrees off its lane keeps drawing "straight ahead" in its own frame and
+leaves the road (docs/results.md §8). This turns every validation clip by δ (lad_drive/data/yaw_rotation.py: the
+exact sensor rotation, and the expert's path seen from the turned car) and compares, on lane-following frames away
+from junctions, how far the predicted 2.5 s endpoint moves sideways against how far the expert's moves: a response
+of 1 means the model steers back exactly as the expert's path asks, 0 that it ignores the turn. The diffusion noise
+is the same for every δ (paired). Last line: how far the endpoints move when every camera is black (0 = the
+trajectory does not come from the images).
+
+    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from lad_drive.constants import LATERAL_ACTION_INDEX
+from lad_drive.data.datamodule import ClipDataModule
+from lad_drive.data.reader import decode_clip
+from lad_drive.data.shards import ShardManifest
+from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, view_focal_lengths
+from lad_drive.eval.openloop import eval_data_config
+from lad_drive.models.trained import load_model_from_checkpoint
+
+
+def not_in_junction(clip, num_frames: int) -> dict[str, torch.Tensor]:
+    inside = np.asarray(clip.get("is_junction", np.zeros(num_frames)), dtype=bool)[:num_frames]
+    return {"is_junction": torch.from_numpy(inside.copy())}
+
+
+def endpoints(model, data_cfg, decode, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted and expert 2.5 s endpoint y (m, left +) of every lane-following frame outside junctions."""
+    datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed, decode=decode, extra_targets=not_in_junction)
+    datamodule.setup("validate")
+    pred_y, true_y = [], []
+    for i, batch in enumerate(datamodule.val_dataloader()):
+        with torch.no_grad():
+            pred = model.predict(batch["features"], generator=torch.Generator().manual_seed(seed + i))
+        t = batch["targets"]
+        keep = (batch["features"]["frame_mask"] & t["waypoint_mask"][..., -1] & ~t["is_junction"]
+                & (t["lateral_action"] == LATERAL_ACTION_INDEX["LANEFOLLOW"]))
+        pred_y.append(pred["trajectory"][..., -1, 1].float()[keep].numpy())
+        true_y.append(t["waypoints"][..., -1, 1][keep].numpy())
+    return np.concatenate(pred_y), np.concatenate(true_y)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--offsets", type=float, nargs="+", default=[-8.0, -4.0, 4.0, 8.0], help="degrees, + = left")
+    parser.add_argument("--fov", type=float, default=100.0, help="the raw cameras' horizontal FOV (degrees)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    model, hparams = load_model_from_checkpoint(args.checkpoint)
+    run_cfg = OmegaConf.create(hparams.get("run_config") or {})
+    shards_dir = str(run_cfg.data.shards_dir)
+    sizes = camera_sizes_of_shards(shards_dir)
+    if sizes is None:
+        raise SystemExit(f"no shard manifest with camera sizes in {shards_dir}")
+    # The clip shards, not the feature cache: the sensors are rotated before the (frozen) encoder sees them.
+    val = ShardManifest.load(shards_dir).splits["val"]["shards"]
+    data_cfg = eval_data_config(run_cfg, f"{shards_dir}/val-{{000000..{len(val) - 1:06d}}}.tar", None)
+    focal = view_focal_lengths(sizes, args.fov)
+    base_pred, base_true = endpoints(model, data_cfg, decode_clip, args.seed)
+    print(f"{len(base_pred)} lane-following frames outside junctions")
+    print(f"{'turn (deg)':>10s} {'expert shift m':>15s} {'model shift m':>14s} {'response':>9s}")
+    for degrees in args.offsets:
+        def decode(raw, delta=math.radians(degrees)):
+            return rotate_clip(decode_clip(raw), delta, focal)
+
+        pred, true = endpoints(model, data_cfg, decode, args.seed)
+        expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
+        print(f"{degrees:+10.1f} {expert_shift:+15.2f} {model_shift:+14.2f} {model_shift / expert_shift:9.2f}")
+
+    def blank(raw):  # every camera black: how much of the trajectory comes from the images at all
+        clip = decode_clip(raw)
+        return {k: (np.zeros_like(v) if k.startswith("rgb_") else v) for k, v in clip.items()}
+
+    pred, _ = endpoints(model, data_cfg, blank, args.seed)
+    print(f"cameras blanked: mean |endpoint y change| {float(np.mean(np.abs(pred - base_pred))):.3f} m")
+
+
+if __name__ == "__main__":
+    main()
