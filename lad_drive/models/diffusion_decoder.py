@@ -2,7 +2,7 @@
 state-intent vector c = ego ⊕ p̂.
 
 Per refinement layer: MHCA(z_a, h′, h′) → MHCA(·, z_si, z_si) → FFN → timestep scale/shift (FiLM) [→ z_si scale/shift
-with ``intent_film``] → offset head
+with ``intent_film``] [→ h′ scale/shift with ``context_film``] → offset head
 (added to the layer's input trajectory) and confidence head. ``num_layers`` such layers, each with its own
 weights, form the cascade (the second refines the first's detached output); the same decoder is reused at every
 denoising step. ``upstream_parity`` reproduces the released FFN without residual; the default is LN(f + FFN(f)).
@@ -179,6 +179,9 @@ class RefinementLayer(nn.Module):
         # ``intent_film``: z_si also scales and shifts every mode's features. Attention over z_si's single token
         # only *adds* one vector to all modes, which the decoder can learn to ignore; a product cannot be ignored.
         self.intent_film = TimestepFiLM(d) if use_state_intent and bool(cfg.get("intent_film", False)) else None
+        # ``context_film``: the same for the visual-language context h′ (its mean over tokens). With intent_film alone
+        # the decoder draws its trajectories from p̂ and the ego status and ignores h′ (docs/results.md §8).
+        self.context_film = TimestepFiLM(d) if bool(cfg.get("context_film", False)) else None
         self.confidence_head = ConfidenceHead(d, float(cfg.confidence_prior))
         self.offset_head = OffsetHead(d)
 
@@ -203,6 +206,8 @@ class RefinementLayer(nn.Module):
         f = self.time_film(f, t_emb)
         if self.intent_film is not None:
             f = self.intent_film(f, z_si[:, 0])
+        if self.context_film is not None:
+            f = self.context_film(f, context.mean(dim=1))
         return points + self.offset_head(f), self.confidence_head(f) if with_confidence else None
 
 
