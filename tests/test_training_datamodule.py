@@ -48,6 +48,10 @@ def clip_members(clip: dict) -> dict:
     return members
 
 
+TEST_CAMERA_SIZES = {"front_resize": [43, 32], "front_crop": 32, "side_resize": [21, 16], "side_crop": 16,
+                     "center_fraction": 0.16, "center_size": 16}
+
+
 def write_split(folder: Path, split: str, num_shards: int, clips_per_shard: int, frames=(3, 5), seed: int = 0,
                 clip_fn=None) -> list[str]:
     """``num_shards`` shards of ``clips_per_shard`` clips with alternating lengths, plus a manifest entry per shard."""
@@ -65,7 +69,9 @@ def write_split(folder: Path, split: str, num_shards: int, clips_per_shard: int,
         urls.append(str(path))
         entries.append({"name": path.name, "split": split, "num_samples": clips_per_shard})
     old = ShardManifest.load(folder).shards if (folder / MANIFEST_NAME).exists() else []
-    ShardManifest(shards=old + entries).save(folder)
+    # The pack-time view sizes `lad-data pack` records (make_clip: 32 px front, 16 px other views); the yaw-rotation
+    # augmentation reads them for the views' focal lengths.
+    ShardManifest(shards=old + entries, config={"cameras": TEST_CAMERA_SIZES}).save(folder)
     return urls
 
 
