@@ -7,17 +7,12 @@ from __future__ import annotations
 import json
 
 import pytest
+from test_reliability_pack import SMALL  # the small pack config (64 px crops would not fit the generated views)
 
 from data_tools.cli import main as lad_data
 from data_tools.packing import PART_FILE, load_pack_config, merge_pack_parts, pack_dataset, parse_part
 from data_tools.testgen import generate_routes
 from lad_drive.errors import CommandError
-
-SMALL = {
-    "cameras": {"front_resize": [43, 32], "front_crop": 32, "side_resize": [22, 16], "side_crop": 16,
-                "center_size": 16},
-    "shards": {"clips_per_shard": 2, "num_shards": {"train": None, "val": None}},
-}
 
 
 @pytest.fixture(scope="module")

@@ -96,14 +96,10 @@ class InfractionMonitor:
     def _collisions(self, ego, others) -> None:
         cooldown = float(self.cfg.collision_cooldown_s)
         ego_poly = ego.polygon()
-        for v in others:
-            if np.linalg.norm(v.position - ego.position) > (ego.diagonal + v.diagonal) / 2.0:
-                continue
-            hit, _, _ = hw_utils.are_polygons_intersecting(ego_poly, v.polygon(), np.zeros(2), np.zeros(2))
-            if hit and self._new_contact(int(v.actor_id), cooldown):
-                self._event("collisions_vehicle",
-                            f"Agent collided against object with type=vehicle.embedded.idm and id={int(v.actor_id)} "
-                            f"at {_at(ego.position)}", ego.position, other=int(v.actor_id))
+        for v in self._new_contacts(ego, ego_poly, others, cooldown):
+            self._event("collisions_vehicle",
+                        f"Agent collided against object with type=vehicle.embedded.idm and id={int(v.actor_id)} "
+                        f"at {_at(ego.position)}", ego.position, other=int(v.actor_id))
         corners = ego_poly[:4]
         if not self.raster.lookup(self._layout_mask, corners).all() and self._new_contact(LAYOUT_ID, cooldown):
             self._event("collisions_layout",
@@ -115,16 +111,19 @@ class InfractionMonitor:
         a vehicle in CARLA — ``collisions_vehicle`` (x 0.60)."""
         from lad_drive.sim.walkers import CARLA_TYPES, COLLISION_KEYS
 
-        cooldown = float(self.cfg.collision_cooldown_s)
-        ego_poly = ego.polygon()
-        for a in crossers:
+        for a in self._new_contacts(ego, ego.polygon(), crossers, float(self.cfg.collision_cooldown_s)):
+            self._event(COLLISION_KEYS[a.kind],
+                        f"Agent collided against object with type={CARLA_TYPES[a.kind]} and id={int(a.actor_id)} "
+                        f"at {_at(ego.position)}", ego.position, other=int(a.actor_id))
+
+    def _new_contacts(self, ego, ego_poly, actors, cooldown: float):
+        """The actors whose polygon the ego's touches now and that it had not touched within ``cooldown``."""
+        for a in actors:
             if np.linalg.norm(a.position - ego.position) > (ego.diagonal + a.diagonal) / 2.0:
                 continue
             hit, _, _ = hw_utils.are_polygons_intersecting(ego_poly, a.polygon(), np.zeros(2), np.zeros(2))
             if hit and self._new_contact(int(a.actor_id), cooldown):
-                self._event(COLLISION_KEYS[a.kind],
-                            f"Agent collided against object with type={CARLA_TYPES[a.kind]} and id={int(a.actor_id)} "
-                            f"at {_at(ego.position)}", ego.position, other=int(a.actor_id))
+                yield a
 
     @property
     def _layout_mask(self) -> np.ndarray:
