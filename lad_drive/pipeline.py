@@ -168,13 +168,13 @@ def _stage_cache_features(cfg: DictConfig, context: dict) -> dict:
     inputs = [Path(str(cfg.data.shards_dir)) / "manifest.json"]
     if context.get("encoder_checkpoint"):
         inputs.append(Path(context["encoder_checkpoint"]))
-    if _skip(cfg) and _up_to_date([manifest], inputs) and _cache_has_mirrored(manifest, cfg):
+    if _skip(cfg) and _up_to_date([manifest], inputs) and _cache_matches_augmentation(manifest, cfg):
         return {"features_dir": str(out), "feature_cache": "up to date"}
     build_feature_cache(_with_encoder(cfg, {k: v for k, v in context.items() if k != "features_dir"}), out)
     return {"features_dir": str(out), "feature_cache": str(out)}
 
 
-def _cache_has_mirrored(manifest: Path, cfg: DictConfig) -> bool:
+def _cache_matches_augmentation(manifest: Path, cfg: DictConfig) -> bool:
     """False when mirror augmentation is on but the cache was built without the mirrored tokens, or when its
     yaw-rotated tokens are not those of ``data.features.augment.yaw``."""
     from lad_drive.data.yaw_rotation import yaw_offsets

@@ -19,6 +19,7 @@ import math
 import numpy as np
 import torch
 from omegaconf import OmegaConf
+from openloop_by_phase import phase_targets  # the per-frame is_junction target (scripts/ is on the path)
 
 from lad_drive.constants import LATERAL_ACTION_INDEX
 from lad_drive.data.datamodule import ClipDataModule
@@ -29,14 +30,9 @@ from lad_drive.eval.openloop import eval_data_config
 from lad_drive.models.trained import load_model_from_checkpoint
 
 
-def not_in_junction(clip, num_frames: int) -> dict[str, torch.Tensor]:
-    inside = np.asarray(clip.get("is_junction", np.zeros(num_frames)), dtype=bool)[:num_frames]
-    return {"is_junction": torch.from_numpy(inside.copy())}
-
-
 def endpoints(model, data_cfg, decode, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Predicted and expert 2.5 s endpoint y (m, left +) of every lane-following frame outside junctions."""
-    datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed, decode=decode, extra_targets=not_in_junction)
+    datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed, decode=decode, extra_targets=phase_targets)
     datamodule.setup("validate")
     pred_y, true_y = [], []
     for i, batch in enumerate(datamodule.val_dataloader()):
@@ -61,8 +57,6 @@ def main() -> None:
     run_cfg = OmegaConf.create(hparams.get("run_config") or {})
     shards_dir = str(run_cfg.data.shards_dir)
     sizes = camera_sizes_of_shards(shards_dir)
-    if sizes is None:
-        raise SystemExit(f"no shard manifest with camera sizes in {shards_dir}")
     # The clip shards, not the feature cache: the sensors are rotated before the (frozen) encoder sees them.
     val = ShardManifest.load(shards_dir).splits["val"]["shards"]
     data_cfg = eval_data_config(run_cfg, f"{shards_dir}/val-{{000000..{len(val) - 1:06d}}}.tar", None)

@@ -181,12 +181,13 @@ class LADDriveAgent:
         timestamp = float(obs.tick) * self.tick_s if timestamp is None else float(timestamp)
         instruction = str(obs.instruction_text)
         key = (int(obs.instruction_id), instruction)
-        reset = self._instruction_key is not None and key != self._instruction_key and self.reset_on_instruction_change
+        changed = key != self._instruction_key
+        reset = self._instruction_key is not None and changed and self.reset_on_instruction_change
         if reset:
             self.buffer.reset()
-        elif self.cache_frame_queries and len(self.buffer) and key != self._instruction_key:
+        elif self.cache_frame_queries and len(self.buffer) and changed:
             self._requery(instruction)  # the kept history's cached Q-Former tokens were for the old instruction
-        if key != self._instruction_key:
+        if changed:
             self._smoothed_scores = None  # a new instruction asks for a new manoeuvre: no memory of the old one
         self._instruction_key = key
 

@@ -134,9 +134,8 @@ class ClipDataModule(pl.LightningDataModule):
         self.batch_size = int(data_cfg.batch_size)
         self.num_workers = int(data_cfg.get("num_workers", 0))
         self.shuffle_buffer = int(data_cfg.get("shuffle_buffer", 100))
-        camera_sizes = None
-        if yaw_offsets(data_cfg.features) and not data_cfg.get("features_dir"):
-            camera_sizes = camera_sizes_of_shards(data_cfg.get("shards_dir"))  # rotating images needs their focal length
+        rotates_images = bool(yaw_offsets(data_cfg.features)) and not data_cfg.get("features_dir")
+        camera_sizes = camera_sizes_of_shards(data_cfg.get("shards_dir")) if rotates_images else None
         self.train_builder = ClipFeatureBuilder(data_cfg.features, tokenizer, train=True, camera_sizes=camera_sizes)
         self.val_builder = ClipFeatureBuilder(data_cfg.features, tokenizer, train=False)
         self.collate = ClipCollator(self.val_builder.pad_token_id)

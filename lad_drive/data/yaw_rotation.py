@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -137,16 +138,19 @@ def yaw_offsets(features_cfg: Any) -> tuple[float, ...]:
     return offsets
 
 
-def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes | None:
-    """The packed views' sizes recorded in the shard manifest (None when there is no manifest to read)."""
-    from pathlib import Path
-
+def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes:
+    """The packed views' sizes that `lad-data pack` recorded in the shard manifest (rotating camera images needs
+    their focal lengths); a ConfigError when there is no manifest or it records none."""
     from lad_drive.data.shards import ShardManifest
 
     if not shards_dir or not (Path(str(shards_dir)) / "manifest.json").is_file():
-        return None
+        raise ConfigError(f"yaw augmentation needs the shard manifest's camera sizes: no manifest in "
+                          f"data.shards_dir={shards_dir}")
     cameras = ShardManifest.load(str(shards_dir)).config.get("cameras")
-    return CameraSizes.from_config(cameras) if cameras else None
+    if not cameras:
+        raise ConfigError(f"yaw augmentation needs the camera sizes of {shards_dir}/manifest.json: it records none "
+                          "(pack the shards again with `lad-data pack`)")
+    return CameraSizes.from_config(cameras)
 
 
 def choose_offset(offsets: Sequence[float], probability: float, draw: float, pick: float) -> int | None:

@@ -25,8 +25,7 @@ from lad_drive.data.feature_cache import (
 )
 from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.shards import ShardWriter, npy_bytes
-from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, view_focal_lengths, yaw_offsets
-from lad_drive.errors import ConfigError
+from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, yaw_offsets
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
@@ -107,18 +106,12 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     model = EncoderOnly(encoder, int(cfg.model.vision_encoder.get("chunk_size", 64)))
     # Every frame of a clip is cached: training cuts its windows from the whole clip (data.features.train_window).
     features_cfg = OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES})
-    builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False)
+    offsets = yaw_offsets(cfg.data.features)
+    sizes = camera_sizes_of_shards(cfg.data.get("shards_dir")) if offsets else None
+    builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False,
+                                 camera_sizes=sizes)
     sha = encoder_weights_sha256(encoder)
     mirrored = cache_needs_mirrored(cfg)
-    offsets = yaw_offsets(cfg.data.features)
-    focal_px = None
-    if offsets:
-        sizes = camera_sizes_of_shards(cfg.data.get("shards_dir"))
-        if sizes is None:
-            raise ConfigError(f"yaw augmentation needs the shard manifest's camera sizes: no manifest in "
-                              f"data.shards_dir={cfg.data.get('shards_dir')}")
-        fov = float(cfg.data.features.augment.yaw.get("camera_fov_deg", 100.0))
-        focal_px = view_focal_lengths(sizes, fov)
     entries = []
     urls_by_split = {split: expand_shards(cfg.data.get(f"{split}_urls"), f"data.{split}_urls") for split in splits}
     total = sum(manifest_sample_count(u) or 0 for u in urls_by_split.values()) or None
@@ -127,7 +120,8 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
             for url in urls:
                 target = out_dir / Path(url).name
                 count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored,
-                                    yaw_offsets_deg=offsets if split == "train" else (), focal_px=focal_px)
+                                    yaw_offsets_deg=offsets if split == "train" else (),
+                                    focal_px=builder.yaw_focal_px)
                 entries.append({"name": target.name, "split": split, "count": count, "source": url})
     source = {"model_vision_encoder": OmegaConf.to_container(cfg.model.vision_encoder, resolve=True),
               "data_features": OmegaConf.to_container(cfg.data.features, resolve=True)}
