@@ -235,21 +235,18 @@ def summarize_files(arguments: Sequence[str], include_partial: bool = False, exp
     used = [s for s in summaries if include_partial or not s.partial]
     excluded = [s.name for s in summaries if s not in used]
 
-    tracks = [t for t in TRACK_ORDER if any(s.track == t for s in used)]
-    tracks += sorted({s.track for s in used} - set(tracks))
-    table: dict[str, dict] = {}
+    table = _track_table(used)
+    tracks = [t for t in table if t != "mean"]
     runs_per_track: dict[str, int] = {}
     infractions: dict[str, dict] = {}
     for track in tracks:
         runs = [s for s in used if s.track == track]
-        table[track] = {m: _mean(getattr(s, m) for s in runs) for m in METRICS}
         runs_per_track[track] = len(runs)
         infractions[track] = {
             "lb1": {k: _mean(s.infractions_lb1[k] for s in runs) for k in INFRACTION_KEYS},
             "per_km": {k: _mean(s.infractions_per_km[k] for s in runs) for k in INFRACTION_KEYS},
         }
     if tracks:
-        table["mean"] = {m: _mean(table[t][m] for t in tracks) for m in METRICS}
         infractions["mean"] = {
             form: {k: _mean(infractions[t][form][k] for t in tracks) for k in INFRACTION_KEYS}
             for form in ("lb1", "per_km")
