@@ -141,13 +141,10 @@ class EmbeddedWorld:
             self._odd = self._lidar(half=1)
         self._despawn()
         self.tick += 1
-        if self.crossers:
-            for actor in self.crossers:
-                actor.update(self.monitor.progress, self.tick_s)
-            self.monitor.update(self.ego, self.traffic, [a for a in self.crossers if a.present])
-            self._issue_notices()
-        else:
-            self.monitor.update(self.ego, self.traffic)
+        for actor in self.crossers:  # benchmark tracks only: a default route has none (and no notices)
+            actor.update(self.monitor.progress, self.tick_s)
+        self.monitor.update(self.ego, self.traffic, self._present_crossers())
+        self._issue_notices()
         for light in self.scene.lights:  # crossing a stop line on red (LB1.0 RunningRedLightTest)
             if light.route_s is not None and before < light.route_s <= self.monitor.progress \
                     and self.lights.state(light, self.monitor.game_time) == RED:
@@ -172,9 +169,8 @@ class EmbeddedWorld:
         light = self.lights.next_on_route(self.progress, float(self.cfg.world.traffic_lights.affect_distance_m))
         light_ahead = None if light is None else (light.light_id, float(light.route_s),
                                                   self.lights.state(light, self.monitor.game_time))
-        others = self.traffic + [a for a in self.crossers if a.present] if self.crossers else self.traffic
         return self._expert.act(self.ego.position, float(self.ego.heading), float(self.ego.speed), self.progress,
-                                others, light_ahead)
+                                self.traffic + self._present_crossers(), light_ahead)
 
     @property
     def expert_state(self):
@@ -342,10 +338,11 @@ class EmbeddedWorld:
         return out
 
     def _actors(self):
-        boxes = [as_box(v) for v in self.traffic]
-        if self.crossers:
-            boxes += [a.box() for a in self.crossers if a.present]
-        return boxes
+        return [as_box(v) for v in self.traffic] + [a.box() for a in self._present_crossers()]
+
+    def _present_crossers(self) -> list:
+        """The crossing pedestrians / cyclists in the world now (spawned and not yet gone)."""
+        return [a for a in self.crossers if a.present]
 
     def _crossing_ids(self, kind: str) -> list[int]:
         """Crossing actors of ``kind`` on their way within the expert's hazard scan (LMDrive ``is_*_present``)."""
