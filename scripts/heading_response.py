@@ -8,7 +8,13 @@ of 1 means the model steers back exactly as the expert's path asks, 0 that it ig
 is the same for every δ (paired). Last line: how far the endpoints move when every camera is black (0 = the
 trajectory does not come from the images).
 
-    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8]
+    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8] [--yaw-history -8 8] [--probe 8]
+
+``--yaw-history``: the sensors unchanged, but the ego status says the car has turned by δ over its window (a
+linear ramp of the yaw): how much of the trajectory follows the car's own recent turning rather than the road
+(a copycat loop closed loop: a drift the model continues). ``--probe δ``: where the turn is lost — at each stage
+(encoder tokens, Q-Former tokens, LLM readout) how much ±δ moves the representation against its spread over
+frames, and whether a linear probe can still tell +δ from −δ.
 """
 
 from __future__ import annotations
@@ -30,20 +36,60 @@ from lad_drive.eval.openloop import eval_data_config
 from lad_drive.models.trained import load_model_from_checkpoint
 
 
-def endpoints(model, data_cfg, decode, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted and expert 2.5 s endpoint y (m, left +) of every lane-following frame outside junctions."""
+def lane_following_frames(model, data_cfg, decode, seed: int):
+    """Per validation batch: (batch, its lane-following frames outside junctions [B, T] bool) — the frames every
+    measurement here is taken on."""
     datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed, decode=decode, extra_targets=phase_targets)
     datamodule.setup("validate")
+    for batch in datamodule.val_dataloader():
+        t = batch["targets"]
+        yield batch, (batch["features"]["frame_mask"] & t["waypoint_mask"][..., -1] & ~t["is_junction"]
+                      & (t["lateral_action"] == LATERAL_ACTION_INDEX["LANEFOLLOW"]))
+
+
+def endpoints(model, data_cfg, decode, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted and expert 2.5 s endpoint y (m, left +) of every lane-following frame outside junctions."""
     pred_y, true_y = [], []
-    for i, batch in enumerate(datamodule.val_dataloader()):
+    for i, (batch, keep) in enumerate(lane_following_frames(model, data_cfg, decode, seed)):
         with torch.no_grad():
             pred = model.predict(batch["features"], generator=torch.Generator().manual_seed(seed + i))
-        t = batch["targets"]
-        keep = (batch["features"]["frame_mask"] & t["waypoint_mask"][..., -1] & ~t["is_junction"]
-                & (t["lateral_action"] == LATERAL_ACTION_INDEX["LANEFOLLOW"]))
         pred_y.append(pred["trajectory"][..., -1, 1].float()[keep].numpy())
-        true_y.append(t["waypoints"][..., -1, 1][keep].numpy())
+        true_y.append(batch["targets"]["waypoints"][..., -1, 1][keep].numpy())
     return np.concatenate(pred_y), np.concatenate(true_y)
+
+
+def stage_features(model, data_cfg, decode, seed: int) -> dict[str, np.ndarray]:
+    """The same frames' representation at each stage of the model: encoder tokens, Q-Former tokens, LLM readout
+    (each flattened per frame)."""
+    out: dict[str, list[np.ndarray]] = {"encoder tokens": [], "Q-Former tokens": [], "LLM readout": []}
+    for batch, keep in lane_following_frames(model, data_cfg, decode, seed):
+        features = batch["features"]
+        with torch.no_grad():
+            tokens = model.encode_frames(features)
+            queries = model.frame_queries({**features, "vision_tokens": tokens})
+            readout, _ = model.llm(features["instruction_ids"], features["instruction_mask"], queries,
+                                   features["frame_mask"])
+        for name, value in zip(out, (tokens, queries, readout)):
+            out[name].append(value.float()[keep].flatten(1).numpy())
+    return {name: np.concatenate(parts) for name, parts in out.items()}
+
+
+def probe(plain: np.ndarray, left: np.ndarray, right: np.ndarray, ridge: float = 1.0) -> tuple[float, float]:
+    """(sensitivity, probe accuracy) of one stage: the turn's effect ‖f(+δ) − f(−δ)‖ over the spread of f across
+    frames, and a ridge classifier's held-out accuracy at telling +δ from −δ (first half of the frames to fit,
+    second half to test)."""
+    spread = float(np.linalg.norm(plain - plain.mean(0), axis=1).mean()) + 1e-12
+    sensitivity = float(np.linalg.norm(left - right, axis=1).mean()) / spread
+    half = len(plain) // 2
+    mean, scale = plain.mean(0), plain.std(0) + 1e-6
+    x = (np.concatenate([left, right]) - mean) / scale
+    y = np.concatenate([np.ones(len(left)), -np.ones(len(right))])
+    fit = np.concatenate([np.arange(half), len(left) + np.arange(half)])
+    test = np.setdiff1d(np.arange(len(x)), fit)
+    xf = np.c_[x[fit], np.ones(len(fit))]
+    w = np.linalg.solve(xf.T @ xf + ridge * len(fit) * np.eye(xf.shape[1]), xf.T @ y[fit])
+    accuracy = float(np.mean(np.sign(np.c_[x[test], np.ones(len(test))] @ w) == y[test]))
+    return sensitivity, accuracy
 
 
 def main() -> None:
@@ -51,6 +97,9 @@ def main() -> None:
     parser.add_argument("checkpoint")
     parser.add_argument("--offsets", type=float, nargs="+", default=[-8.0, -4.0, 4.0, 8.0], help="degrees, + = left")
     parser.add_argument("--fov", type=float, default=100.0, help="the raw cameras' horizontal FOV (degrees)")
+    parser.add_argument("--yaw-history", type=float, nargs="*", default=[], help="degrees turned over the window")
+    parser.add_argument("--probe", type=float, default=None, metavar="DEG",
+                        help="also say at which stage the model loses a turn by DEG: sensitivity and probe accuracy")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     model, hparams = load_model_from_checkpoint(args.checkpoint)
@@ -71,6 +120,30 @@ def main() -> None:
         pred, true = endpoints(model, data_cfg, decode, args.seed)
         expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
         print(f"{degrees:+10.1f} {expert_shift:+15.2f} {model_shift:+14.2f} {model_shift / expert_shift:9.2f}")
+
+    for degrees in args.yaw_history:
+        def ramp(raw, delta=math.radians(degrees)):
+            clip = dict(decode_clip(raw))
+            yaw = np.asarray(clip["yaw"], dtype=np.float64)
+            clip["yaw"] = yaw + delta * np.linspace(0.0, 1.0, len(yaw))
+            return clip
+
+        pred, _ = endpoints(model, data_cfg, ramp, args.seed)
+        print(f"yaw history {degrees:+.1f} deg (sensors unchanged): mean endpoint y change "
+              f"{float(np.mean(pred - base_pred)):+.3f} m")
+
+    if args.probe is not None:
+        turned = {}
+        for degrees in (args.probe, -args.probe):
+            def decode(raw, delta=math.radians(degrees)):
+                return rotate_clip(decode_clip(raw), delta, focal)
+
+            turned[degrees] = stage_features(model, data_cfg, decode, args.seed)
+        plain = stage_features(model, data_cfg, decode_clip, args.seed)
+        print(f"{'stage':>16s} {'sensitivity':>12s} {'probe acc':>10s}   (turn ±{args.probe:g} deg)")
+        for name in plain:
+            sensitivity, accuracy = probe(plain[name], turned[args.probe][name], turned[-args.probe][name])
+            print(f"{name:>16s} {sensitivity:12.3f} {accuracy:10.3f}")
 
     def blank(raw):  # every camera black: how much of the trajectory comes from the images at all
         clip = decode_clip(raw)

@@ -202,3 +202,22 @@ def test_frame_changes_and_normalisation_stay_float32_under_bf16_autocast(parity
     assert z.dtype == torch.float32 and back.dtype == torch.float32
     torch.testing.assert_close(z, reference)
     torch.testing.assert_close(back, points, atol=1e-4, rtol=1e-5)
+
+
+def test_vision_context_gives_the_decoder_the_frames_own_tokens_as_extra_keys():
+    """``diffusion.vision_context``: the decoder's context is [readout, projected vision tokens of the frame] —
+    the scene reaches the trajectory one projection away, not only through the Q-Former and the LLM; changing
+    one frame's tokens then changes that frame's decoder context (and nothing else). Off, no such module exists."""
+    assert tiny_model().vision_context is None
+    model = tiny_model(["model.diffusion.vision_context=true"]).eval()
+    features, _ = random_batch(model)
+    with torch.no_grad():
+        tokens = model.encode_frames(features)
+        readout, context, _ = model.rows({**features, "vision_tokens": tokens})
+        assert context.shape == (readout.shape[0], 1 + tokens.shape[2], readout.shape[1])
+        torch.testing.assert_close(context[:, 0], readout)
+        changed = tokens.clone()
+        changed[0, 0] += torch.randn(changed.shape[2:])
+        _, context2, _ = model.rows({**features, "vision_tokens": changed})
+    moved = (context2 - context)[:, 1:].abs().flatten(1).amax(-1)   # the vision keys (the readout is causal)
+    assert moved[0] > 1e-2 and moved[1:].max() < 1e-6                # frame (0, 0)'s keys only

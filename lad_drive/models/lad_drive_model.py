@@ -94,6 +94,13 @@ class LADDriveModel(nn.Module):
                 raise ConfigError("an anchor lies outside anchor_stats.json normalisation box: rerun `lad-data anchors`")
         self.deterministic = bool(dcfg.deterministic)
         self.inference_seed = int(dcfg.inference_seed)
+        # Optional (not in the paper): the frame's own vision tokens as further context keys of the decoder, so
+        # the trajectory reads the scene one projection away instead of through the Q-Former and the LLM, where a
+        # CPU-sized model loses it (docs/results.md §9).
+        self.vision_context = None
+        if bool(dcfg.get("vision_context", False)):
+            vision_dim = int(self.cfg.vision_encoder.embed_dim)
+            self.vision_context = nn.Sequential(nn.LayerNorm(vision_dim), nn.Linear(vision_dim, hidden))
 
     def _load_encoder_weights(self, vcfg):
         """``model.vision_encoder.checkpoint`` (None when unset and not required)."""
@@ -198,6 +205,9 @@ class LADDriveModel(nn.Module):
         readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
         context = readout[:, None] if self.cfg.get("diffusion") is None or self.cfg.diffusion.context == "single" \
             else query_states
+        if getattr(self, "vision_context", None) is not None:
+            tokens = self.qformer.standardise(self.encode_frames(features)[valid].float())
+            context = torch.cat([context, self.vision_context(tokens)], dim=1)
         return readout, context, features["ego_status"][valid].float()
 
     def training_loss(self, features: dict, targets: dict, lambda_action: float) -> dict[str, torch.Tensor]:

@@ -41,12 +41,18 @@ class InstructionQFormer(nn.Module):
         self.query_tokens = nn.Parameter(torch.randn(1, self.num_queries, config.hidden_size) * float(cfg.init_std))
         self.llm_proj = nn.Linear(config.hidden_size, llm_hidden)
 
+    def standardise(self, vision_tokens: torch.Tensor) -> torch.Tensor:
+        """[F, N, C] tokens standardised per (token, channel) when ``standardise_vision_tokens`` is on, else as
+        they are."""
+        if self.vision_standardiser is None:
+            return vision_tokens
+        return self.vision_standardiser(vision_tokens.flatten(1)).view_as(vision_tokens)
+
     def forward(self, vision_tokens: torch.Tensor, instruction_ids: torch.Tensor,
                 instruction_mask: torch.Tensor) -> torch.Tensor:
         """Per-frame ``vision_tokens`` [F, N, C] and that frame's instruction [F, L] → LLM tokens [F, Q, H]."""
         frames = vision_tokens.shape[0]
-        if self.vision_standardiser is not None:
-            vision_tokens = self.vision_standardiser(vision_tokens.flatten(1)).view_as(vision_tokens)
+        vision_tokens = self.standardise(vision_tokens)
         queries = self.query_tokens.expand(frames, -1, -1)
         query_mask = torch.ones(frames, self.num_queries, dtype=torch.long, device=vision_tokens.device)
         out = self.qformer(
