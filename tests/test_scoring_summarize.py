@@ -87,6 +87,19 @@ def test_table_1_reproduces_hand_computed_means(run_files):
     assert summary["runs_per_track"] == {"tiny": 2, "short": 1}
 
 
+def test_each_track_mean_comes_with_a_bootstrap_interval_over_its_routes(run_files):
+    """``ci95``: the percentile bootstrap of the mean over the track's routes (every run's routes pooled: 42, 29.25
+    and 100 on tiny), so eight routes that cannot decide a mean say so; one route has no spread."""
+    summary = summarize_files([str(p) for p in run_files.values()])
+    tiny = summary["ci95"]["tiny"]
+    assert tiny["routes"] == 3
+    low, high = tiny["DS"]
+    assert 29.25 <= low < (42.0 + 29.25 + 100.0) / 3 < high <= 100.0
+    assert summary["ci95"]["short"]["routes"] == 1 and summary["ci95"]["short"]["DS"] == pytest.approx([12.5, 12.5])
+    assert summary == summarize_files([str(p) for p in run_files.values()]), "the interval is seeded"
+    assert "95 % interval of the mean over routes" in to_markdown(summary)
+
+
 def test_table_2_lb1_rates_and_corrected_per_km_rates(run_files):
     summary = summarize_files([str(p) for p in run_files.values()])
     run1 = summary["files"]["tiny_seed0.json"]

@@ -46,7 +46,9 @@ def route_scores(results: ResultsFile) -> dict[str, dict[str, float]]:
 
 
 def paired_bootstrap(differences: np.ndarray, settings: BootstrapSettings) -> tuple[float, float]:
-    """Percentile interval of the mean of ``differences`` (one per route) over route resamples."""
+    """Percentile interval of the mean of ``differences`` (one per route) over route resamples; the same
+    interval serves one model's mean score over its routes (`lad-eval summarize`)."""
+    differences = np.asarray(differences, dtype=np.float64)
     rng = np.random.default_rng(settings.seed)
     picks = rng.integers(0, len(differences), size=(settings.resamples, len(differences)))
     means = differences[picks].mean(axis=1)

@@ -20,6 +20,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from lad_drive.errors import CommandError
 from lad_drive.eval.leaderboard import (
     INFRACTION_KEYS,
@@ -29,6 +31,7 @@ from lad_drive.eval.leaderboard import (
     lb1_route_km,
     read_results,
 )
+from lad_drive.eval.paired import BootstrapSettings, paired_bootstrap, route_scores
 
 TRACK_ORDER: tuple[str, ...] = ("tiny", "short", "long")
 _TRACK_WORD = re.compile(r"(?<![a-z])(tiny|short|long)(?![a-z])")
@@ -203,6 +206,23 @@ def _track_table(summaries: list[FileSummary]) -> dict[str, dict]:
     return table
 
 
+def _route_intervals(summaries: list[FileSummary], tracks: list[str]) -> dict[str, dict]:
+    """{TRACK: {"routes": n, DS: [lo, hi], RC: [...], IS: [...]}}: the percentile-bootstrap 95 % interval of the
+    track's mean over its routes (every run's routes pooled, a route driven twice in one file counted once), so a
+    reader sees how far eight routes decide a mean (lad_drive.eval.paired)."""
+    out: dict[str, dict] = {}
+    for track in tracks:
+        scores = [score for s in summaries if s.track == track
+                  for score in route_scores(read_results(s.path)).values()]
+        if not scores:
+            continue
+        out[track] = {"routes": len(scores)}
+        for metric in METRICS:
+            low, high = paired_bootstrap(np.array([score[metric] for score in scores]), BootstrapSettings())
+            out[track][metric] = [low, high]
+    return out
+
+
 def _expert_summary(pairs: list[tuple[str, Path]], include_partial: bool) -> dict:
     summaries = [summarize_results(read_results(path), track, name)
                  for (track, path), name in zip(pairs, _unique_names(pairs))]
@@ -219,7 +239,8 @@ def summarize_files(arguments: Sequence[str], include_partial: bool = False, exp
     ``{"files": {NAME: {DS, RC, IS, infractions_lb1: {KEY: v}, infractions_per_km: {KEY: v}}},
     "table": {TRACK: {DS, RC, IS}, "mean": {DS, RC, IS}}}`` plus ``runs`` (per file: track, routes, km driven,
     partial, problems), ``runs_per_track``, ``infractions`` (Table 2: {TRACK|"mean": {"lb1", "per_km"}}) and
-    ``excluded`` (partial files left out of the averages). With an expert file (``expert`` arguments ``[TRACK=]FILE``,
+    ``excluded`` (partial files left out of the averages), ``ci95`` ({TRACK: {"routes": n, DS|RC|IS: [lo, hi]}}: the
+    bootstrap 95 % interval of each track's mean over its routes). With an expert file (``expert`` arguments ``[TRACK=]FILE``,
     expert files among ``arguments``, or with ``find_expert`` the ``eval/expert/`` file beside a run) also
     ``expert``: ``{"table": {TRACK: {DS, RC, IS}, "mean"}, "runs": {NAME: {...}}, "excluded": [...]}``, kept out of
     every model average.
@@ -254,6 +275,7 @@ def summarize_files(arguments: Sequence[str], include_partial: bool = False, exp
     summary = {
         "files": files,
         "table": table,
+        "ci95": _route_intervals(used, tracks),
         "runs": runs_info,
         "runs_per_track": runs_per_track,
         "infractions": infractions,
@@ -322,6 +344,14 @@ def to_markdown(summary: dict, method: str = "LAD-Drive") -> str:
     if expert_cells is not None:
         out += [f"| {EXPERT_ROW} | " + " | ".join(expert_cells) + " |"]
     out.append("")
+    intervals = summary.get("ci95") or {}
+    if intervals:
+        out += [f"95 % interval of the mean over routes (bootstrap), {method}:", ""]
+        out += ["| track | routes | DS | RC | IS |", "|---|---|---|---|---|"]
+        for t, row in intervals.items():
+            cells = [f"[{_fmt(row[m][0], m)}, {_fmt(row[m][1], m)}]" for m in METRICS]
+            out.append(f"| {_track_label(t)} | {row['routes']} | " + " | ".join(cells) + " |")
+        out.append("")
 
     short = [INFRACTION_SHORT[k] for k in INFRACTION_KEYS]
     for form, title in (("lb1", "as leaderboard 1.0 computes them"), ("per_km", "corrected, per km driven")):

@@ -207,7 +207,14 @@ class LADDriveModel(nn.Module):
             else query_states
         if getattr(self, "vision_context", None) is not None:
             tokens = self.qformer.standardise(self.encode_frames(features)[valid].float())
-            context = torch.cat([context, self.vision_context(tokens)], dim=1)
+            keys = self.vision_context(tokens)
+            dropout = float(self.cfg.diffusion.get("vision_context_dropout", 0.0))
+            if self.training and dropout > 0.0:
+                # A dropped frame's vision keys become copies of h′: attention over identical keys returns h′'s
+                # value exactly, so those frames train the paper's single-context decoder (it must use p̂).
+                drop = torch.rand(keys.shape[0], device=keys.device) < dropout
+                keys = torch.where(drop[:, None, None], context[:, :1].expand_as(keys), keys)
+            context = torch.cat([context, keys], dim=1)
         return readout, context, features["ego_status"][valid].float()
 
     def training_loss(self, features: dict, targets: dict, lambda_action: float) -> dict[str, torch.Tensor]:
