@@ -221,3 +221,18 @@ def test_vision_context_gives_the_decoder_the_frames_own_tokens_as_extra_keys():
         _, context2, _ = model.rows({**features, "vision_tokens": changed})
     moved = (context2 - context)[:, 1:].abs().flatten(1).amax(-1)   # the vision keys (the readout is causal)
     assert moved[0] > 1e-2 and moved[1:].max() < 1e-6                # frame (0, 0)'s keys only
+
+
+def test_vision_context_dropout_turns_a_frame_into_the_single_context_decoder():
+    """``diffusion.vision_context_dropout``: in training, a dropped frame's vision keys are copies of h′, and
+    attention over identical keys returns h′'s value — the decoder sees exactly the paper's single context there;
+    evaluation never drops."""
+    model = tiny_model(["model.diffusion.vision_context=true", "model.diffusion.vision_context_dropout=1.0"])
+    features, _ = random_batch(model)
+    model.train()
+    readout, context, _ = model.rows(features)
+    torch.testing.assert_close(context, readout[:, None].expand_as(context))
+    model.eval()
+    with torch.no_grad():
+        readout, context, _ = model.rows(features)
+    assert (context[:, 1:] - readout[:, None]).abs().amax() > 1e-2
