@@ -43,6 +43,7 @@ from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
 from lad_drive.errors import CommandError, ConfigError
+from lad_drive.parts import check_part, in_part
 
 STATE_DIR = ".pack"
 PART_FILE = "part.json"  # what a part folder holds instead of manifest.json
@@ -357,7 +358,7 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
     """
     t0 = time.perf_counter()
     if part is not None:
-        part = _check_part(part)
+        part = check_part(part)
     src, out = Path(src), Path(out)
     cfg = _resolve_config(config)
     _validate(cfg)
@@ -387,7 +388,7 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
             else:
                 located.append(spec)
         plan = _assign_shards(located, cfg, seed)
-        jobs = plan if part is None else [job for k, job in enumerate(plan) if k % part[1] == part[0]]
+        jobs = [job for k, job in enumerate(plan) if in_part(k, part)]
         removed = _remove_stale_shards(out, {job["name"] for job in jobs})
         for job in jobs:
             job.update(config=cfg, out=str(out), locations=locations, fingerprint=fingerprint)
@@ -412,24 +413,6 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
         manifest = _manifest(jobs, records, plan_skipped, **identity, run=run)
         manifest.save(out)
     return manifest.to_dict()
-
-
-def parse_part(text: str) -> tuple[int, int]:
-    """``"i/n"`` (0 <= i < n, as a SLURM array's ``$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT``) -> (i, n)."""
-    index, sep, count = str(text).partition("/")
-    try:
-        if not sep:
-            raise ValueError
-        return _check_part((int(index), int(count)))
-    except ValueError:
-        raise CommandError(f"--part {text!r}: expected i/n with 0 <= i < n, e.g. --part 0/4") from None
-
-
-def _check_part(part) -> tuple[int, int]:
-    index, count = (int(v) for v in part)
-    if count < 1 or not 0 <= index < count:
-        raise ValueError(f"part {index}/{count}: expected 0 <= i < n")
-    return index, count
 
 
 def _read_part(folder: Path) -> dict:

@@ -105,3 +105,42 @@ def test_cli_refuses_a_checkpoint_that_does_not_match_the_agent(checkpoint, tmp_
     err = capsys.readouterr().err
     assert code == 2 and "agent.buffer.max_frames=80 exceeds" in err and "Traceback" not in err
     assert lad_eval(["closed-loop", "--ckpt", str(tmp_path / "missing.ckpt")]) == 2
+
+
+def _without_wall_times(document: dict) -> dict:
+    """A results document with its wall-clock fields removed (the only thing two runs of a route differ in)."""
+    text = json.dumps(document)
+    doc = json.loads(text)
+    for record in doc["_checkpoint"]["records"]:
+        record["meta"].pop("duration_system", None)
+    doc["_checkpoint"]["global_record"]["meta"].pop("duration_system", None)
+    return doc
+
+
+def test_route_parts_merge_into_the_single_run_file(tmp_path, capsys):
+    """``--part i/n`` drives routes k with k % n == i (one SLURM array task); ``lad-eval merge-parts`` joins the
+    parts into the file one run writes: the same records in suite order, scores, progress and noise seeds."""
+    from lad_drive.cli.evaluate import main as lad_eval
+    from lad_drive.errors import ConfigError
+
+    torch.manual_seed(0)
+    model = build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))
+    cfg = load_agent_config(overrides=["closed_loop.max_ticks=6", "controller.initial_brake_ticks=2"])
+    cfg.preprocess.cameras = OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras
+    common = dict(suite="tiny", seed=3, cfg={"agent": cfg}, run_cfg={"data": {"features": {"lidar_max_points": 256}}},
+                  max_routes=3, progress=False)
+    single = run_suite(model, out_path=tmp_path / "tiny_seed3.json", **common)
+    parts = [tmp_path / f"part{i}.json" for i in range(2)]
+    for i, path in enumerate(parts):
+        document = run_suite(model, out_path=path, part=(i, 2), **common)
+        assert document["lad_drive"]["route_indices"] == [k for k in range(3) if k % 2 == i]
+        assert not read_results(path).partial, "a part is complete on its own routes"
+    assert lad_eval(["merge-parts", str(parts[1]), str(parts[0]), "--out", str(tmp_path / "merged.json")]) == 0
+    merged = json.loads((tmp_path / "merged.json").read_text())
+    assert _without_wall_times(merged) == _without_wall_times(single)
+    assert "3 routes" in capsys.readouterr().out
+
+    assert lad_eval(["merge-parts", str(parts[0]), "--out", str(tmp_path / "short.json")]) == 2  # a part missing
+    assert "parts 0..1 of 2" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="has no route"):
+        run_suite(model, out_path=tmp_path / "none.json", part=(5, 6), **common)

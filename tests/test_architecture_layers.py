@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # the pipeline still runs its subcommands in-process, so it sits just under the pipeline / cli floor.
 FLOORS = {
     "lad_drive": 0, "lad_drive.constants": 0, "lad_drive.errors": 0, "lad_drive.config": 0, "lad_drive.seeding": 0,
-    "lad_drive.subcommands": 0,
+    "lad_drive.subcommands": 0, "lad_drive.parts": 0,
     "lad_drive.data": 1,
     "lad_drive.models": 2,
     "lad_drive.training": 3, "lad_drive.eval": 3, "lad_drive.agent": 3, "lad_drive.sim": 3,
@@ -28,7 +28,7 @@ FLOORS = {
 # metrics and plots; the closed loop drives the agent in the world, whose observation types the agent reads;
 # `lad-train` runs the pipeline.
 SIBLING_ARROWS = {
-    ("lad_drive.config", "lad_drive.errors"),
+    ("lad_drive.config", "lad_drive.errors"), ("lad_drive.parts", "lad_drive.errors"),
     ("lad_drive.training", "lad_drive.eval"),
     ("lad_drive.eval", "lad_drive.agent"), ("lad_drive.eval", "lad_drive.sim"), ("lad_drive.agent", "lad_drive.sim"),
     ("lad_drive.cli", "lad_drive.pipeline"),

@@ -10,9 +10,10 @@ import pytest
 from test_reliability_pack import SMALL  # the small pack config (64 px crops would not fit the generated views)
 
 from data_tools.cli import main as lad_data
-from data_tools.packing import PART_FILE, load_pack_config, merge_pack_parts, pack_dataset, parse_part
+from data_tools.packing import PART_FILE, load_pack_config, merge_pack_parts, pack_dataset
 from data_tools.testgen import generate_routes
 from lad_drive.errors import CommandError
+from lad_drive.parts import parse_part
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from data_tools.packing import load_pack_config, pack_dataset, parse_part
+    from data_tools.packing import load_pack_config, pack_dataset
+    from lad_drive.parts import parse_part
 
     if args.workers < 1:
         raise CommandError("--workers must be >= 1")

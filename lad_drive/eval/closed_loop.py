@@ -28,6 +28,7 @@ from lad_drive.eval.leaderboard import (
     route_record,
     write_results,
 )
+from lad_drive.parts import check_part, in_part
 from lad_drive.seeding import stable_seed
 
 # What the embedded world's rig reports as sensors (the results file's ``sensors`` list).
@@ -169,6 +170,7 @@ def run_suite(
     progress: bool = True,
     out_dir: str | Path | None = None,
     workers: int = 1,
+    part: tuple[int, int] | None = None,
 ) -> dict:
     """Drive every route of ``suite`` and return (and write) the leaderboard-1.0 results document.
 
@@ -177,11 +179,17 @@ def run_suite(
     The file goes to ``out_path``, else ``out_dir/<suite>_seed<S>.json`` (``out_dir`` defaults to
     ``$LAD_OUTPUT_DIR/closed_loop``); ``max_routes`` drives only the first routes of the suite. ``workers`` > 1
     drives routes in that many processes (one agent and world each, one thread each); every route's noise seed
-    depends on the route only, so the results are the same for any worker count.
+    depends on the route only, so the results are the same for any worker count. ``part=(i, n)`` drives only the
+    suite's routes ``k`` with ``k % n == i`` (one task of a SLURM array); ``lad-eval merge-parts`` joins the n
+    part files into the file one run would write (lad_drive/eval/merge_parts.py).
     """
     agent_cfg = as_agent_config(cfg)
     sim_cfg = sim_config(cfg)
-    routes = suite_routes(suite, seed, sim_cfg, max_routes)
+    suite_list = suite_routes(suite, seed, sim_cfg, max_routes)
+    indices = [k for k in range(len(suite_list)) if in_part(k, part)]
+    if not indices:
+        raise ConfigError(f"part {part[0]}/{part[1]} of suite {suite!r} ({len(suite_list)} routes) has no route")
+    routes = [suite_list[k] for k in indices]
     out_path = Path(out_path) if out_path is not None else default_results_path(suite, seed, out_dir)
     in_memory = isinstance(checkpoint_path_or_model, torch.nn.Module)
     extra = {
@@ -191,6 +199,8 @@ def run_suite(
         "checkpoint": "<in-memory model>" if in_memory else str(checkpoint_path_or_model),
         "noise_seeds": {route.route_id: route_noise_seed(seed, route.route_id) for route in routes},
     }
+    if part is not None:
+        extra.update(part=list(check_part(part)), route_indices=indices, suite_routes=len(suite_list))
     workers = max(1, min(int(workers), len(routes)))
     if workers > 1 and in_memory:
         raise ConfigError("closed loop with --workers > 1 needs a checkpoint file, not an in-memory model")
@@ -210,9 +220,9 @@ def run_suite(
         from lad_drive.sim import EmbeddedWorld
 
         world = EmbeddedWorld(sim_cfg)
-        for index, route in enumerate(routes):
-            finished(index, _drive_route(agent, world, route, index, seed, agent_cfg.closed_loop, suite, out_path,
-                                         gif))
+        for slot, (index, route) in enumerate(zip(indices, routes)):
+            finished(slot, _drive_route(agent, world, route, index, seed, agent_cfg.closed_loop, suite, out_path,
+                                        gif))
     else:
         from concurrent.futures import ProcessPoolExecutor, as_completed
         from multiprocessing import get_context
@@ -222,8 +232,8 @@ def run_suite(
                 None if run_cfg is None else OmegaConf.to_container(OmegaConf.create(run_cfg), resolve=True))
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init,
                                  initargs=init) as pool:
-            futures = {pool.submit(_worker_drive, route.to_dict(), index, int(seed), suite, str(out_path), gif): index
-                       for index, route in enumerate(routes)}
+            futures = {pool.submit(_worker_drive, route.to_dict(), index, int(seed), suite, str(out_path), gif): slot
+                       for slot, (index, route) in enumerate(zip(indices, routes))}
             for future in as_completed(futures):
                 finished(futures[future], future.result())
     document = results_document(list(records), len(routes), list(EMBEDDED_SENSORS), extra)

@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-routes", type=int, default=None, help="drive only the first N routes of the suite")
     parser.add_argument("--workers", type=int, default=1,
                         help="drive routes in N processes (same results for any N; one thread each)")
+    parser.add_argument("--part", default=None, metavar="I/N",
+                        help="drive only routes k with k %% N == I (a SLURM array task: "
+                             "$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT); join the parts with `lad-eval merge-parts`")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="agent config overrides, e.g. controller.steer_scale=0.9")
 
@@ -30,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from lad_drive.agent.config import load_agent_config
     from lad_drive.errors import CommandError
     from lad_drive.eval.closed_loop import default_results_path, run_suite
+    from lad_drive.parts import parse_part
 
     if args.workers < 1:
         raise CommandError(f"--workers must be >= 1, got {args.workers}")
@@ -38,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     agent_cfg = load_agent_config(args.agent_config, args.overrides)
     out = args.out if args.out is not None else default_results_path(args.suite, args.seed)
     document = run_suite(args.ckpt, suite=args.suite, seed=args.seed, out_path=out, cfg={"agent": agent_cfg},
-                         gif=args.gif, max_routes=args.max_routes, workers=args.workers)
+                         gif=args.gif, max_routes=args.max_routes, workers=args.workers,
+                         part=parse_part(args.part) if args.part is not None else None)
     values = dict(zip(document["labels"], document["values"]))
     print(f"{out}: DS {values['Avg. driving score']}  RC {values['Avg. route completion']}  "
           f"IS {values['Avg. infraction penalty']}  ({document['entry_status']})")
