@@ -183,6 +183,7 @@ def run_suite(
     suite's routes ``k`` with ``k % n == i`` (one task of a SLURM array); ``lad-eval merge-parts`` joins the n
     part files into the file one run would write (lad_drive/eval/merge_parts.py).
     """
+    part = check_part(part) if part is not None else None
     agent_cfg = as_agent_config(cfg)
     sim_cfg = sim_config(cfg)
     suite_list = suite_routes(suite, seed, sim_cfg, max_routes)
@@ -200,7 +201,7 @@ def run_suite(
         "noise_seeds": {route.route_id: route_noise_seed(seed, route.route_id) for route in routes},
     }
     if part is not None:
-        extra.update(part=list(check_part(part)), route_indices=indices, suite_routes=len(suite_list))
+        extra.update(part=list(part), route_indices=indices, suite_routes=len(suite_list))
     workers = max(1, min(int(workers), len(routes)))
     if workers > 1 and in_memory:
         raise ConfigError("closed loop with --workers > 1 needs a checkpoint file, not an in-memory model")

@@ -53,6 +53,7 @@ class FileSummary:
     routes: int
     km_driven: float
     problems: list[str] = field(default_factory=list)
+    route_scores: dict[str, dict[str, float]] = field(default_factory=dict)  # {route_id: {DS, RC, IS}}
 
     @property
     def partial(self) -> bool:
@@ -139,6 +140,7 @@ def summarize_results(results: ResultsFile, track: str, name: str | None = None)
         routes=n,
         km_driven=km_driven,
         problems=problems,
+        route_scores=route_scores(results),
     )
 
 
@@ -212,8 +214,7 @@ def _route_intervals(summaries: list[FileSummary], tracks: list[str]) -> dict[st
     reader sees how far eight routes decide a mean (lad_drive.eval.paired)."""
     out: dict[str, dict] = {}
     for track in tracks:
-        scores = [score for s in summaries if s.track == track
-                  for score in route_scores(read_results(s.path)).values()]
+        scores = [score for s in summaries if s.track == track for score in s.route_scores.values()]
         if not scores:
             continue
         out[track] = {"routes": len(scores)}

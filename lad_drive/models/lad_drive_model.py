@@ -58,6 +58,7 @@ class LADDriveModel(nn.Module):
                                           num_vision_tokens=int(getattr(self.vision_encoder, "num_tokens", 0)))
         self.action_decoder = ActionDecoder(cfg.action_decoder, hidden)
         self.chunk_size = int(cfg.vision_encoder.chunk_size)
+        self.vision_context = None  # diffusion.vision_context's projection (built with the decoder)
         if self.kind == "diffusion":
             self._build_diffusion(cfg.diffusion, anchors, box, hidden)
         else:
@@ -97,10 +98,10 @@ class LADDriveModel(nn.Module):
         # Optional (not in the paper): the frame's own vision tokens as further context keys of the decoder, so
         # the trajectory reads the scene one projection away instead of through the Q-Former and the LLM, where a
         # CPU-sized model loses it (docs/results.md §9).
-        self.vision_context = None
         if bool(dcfg.get("vision_context", False)):
             vision_dim = int(self.cfg.vision_encoder.embed_dim)
             self.vision_context = nn.Sequential(nn.LayerNorm(vision_dim), nn.Linear(vision_dim, hidden))
+            self.vision_context_dropout = float(dcfg.get("vision_context_dropout", 0.0))
 
     def _load_encoder_weights(self, vcfg):
         """``model.vision_encoder.checkpoint`` (None when unset and not required)."""
@@ -205,14 +206,13 @@ class LADDriveModel(nn.Module):
         readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
         context = readout[:, None] if self.cfg.get("diffusion") is None or self.cfg.diffusion.context == "single" \
             else query_states
-        if getattr(self, "vision_context", None) is not None:
+        if self.vision_context is not None:
             tokens = self.qformer.standardise(self.encode_frames(features)[valid].float())
             keys = self.vision_context(tokens)
-            dropout = float(self.cfg.diffusion.get("vision_context_dropout", 0.0))
-            if self.training and dropout > 0.0:
+            if self.training and self.vision_context_dropout > 0.0:
                 # A dropped frame's vision keys become copies of h′: attention over identical keys returns h′'s
                 # value exactly, so those frames train the paper's single-context decoder (it must use p̂).
-                drop = torch.rand(keys.shape[0], device=keys.device) < dropout
+                drop = torch.rand(keys.shape[0], device=keys.device) < self.vision_context_dropout
                 keys = torch.where(drop[:, None, None], context[:, :1].expand_as(keys), keys)
             context = torch.cat([context, keys], dim=1)
         return readout, context, features["ego_status"][valid].float()
