@@ -110,14 +110,16 @@ def main() -> None:
     val = ShardManifest.load(shards_dir).splits["val"]["shards"]
     data_cfg = eval_data_config(run_cfg, f"{shards_dir}/val-{{000000..{len(val) - 1:06d}}}.tar", None)
     focal = view_focal_lengths(sizes, args.fov)
+
+    def turned_by(degrees: float):
+        """A decode that shows every clip from the car turned by ``degrees`` (+ = left)."""
+        return lambda raw: rotate_clip(decode_clip(raw), math.radians(degrees), focal)
+
     base_pred, base_true = endpoints(model, data_cfg, decode_clip, args.seed)
     print(f"{len(base_pred)} lane-following frames outside junctions")
     print(f"{'turn (deg)':>10s} {'expert shift m':>15s} {'model shift m':>14s} {'response':>9s}")
     for degrees in args.offsets:
-        def decode(raw, delta=math.radians(degrees)):
-            return rotate_clip(decode_clip(raw), delta, focal)
-
-        pred, true = endpoints(model, data_cfg, decode, args.seed)
+        pred, true = endpoints(model, data_cfg, turned_by(degrees), args.seed)
         expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
         print(f"{degrees:+10.1f} {expert_shift:+15.2f} {model_shift:+14.2f} {model_shift / expert_shift:9.2f}")
 
@@ -133,12 +135,7 @@ def main() -> None:
               f"{float(np.mean(pred - base_pred)):+.3f} m")
 
     if args.probe is not None:
-        turned = {}
-        for degrees in (args.probe, -args.probe):
-            def decode(raw, delta=math.radians(degrees)):
-                return rotate_clip(decode_clip(raw), delta, focal)
-
-            turned[degrees] = stage_features(model, data_cfg, decode, args.seed)
+        turned = {d: stage_features(model, data_cfg, turned_by(d), args.seed) for d in (args.probe, -args.probe)}
         plain = stage_features(model, data_cfg, decode_clip, args.seed)
         print(f"{'stage':>16s} {'sensitivity':>12s} {'probe acc':>10s}   (turn ±{args.probe:g} deg)")
         for name in plain:
