@@ -77,6 +77,18 @@ def test_a_rotated_clip_turns_sensors_and_targets_together():
     np.testing.assert_allclose(back["waypoints"], clip["waypoints"], atol=1e-5)
 
 
+def test_a_rotated_window_carries_its_angle_as_the_heading_target():
+    """``model.heading_head`` learns the window's rotation: the targets carry δ on every frame, 0 when unrotated."""
+    clip = sensor_clip(np.random.default_rng(0))
+    focal = {v: 3.0 for v in ("front", "left", "right", "rear", "center")}
+    builder = ClipFeatureBuilder(features_cfg(0.0), train=True)
+    plain = builder.targets(clip)["heading_offset"]
+    turned = builder.targets(rotate_clip(clip, DELTA, focal))["heading_offset"]
+    assert plain.dtype == torch.float32 and plain.abs().max() == 0
+    assert turned.shape == plain.shape and torch.allclose(turned, torch.full_like(turned, DELTA))
+    assert rotate_clip(rotate_clip(clip, DELTA, focal), -DELTA, focal)["yaw_offset"] == pytest.approx(0.0)
+
+
 def test_feature_clips_take_the_cached_tokens_of_their_offset():
     tokens = np.zeros((3, 4, 8), np.float16)
     clip = {"speed": np.ones(3), "yaw": np.zeros(3), "vision_tokens": tokens}

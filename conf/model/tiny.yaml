@@ -76,6 +76,16 @@ action_decoder:
 regression:
   hidden_dim: null
 
+heading_head:                # not in the paper (docs/model.md, "Heading correction"): δ̂, how far the car is turned from
+                             # the expert's heading, from the frame's vision tokens; trained on the yaw augmentation's
+                             # windows (needs data.features.augment.yaw), it turns the decoded trajectory by δ̂
+  enabled: false
+  hidden_dim: 64
+  scale_deg: 8.0             # δ is regressed as δ / scale (order 1 for the augmentation's ±4°/±8°)
+  max_correction_deg: 15.0   # the turn applied at inference is clamped to ±this
+  loss_weight: 1.0
+  standardise_momentum: 0.1  # BatchNorm momentum of the per-(token, channel) standardisation
+
 diffusion:
   d_model: 128
   bottleneck: mlp            # mlp (h_LLM -> d) | bypass (raw LLM state, d = LLM width; Table 4 "4096")

@@ -267,7 +267,8 @@ class ClipFeatureBuilder:
     # --- targets ------------------------------------------------------------------------------------------
 
     def targets(self, clip: Mapping[str, Any]) -> dict[str, torch.Tensor]:
-        """Supervision of one clip: waypoints, masks, actions and the end-of-instruction flag."""
+        """Supervision of one clip: waypoints, masks, actions, the end-of-instruction flag and the heading offset
+        of a yaw-rotated window (what ``model.heading_head`` learns)."""
         t = self.num_frames(clip)
         waypoints = np.asarray(clip["waypoints"][:t], dtype=np.float32).reshape(t, NUM_WAYPOINTS, 2)
         mask = np.asarray(clip.get("waypoint_mask", np.ones((t, NUM_WAYPOINTS), bool))[:t], dtype=bool)
@@ -275,12 +276,14 @@ class ClipFeatureBuilder:
         longitudinal = np.asarray(clip.get("longitudinal_action", np.full(t, -1))[:t], dtype=np.int64)
         end_flag = np.zeros(t, dtype=np.int64)
         end_flag[-1] = 1
+        heading_offset = np.full(t, float(clip.get("yaw_offset", 0.0)), dtype=np.float32)
         return {
             "waypoints": torch.from_numpy(np.ascontiguousarray(waypoints)),
             "waypoint_mask": torch.from_numpy(mask.reshape(t, NUM_WAYPOINTS)),
             "lateral_action": torch.from_numpy(lateral),
             "longitudinal_action": torch.from_numpy(longitudinal),
             "end_flag": torch.from_numpy(end_flag),
+            "heading_offset": torch.from_numpy(heading_offset),  # the yaw augmentation's δ (rad), 0 when unrotated
         }
 
     def sample(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, Any]:

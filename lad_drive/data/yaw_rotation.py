@@ -90,9 +90,10 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
 
     Cameras by their homography (``focal_px`` per view), LiDAR points and actor boxes rotated, the waypoints, the
     target point and the route ahead rotated (the same places, seen from the turned car), the ego yaw + δ (the
-    ego status reads yaw changes only, so it is unchanged). Labels stay: the manoeuvre is the same. A feature-cache
+    ego status reads yaw changes only, so it is unchanged) and ``yaw_offset`` += δ. Labels stay: the manoeuvre is the same. A feature-cache
     clip takes the cached tokens of offset ``token_index`` instead of rotating sensors."""
     out = dict(clip)
+    out["yaw_offset"] = float(clip.get("yaw_offset", 0.0)) + delta_rad  # the window's rotation: model.heading_head's target
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = rotate_xy(clip[name], delta_rad)

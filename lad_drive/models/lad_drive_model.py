@@ -19,6 +19,7 @@ from lad_drive.models import losses
 from lad_drive.models.checkpoints import load_vision_encoder_weights
 from lad_drive.models.diffusion_decoder import DiffusionDecoder
 from lad_drive.models.frozen_weights import fully_frozen
+from lad_drive.models.heading_head import HeadingHead, turn_points
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
 from lad_drive.models.qformer import InstructionQFormer
@@ -59,6 +60,11 @@ class LADDriveModel(nn.Module):
         self.action_decoder = ActionDecoder(cfg.action_decoder, hidden)
         self.chunk_size = int(cfg.vision_encoder.chunk_size)
         self.vision_context = None  # diffusion.vision_context's projection (built with the decoder)
+        self.heading_head = None
+        hcfg = cfg.get("heading_head")
+        if hcfg is not None and bool(hcfg.enabled):
+            self.heading_head = HeadingHead(hcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
+                                            int(cfg.vision_encoder.embed_dim))
         if self.kind == "diffusion":
             self._build_diffusion(cfg.diffusion, anchors, box, hidden)
         else:
@@ -217,14 +223,30 @@ class LADDriveModel(nn.Module):
             context = torch.cat([context, keys], dim=1)
         return readout, context, features["ego_status"][valid].float()
 
+    def _with_tokens(self, features: dict) -> dict:
+        """``features`` with the vision tokens computed once, for the paths that read them besides the Q-Former."""
+        if self.heading_head is None and self.vision_context is None:
+            return features
+        return {**features, "vision_tokens": self.encode_frames(features)}
+
     def training_loss(self, features: dict, targets: dict, lambda_action: float) -> dict[str, torch.Tensor]:
         """Weighted loss terms over valid frames (masked frames and waypoints contribute nothing); ``loss`` = sum."""
+        features = self._with_tokens(features)
         readout, context, ego = self.rows(features)
         valid = features["frame_mask"]
         actions = self.action_decoder(readout)
         gt, wp_mask = targets["waypoints"][valid].float(), targets["waypoint_mask"][valid]
         lcfg = self.cfg.loss
         out: dict[str, torch.Tensor] = {}
+        if self.heading_head is not None:
+            # The head learns the window's rotation; the trajectory heads learn the expert's path in the expert's
+            # own heading (the rotated targets turned back), which the head's δ̂ turns at inference.
+            if "heading_offset" not in targets:
+                raise ValueError("model.heading_head needs targets['heading_offset'] (ClipFeatureBuilder.targets)")
+            offset = targets["heading_offset"][valid].float()
+            out["loss_heading"] = float(self.cfg.heading_head.loss_weight) * self.heading_head.loss(
+                features["vision_tokens"][valid], offset)
+            gt = turn_points(gt, -offset)
         labels = targets["lateral_action"][valid]
         if self.kind == "diffusion":
             keep = wp_mask.any(dim=-1)
@@ -307,13 +329,17 @@ class LADDriveModel(nn.Module):
 
     def _predict(self, features: dict, generator: torch.Generator | None, last_frame_only: bool = False,
                  lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        features = self._with_tokens(features)
         readout, context, ego = self.rows(features)
         valid = features["frame_mask"]
+        pick = _last_valid(valid)[valid] if last_frame_only else slice(None)  # one row per clip, or every valid row
+        rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
+        if self.heading_head is not None:
+            delta = self.heading_head.correction(features["vision_tokens"][valid][pick])
+            rows["trajectory"], rows["modes"] = turn_points(rows["trajectory"], delta), turn_points(rows["modes"], delta)
+            rows["heading_correction"] = delta
         if last_frame_only:
-            pick = _last_valid(valid)[valid]  # one row per clip among the valid-frame rows
-            rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
             return {k: v[:, None] for k, v in rows.items()}
-        rows = self.heads_from_rows(readout, context, ego, generator, lateral_probs)
         return {k: _scatter_rows(v, valid) for k, v in rows.items()}
 
     def heads_from_rows(self, readout: torch.Tensor, context: torch.Tensor, ego: torch.Tensor,

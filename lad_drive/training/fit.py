@@ -47,6 +47,16 @@ def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
         )
 
 
+def check_heading_head(cfg: DictConfig) -> None:
+    """``model.heading_head`` learns the yaw augmentation's angle: without rotated windows its target is always 0."""
+    from lad_drive.data.yaw_rotation import yaw_offsets
+
+    head = cfg.model.get("heading_head")
+    if head is not None and bool(head.enabled) and not yaw_offsets(cfg.data.features):
+        raise ConfigError("model.heading_head.enabled needs yaw-rotated training windows to learn from: set "
+                          "data.features.augment.yaw.probability > 0")
+
+
 def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dict | None = None):
     from lad_drive.training.system import LADDriveSystem
 
@@ -103,6 +113,7 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
 
     if ckpt_path is not None:  # checked before anything is built (and before Lightning unpickles it)
         read_checkpoint(ckpt_path, RESUME_KEYS, RESUME_KEY)
+    check_heading_head(cfg)
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     system = build_system(cfg)
     if ckpt_path is None:

@@ -1,0 +1,56 @@
+"""HeadingHead: how far the car is turned from the heading the expert drove, read from the frame's vision tokens.
+
+Why (not in the paper; docs/model.md, "Heading correction"): at CPU scale the random-initialised Q-Former and LLM
+lose the scene — their output does not move when the sensors turn by 8°, although a linear probe reads the turn from
+the frozen encoder tokens at 0.98 (docs/results.md §9) — so a car that drifts a few degrees keeps drawing "straight
+ahead" in its own frame. The yaw-rotation augmentation (lad_drive.data.yaw_rotation) gives every rotated training
+window its exact angle δ. This head learns δ from the tokens alone, the decoder is trained on the expert's path in the
+expert's heading (the targets turned back by δ), and at inference the decoded trajectory is turned by the predicted
+δ̂. The two never compete: the head can only say "you are turned by δ̂", never "this road turns here", and the
+manoeuvre stays p̂'s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+class HeadingHead(nn.Module):
+    """[F, N, C] vision tokens → δ̂ [F] in radians (counter-clockwise positive: the car turned left of the expert)."""
+
+    def __init__(self, cfg, num_tokens: int, vision_dim: int):
+        super().__init__()
+        if num_tokens <= 0:
+            raise ValueError("model.heading_head needs the vision encoder's token count")
+        width = int(num_tokens) * int(vision_dim)
+        # The frozen tokens vary by a few per cent of their size (docs/results.md §8): standardise each (token,
+        # channel) over the training frames first (statistics travel in the checkpoint).
+        self.standardiser = nn.BatchNorm1d(width, affine=False, momentum=float(cfg.standardise_momentum))
+        self.mlp = nn.Sequential(nn.Linear(width, int(cfg.hidden_dim)), nn.GELU(), nn.Linear(int(cfg.hidden_dim), 1))
+        self.scale = math.radians(float(cfg.scale_deg))  # the regression target is δ / scale (order 1)
+        self.max_correction = math.radians(float(cfg.max_correction_deg))
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Unclamped δ̂ [F] (radians) of every frame's tokens [F, N, C]."""
+        return self.mlp(self.standardiser(tokens.float().flatten(1)))[:, 0] * self.scale
+
+    def correction(self, tokens: torch.Tensor) -> torch.Tensor:
+        """The turn [F] applied to decoded trajectories: δ̂ clamped to ±``max_correction_deg`` (the head has seen
+        only the augmentation's angles; beyond them it extrapolates)."""
+        return self.forward(tokens).clamp(-self.max_correction, self.max_correction)
+
+    def loss(self, tokens: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
+        """Smooth-L1 of δ̂ / scale against the window's true rotation δ / scale [F] (0 for unrotated windows)."""
+        return nn.functional.smooth_l1_loss(self.forward(tokens) / self.scale, offset.float() / self.scale)
+
+
+def turn_points(points: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+    """Points [F, ..., 2] (x forward, y left) seen from a car turned left by ``delta`` [F] radians: R(−δ)·p per row,
+    the torch twin of lad_drive.data.yaw_rotation.rotate_xy."""
+    shape = (delta.shape[0],) + (1,) * (points.dim() - 2)
+    c, s = torch.cos(delta).view(shape).to(points), torch.sin(delta).view(shape).to(points)
+    x, y = points[..., 0], points[..., 1]
+    return torch.stack([c * x + s * y, -s * x + c * y], dim=-1)
