@@ -61,13 +61,19 @@ def heading_error_deg(world) -> float | None:
 
 
 def trace_line(world, agent, oracle: np.ndarray) -> str:
-    """One tick of ``--trace``: the car's offset from the route (m, + = left), the model's waypoints (ego frame),
-    the oracle's lateral offsets and p̂."""
+    """One tick of ``--trace``: the car's offset from the route (m, + = left), its heading error away from
+    junctions (+ = turned left of the road) and the heading head's δ̂ (when the model has one), the model's
+    waypoints (ego frame), the oracle's lateral offsets and p̂."""
     route = world.scene.route
     offset = -float(to_ego(world, route.points[route.at(world.progress)][None])[0, 1])  # car left of the route: +
     trajectory = agent.last.trajectory
     probs = agent.last.action_probs
+    heading = heading_error_deg(world)
+    heading_text = "junction" if heading is None else f"{heading:+5.1f}°"
+    turn = agent.last.heading_correction
+    turn_text = "" if turn is None else f" δ̂ {math.degrees(turn):+5.1f}°"
     return (f"tick {world.tick:4d} progress {world.progress:6.1f} m speed {world.ego.speed:4.1f} offset {offset:+5.2f}"
+            f" heading {heading_text}{turn_text}"
             f" | model x {np.round(trajectory[:, 0], 1)} y {np.round(trajectory[:, 1], 2)}"
             f" | oracle y {np.round(oracle[:, 1], 2)}"
             f" | p̂ {np.round(np.asarray(probs).reshape(-1), 2) if probs is not None else '-'}")
