@@ -8,13 +8,14 @@ of 1 means the model steers back exactly as the expert's path asks, 0 that it ig
 is the same for every δ (paired). Last line: how far the endpoints move when every camera is black (0 = the
 trajectory does not come from the images).
 
-    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8] [--yaw-history -8 8] [--probe 8]
+    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8] [--yaw-history -8 8] [--probe 8] [--decompose 8]
 
 ``--yaw-history``: the sensors unchanged, but the ego status says the car has turned by δ over its window (a
 linear ramp of the yaw): how much of the trajectory follows the car's own recent turning rather than the road
 (a copycat loop closed loop: a drift the model continues). ``--probe δ``: where the turn is lost — at each stage
 (encoder tokens, Q-Former tokens, LLM readout) how much ±δ moves the representation against its spread over
-frames, and whether a linear probe can still tell +δ from −δ.
+frames, and whether a linear probe can still tell +δ from −δ. ``--decompose δ``: the response to the LiDAR turned
+alone, the cameras alone, and the cameras' replicated border alone (an artefact of the augmentation).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from lad_drive.constants import LATERAL_ACTION_INDEX
 from lad_drive.data.datamodule import ClipDataModule
 from lad_drive.data.reader import decode_clip
 from lad_drive.data.shards import ShardManifest
-from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, view_focal_lengths
+from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, rotate_images, view_focal_lengths
 from lad_drive.eval.openloop import eval_data_config
 from lad_drive.models.trained import load_model_from_checkpoint
 
@@ -92,6 +93,45 @@ def probe(plain: np.ndarray, left: np.ndarray, right: np.ndarray, ridge: float =
     return sensitivity, accuracy
 
 
+def decompose(model, data_cfg, focal, degrees: float, base_pred, base_true, seed: int) -> None:
+    """The endpoint's response to a turn by ``degrees`` from the LiDAR alone, the cameras alone, and the cameras'
+    border alone. The last keeps every camera's content where it was but leaves the replicated border that a turn
+    by −``degrees`` leaves (turned there and back): a model that follows it reads the augmentation's artefact, which
+    a real turn of the car never shows."""
+    delta = math.radians(degrees)
+
+    def lidar_only(raw):
+        clip = decode_clip(raw)
+        turned = rotate_clip(clip, delta, focal)
+        return {**turned, **{k: v for k, v in clip.items() if k.startswith("rgb_")}}
+
+    def cameras_only(raw):
+        clip = decode_clip(raw)
+        turned = rotate_clip(clip, delta, focal)
+        return {**turned, "lidar": clip["lidar"]}
+
+    def border_only(raw):
+        clip = dict(decode_clip(raw))
+        for key in [k for k in clip if k.startswith("rgb_")]:
+            there = rotate_images(np.asarray(clip[key]), delta, focal[key[len("rgb_"):]])
+            clip[key] = rotate_images(there, -delta, focal[key[len("rgb_"):]])
+        return clip
+
+    full_back, _ = endpoints(model, data_cfg, lambda raw: rotate_clip(decode_clip(raw), -delta, focal), seed)
+    back_shift = float(np.mean(full_back - base_pred))
+    print(f"{'turned':>34s} {'expert shift m':>15s} {'model shift m':>14s} {'response':>9s}   (δ = {degrees:+g} deg)")
+    for name, decode in (("LiDAR only (cameras as they were)", lidar_only), ("cameras only (LiDAR as it was)",
+                                                                                cameras_only)):
+        pred, true = endpoints(model, data_cfg, decode, seed)
+        expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
+        print(f"{name:>34s} {expert_shift:+15.2f} {model_shift:+14.2f} {model_shift / expert_shift:9.2f}")
+    pred, _ = endpoints(model, data_cfg, border_only, seed)
+    model_shift = float(np.mean(pred - base_pred))
+    print(f"{'camera border only (there and back)':>34s} {0.0:+15.2f} {model_shift:+14.2f}   "
+          f"= {model_shift / back_shift:+.2f} of the model's shift for a real turn by {-degrees:+g} deg "
+          f"({back_shift:+.2f} m)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
@@ -100,6 +140,9 @@ def main() -> None:
     parser.add_argument("--yaw-history", type=float, nargs="*", default=[], help="degrees turned over the window")
     parser.add_argument("--probe", type=float, default=None, metavar="DEG",
                         help="also say at which stage the model loses a turn by DEG: sensitivity and probe accuracy")
+    parser.add_argument("--decompose", type=float, default=None, metavar="DEG",
+                        help="also turn only the LiDAR, only the cameras, and only the cameras' replicated border "
+                             "(cameras turned by DEG and back): what the response is made of")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     model, hparams = load_model_from_checkpoint(args.checkpoint)
@@ -122,6 +165,9 @@ def main() -> None:
         pred, true = endpoints(model, data_cfg, turned_by(degrees), args.seed)
         expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
         print(f"{degrees:+10.1f} {expert_shift:+15.2f} {model_shift:+14.2f} {model_shift / expert_shift:9.2f}")
+
+    if args.decompose is not None:
+        decompose(model, data_cfg, focal, args.decompose, base_pred, base_true, args.seed)
 
     for degrees in args.yaw_history:
         def ramp(raw, delta=math.radians(degrees)):
