@@ -93,3 +93,19 @@ def test_the_switch_needs_rotated_windows():
         check_heading_head(cfg)
     OmegaConf.update(cfg, "data.features.augment.yaw.probability", 0.5)
     check_heading_head(cfg)
+
+
+def test_the_standardiser_uses_the_statistics_of_every_training_row_not_the_batch():
+    """Rows seen in two batches are standardised by the mean and variance of all of them, in training as in eval."""
+    from lad_drive.models.heading_head import RunningStandardiser
+
+    g = torch.Generator().manual_seed(0)
+    rows = torch.randn(12, 3, generator=g) * torch.tensor([1.0, 5.0, 0.1]) + torch.tensor([2.0, -1.0, 7.0])
+    norm = RunningStandardiser(3, eps=0.0).train()
+    norm(rows[:4])
+    out = norm(rows[4:])
+    assert torch.allclose(norm.mean, rows.mean(0), atol=1e-5)
+    assert torch.allclose(norm.var, rows.var(0, unbiased=False), atol=1e-4)
+    expected = (rows[4:] - rows.mean(0)) / rows.std(0, unbiased=False)
+    assert torch.allclose(out, expected, atol=1e-4)
+    assert torch.allclose(norm.eval()(rows[4:]), expected, atol=1e-4) and float(norm.count) == 12

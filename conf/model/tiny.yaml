@@ -84,7 +84,7 @@ heading_head:                # not in the paper (docs/model.md, "Heading correct
   scale_deg: 8.0             # δ is regressed as δ / scale (order 1 for the augmentation's ±4°/±8°)
   max_correction_deg: 15.0   # the turn applied at inference is clamped to ±this
   loss_weight: 1.0
-  standardise_momentum: 0.1  # BatchNorm momentum of the per-(token, channel) standardisation
+  standardise_eps: 1.0e-5    # of the per-(token, channel) standardisation by the training frames' running statistics
 
 diffusion:
   d_model: 128

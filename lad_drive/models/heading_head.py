@@ -28,7 +28,7 @@ class HeadingHead(nn.Module):
         width = int(num_tokens) * int(vision_dim)
         # The frozen tokens vary by a few per cent of their size (docs/results.md §8): standardise each (token,
         # channel) over the training frames first (statistics travel in the checkpoint).
-        self.standardiser = nn.BatchNorm1d(width, affine=False, momentum=float(cfg.standardise_momentum))
+        self.standardiser = RunningStandardiser(width, float(cfg.standardise_eps))
         self.mlp = nn.Sequential(nn.Linear(width, int(cfg.hidden_dim)), nn.GELU(), nn.Linear(int(cfg.hidden_dim), 1))
         self.scale = math.radians(float(cfg.scale_deg))  # the regression target is δ / scale (order 1)
         self.max_correction = math.radians(float(cfg.max_correction_deg))
@@ -45,6 +45,35 @@ class HeadingHead(nn.Module):
     def loss(self, tokens: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
         """Smooth-L1 of δ̂ / scale against the window's true rotation δ / scale [F] (0 for unrotated windows)."""
         return nn.functional.smooth_l1_loss(self.forward(tokens) / self.scale, offset.float() / self.scale)
+
+
+class RunningStandardiser(nn.Module):
+    """Per-feature standardisation by the running mean and variance of every training row seen so far, in training
+    as at inference.
+
+    Not BatchNorm: a training batch is a few clips of correlated frames, and a window is rotated as a whole, so
+    batch statistics would subtract part of the very rotation the head must read, and normalise differently in
+    training than at inference. The encoder is frozen, so its tokens' distribution does not drift and the
+    cumulative statistics (Chan et al.'s parallel update) converge to the training set's."""
+
+    def __init__(self, width: int, eps: float):
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("mean", torch.zeros(width))
+        self.register_buffer("var", torch.ones(width))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training and x.shape[0] > 0:
+            with torch.no_grad():
+                n, seen = float(x.shape[0]), float(self.count)
+                batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
+                total = seen + n
+                delta = batch_mean - self.mean
+                self.var.copy_((self.var * seen + batch_var * n + delta.square() * seen * n / total) / total)
+                self.mean.add_(delta * (n / total))
+                self.count.fill_(total)
+        return (x - self.mean) / torch.sqrt(self.var + self.eps)
 
 
 def turn_points(points: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
