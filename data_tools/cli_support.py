@@ -7,23 +7,15 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from lad_drive.config import CONF_DIR
+from lad_drive.config import load_group
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest
 from lad_drive.errors import CommandError
 
 
 def load_group_config(group: str, name_or_path: str | None, overrides: dict | None = None) -> dict:
-    """``conf/<group>/<name>.yaml`` (or a YAML path) with non-None ``overrides`` merged on top."""
-    name_or_path = name_or_path or "default"
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = CONF_DIR / group / f"{name_or_path}.yaml"
-    if not path.is_file():
-        available = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-        raise CommandError(f"{group} config {name_or_path!r} not found (available: {available})")
-    cfg = OmegaConf.load(path)
-    clean = {k: v for k, v in (overrides or {}).items() if v is not None}
-    return OmegaConf.to_container(OmegaConf.merge(cfg, clean), resolve=True)
+    """``conf/<group>/<name>.yaml`` (or a YAML path) over the group's default, with the CLI's non-None
+    ``overrides`` on top, as a plain dict."""
+    return OmegaConf.to_container(load_group(group, name_or_path, overrides), resolve=True)
 
 
 def resolve_shards(specs: list[str], split: str | None = None) -> list[str]:

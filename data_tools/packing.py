@@ -38,7 +38,7 @@ from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
 from data_tools.labeling import LabelingConfig
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
-from lad_drive.config import CONF_DIR
+from lad_drive.config import load_group
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
@@ -59,36 +59,20 @@ LABEL_SOURCES = ("geometric", "gt_command")
 
 def load_pack_config(name_or_path: str | Path = "default", overrides: Mapping | None = None,
                      labeling: str | Path | Mapping | None = "default") -> dict:
-    """``conf/pack/<name>.yaml`` (or a YAML path) with ``conf/labeling/<labeling>.yaml`` under ``labeling``.
+    """``conf/pack/<name>.yaml`` (or a YAML path) over ``default.yaml``, with ``conf/labeling/<labeling>.yaml`` under
+    ``labeling``.
 
     ``overrides`` (a nested mapping) is merged last. Returns a plain dict (what the manifest records).
     """
-    cfg = OmegaConf.merge(_yaml(CONF_DIR / "pack" / "default.yaml"), _yaml(_conf_path("pack", name_or_path)))
+    cfg = load_group("pack", name_or_path)
     if isinstance(labeling, Mapping):
         label_cfg = OmegaConf.create(dict(labeling))
     else:
-        label_cfg = _yaml(_conf_path("labeling", labeling or "default"))
+        label_cfg = load_group("labeling", labeling or "default")
     cfg = OmegaConf.merge(cfg, {"labeling": label_cfg})
     if overrides:
         cfg = OmegaConf.merge(cfg, OmegaConf.create(_plain(overrides)))
     return OmegaConf.to_container(cfg, resolve=True)
-
-
-def _conf_path(group: str, name_or_path: str | Path) -> Path:
-    path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml"):
-        if not path.is_file():
-            raise ConfigError(f"{group} config {path} does not exist")
-        return path
-    path = CONF_DIR / group / f"{name_or_path}.yaml"
-    if not path.is_file():
-        names = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-        raise ConfigError(f"{group} config {name_or_path!r} not found; available: {names}")
-    return path
-
-
-def _yaml(path: Path) -> DictConfig:
-    return OmegaConf.load(path)
 
 
 def _plain(cfg) -> dict:

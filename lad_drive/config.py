@@ -81,15 +81,56 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
 
 
 def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
-    """``cfg`` with dotlist overrides (``a.b=1``) merged in; a malformed override is a ConfigError naming ``what``."""
+    """``cfg`` with overrides merged in: a dotlist (``["a.b=1"]``) or a nested mapping (its None values skipped at
+    the top level: unset CLI options). A malformed override is a ConfigError naming ``what``."""
     from lad_drive.errors import ConfigError
 
     if not overrides:
         return cfg
     try:
-        return OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-    except Exception as exc:  # OmegaConf raises several types for malformed dotlists
-        raise ConfigError(f"bad {what} override in {list(overrides)}: {exc}") from exc
+        if isinstance(overrides, Mapping):
+            delta = OmegaConf.create({k: v for k, v in overrides.items() if v is not None})
+        else:
+            delta = OmegaConf.from_dotlist(list(overrides))
+        return OmegaConf.merge(cfg, delta)
+    except Exception as exc:  # OmegaConf raises several types for malformed overrides
+        raise ConfigError(f"bad {what} override in {overrides}: {exc}") from exc
+
+
+def load_group(group: str, name_or_path: str | Path | None = "default", overrides=None, *,
+               base: str | None = "default", what: str | None = None) -> DictConfig:
+    """The one loader of a ``conf/<group>/`` file outside a Hydra app (agent, sim, pack, labeling, anchors,
+    reproduce, ...): ``<base>.yaml``, merged with ``name_or_path`` (a file of the group, or a YAML path) unless it
+    is the base, then with ``overrides`` (see :func:`merge_dotlist`). Files other than the base are deltas: they
+    state only what they change, and lists are replaced whole. ``base=None`` loads the named file alone.
+
+    Every problem is a one-line ConfigError naming ``what`` (default: the group) and, for an unknown name, the
+    files the group holds.
+    """
+    from lad_drive.errors import ConfigError
+
+    what = what or group
+    folder = CONF_DIR / group
+    name = str(name_or_path or base or "default")
+
+    def path_of(entry: str) -> Path:
+        path = Path(entry)
+        if path.suffix in (".yaml", ".yml") or os.sep in entry:  # a file of the user's, not a name in the group
+            if not path.is_file():
+                raise ConfigError(f"{what} config {path} does not exist")
+            return path
+        path = folder / f"{entry}.yaml"
+        if not path.is_file():
+            if entry == base or not folder.is_dir():
+                raise ConfigError(f"{what} config {path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
+            known = sorted(p.stem for p in folder.glob("*.yaml"))
+            raise ConfigError(f"{what} config {entry!r} not found (conf/{group}/ holds {known})")
+        return path
+
+    cfg = OmegaConf.load(path_of(base)) if base is not None else OmegaConf.create({})
+    if name != base:
+        cfg = OmegaConf.merge(cfg, OmegaConf.load(path_of(name)))
+    return merge_dotlist(cfg, overrides, what)
 
 
 def dataclass_from_mapping(cls, cfg, section: str):

@@ -104,3 +104,37 @@ def test_select_reads_dotted_keys_from_dicts_omegaconf_and_objects():
     structured = OmegaConf.create(plain)
     OmegaConf.set_struct(structured, True)
     assert select(structured, "data.unknown", default="d") == "d"
+
+
+def test_load_group_is_a_base_plus_a_delta_plus_overrides(tmp_path):
+    """``conf/<group>/default.yaml``, then the named file's changes, then overrides (a dotlist or a mapping whose
+    None values are unset CLI options); an unknown name lists the group's files; a YAML path is a user's delta."""
+    from lad_drive.config import load_group
+    from lad_drive.errors import ConfigError
+
+    base = load_group("pack")
+    embedded = load_group("pack", "embedded")
+    assert set(base) <= set(embedded) and embedded.jpeg_quality == 85  # a delta: default's keys are all there
+    assert load_group("pack", "embedded", ["jpeg_quality=70"]).jpeg_quality == 70
+    assert load_group("pack", "embedded", {"jpeg_quality": None}).jpeg_quality == 85
+    user = tmp_path / "mine.yaml"
+    user.write_text("jpeg_quality: 60\n")
+    assert load_group("pack", str(user)).jpeg_quality == 60 and set(base) <= set(load_group("pack", str(user)))
+    assert set(load_group("pack", str(user), base=None)) == {"jpeg_quality"}
+    with pytest.raises(ConfigError, match=r"pack config 'nope' not found \(conf/pack/ holds \['default', 'embedded'\]\)"):
+        load_group("pack", "nope")
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_group("pack", str(tmp_path / "missing.yaml"))
+    with pytest.raises(ConfigError, match="bad study override"):
+        load_group("reproduce", overrides=["seeds=[1"], what="study")
+
+
+def test_conf_files_are_read_by_the_one_loader():
+    """Only lad_drive/config.py opens conf/ YAML files (Hydra composes the rest); a run's resolved_config.yaml is
+    an artefact, read where it is used."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    readers = sorted(str(p.relative_to(root)) for package in ("lad_drive", "data_tools")
+                     for p in (root / package).rglob("*.py") if "OmegaConf.load(" in p.read_text(encoding="utf-8"))
+    assert readers == ["lad_drive/config.py", "lad_drive/reproduce/aggregate.py", "lad_drive/reproduce/driver.py"]

@@ -275,7 +275,7 @@ def test_labeling_config_rejects_unknown_keys_and_bad_values():
 def test_the_shipped_yaml_holds_every_knob_with_the_documented_defaults():
     from omegaconf import OmegaConf
 
-    from data_tools.cli_support import CONF_DIR
+    from lad_drive.config import CONF_DIR
 
     yaml = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "labeling" / "default.yaml"))
     assert set(yaml) == {f.name for f in fields(LabelingConfig)}

@@ -77,13 +77,12 @@ class LADDriveCarlaAgent(AutonomousAgent):
         """``path_to_conf_file``: a delta over conf/agent/default.yaml (e.g. conf/agent/carla.yaml)."""
         from omegaconf import OmegaConf
 
+        from lad_drive.config import load_group
+
         self.track = Track.SENSORS
         cfg = load_agent_config("carla")
         if path_to_conf_file:
-            try:
-                cfg = OmegaConf.merge(cfg, OmegaConf.load(path_to_conf_file))
-            except FileNotFoundError:
-                raise ConfigError(f"agent config {path_to_conf_file} not found (--agent-config)") from None
+            cfg = OmegaConf.merge(cfg, load_group("agent", path_to_conf_file, base=None, what="--agent-config"))
         self.cfg = cfg
         self.carla_cfg = cfg.carla
         self.camera_ids = dict(self.carla_cfg.camera_ids)

@@ -7,7 +7,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import CONF_DIR, merge_dotlist
+from lad_drive.config import load_group
 from lad_drive.errors import ConfigError
 
 AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_loop", "preprocess", "expect")
@@ -15,19 +15,7 @@ AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_
 
 def load_agent_config(name: str = "default", overrides: Sequence[str] | None = None) -> DictConfig:
     """``conf/agent/default.yaml``, merged with ``conf/agent/<name>.yaml`` and dotlist ``overrides``."""
-    agent_dir = CONF_DIR / "agent"
-    base_path = agent_dir / "default.yaml"
-    if not base_path.is_file():
-        raise ConfigError(f"agent config {base_path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
-    cfg = OmegaConf.load(base_path)
-    if name != "default":
-        delta = agent_dir / f"{name}.yaml"
-        if not delta.is_file():
-            known = sorted(p.stem for p in agent_dir.glob("*.yaml"))
-            raise ConfigError(f"agent config {name!r} not found in {agent_dir}; known: {known}")
-        cfg = OmegaConf.merge(cfg, OmegaConf.load(delta))
-    cfg = merge_dotlist(cfg, overrides, "agent")
-    return cfg
+    return load_group("agent", name, overrides)
 
 
 def as_agent_config(cfg: Any) -> DictConfig:

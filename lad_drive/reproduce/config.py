@@ -5,23 +5,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig
 
-from lad_drive.config import CONF_DIR
+from lad_drive.config import CONF_DIR, load_group
 from lad_drive.errors import ConfigError
 
 STUDY_DIR = CONF_DIR / "reproduce"
 BASE_NAME = "default"
-
-
-def _load(name_or_path: str | Path) -> DictConfig:
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = STUDY_DIR / f"{name_or_path}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in STUDY_DIR.glob("*.yaml"))
-        raise ConfigError(f"study config {name_or_path!r} not found (conf/reproduce/ holds {known})")
-    return OmegaConf.load(path)
 
 
 def load_study_config(name_or_path: str | Path = BASE_NAME, overrides: Sequence[str] | None = None) -> DictConfig:
@@ -29,14 +19,7 @@ def load_study_config(name_or_path: str | Path = BASE_NAME, overrides: Sequence[
 
     Lists (table rows, seeds, suites, overrides) are replaced, not concatenated, so a variant states them whole.
     """
-    cfg = _load(BASE_NAME)
-    if str(name_or_path) != BASE_NAME:
-        cfg = OmegaConf.merge(cfg, _load(name_or_path))
-    if overrides:
-        try:
-            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-        except Exception as exc:  # OmegaConf raises several types for malformed dotlists
-            raise ConfigError(f"bad study override in {list(overrides)}: {exc}") from exc
+    cfg = load_group("reproduce", name_or_path, overrides, base=BASE_NAME, what="study")
     validate_study_config(cfg)
     return cfg
 

@@ -13,9 +13,8 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
 
-from lad_drive.config import CONF_DIR
+from lad_drive.config import load_group
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 from lad_drive.sim.config import as_sim_config, plain_config
@@ -28,15 +27,7 @@ BENCHMARK_CONFIG = "default"
 
 def load_benchmark_config(name_or_path: str | Path = BENCHMARK_CONFIG, overrides: dict | None = None):
     """``conf/benchmark/<name>.yaml`` (or a YAML path) with ``overrides`` (a nested mapping) merged on top."""
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = CONF_DIR / "benchmark" / f"{name_or_path}.yaml"
-    if not path.is_file():
-        raise ConfigError(f"benchmark config {path} does not exist")
-    cfg = OmegaConf.load(path)
-    if overrides:
-        cfg = OmegaConf.merge(cfg, OmegaConf.create(dict(overrides)))
-    return plain_config(cfg)
+    return plain_config(load_group("benchmark", name_or_path, overrides, base=None))
 
 
 def track_names(bench=None) -> list[str]:

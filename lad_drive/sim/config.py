@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import CONF_DIR, merge_dotlist
+from lad_drive.config import load_group, merge_dotlist
 from lad_drive.errors import ConfigError
 
 SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder")
@@ -14,16 +14,8 @@ SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder"
 
 def load_sim_config(overrides: Sequence[str] | None = None) -> DictConfig:
     """``{world, sensors, expert, suites, recorder}`` from ``conf/sim/*.yaml`` with dotlist overrides (``sensors.cameras.width=96``)."""
-    sim_dir = CONF_DIR / "sim"
-    parts = {}
-    for name in SIM_PARTS:
-        path = sim_dir / f"{name}.yaml"
-        if not path.is_file():
-            raise ConfigError(f"embedded world config {path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
-        parts[name] = OmegaConf.load(path)
-    cfg = OmegaConf.create(parts)
-    cfg = merge_dotlist(cfg, overrides, "embedded world")
-    return cfg
+    parts = {name: load_group("sim", name, base=None, what="embedded world") for name in SIM_PARTS}
+    return merge_dotlist(OmegaConf.create(parts), overrides, "embedded world")
 
 
 class AttrDict(dict):
