@@ -56,3 +56,23 @@ def test_perception_targets_and_heads_carry_the_lane_layout():
     assert heads(torch.zeros(2, 7, 16))["lane"].shape == (2, 5, 2)
     with pytest.raises(Exception, match="lane_points"):
         PerceptionTargets([-8, -16], [24, 16], 8, lane_points=4)({"route_ahead": lane}, 3)
+
+
+def test_the_heading_target_adds_one_query_and_needs_rotated_clips():
+    """``pretrain.heading_target``: one more query regresses the yaw augmentation's angle (δ / scale), so the frozen
+    tokens carry how far the car is turned from the expert's heading; off, the heads are as before."""
+    from omegaconf import OmegaConf
+
+    from lad_drive.config import compose
+    from lad_drive.errors import ConfigError
+    from lad_drive.training.pretrain_encoder import pretrain_encoder
+
+    plain = PerceptionHeads(16, 8, 2, 32, 0.02, 3)
+    turned = PerceptionHeads(16, 8, 2, 32, 0.02, 3, heading=True)
+    assert turned.num_queries == plain.num_queries + 1 and "heading" not in plain(torch.zeros(2, 7, 16))
+    out = turned(torch.zeros(2, 7, 16))
+    assert out["heading"].shape == (2,) and out["light"].shape[0] == 2 and out["junction"].shape == (2, 3)
+    cfg = compose(["experiment=tiny", "pretrain.heading_target=true"])
+    with pytest.raises(ConfigError, match="augment.yaw.probability"):
+        pretrain_encoder(cfg)
+    assert OmegaConf.select(cfg, "pretrain.loss_weights.heading") == 1.0

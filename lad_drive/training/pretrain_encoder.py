@@ -12,6 +12,7 @@ embedded default runs this before instruction finetuning and then freezes the en
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -89,14 +90,16 @@ class PerceptionTargets:
 
 
 class PerceptionHeads(nn.Module):
-    """Learned queries (G² BEV cells, 5 waypoints, 1 light, 1 junction) cross-attend to the encoder tokens."""
+    """Learned queries (G² BEV cells, 5 waypoints, [lane points], [1 heading], 1 light, 1 junction) cross-attend to
+    the encoder tokens."""
 
     def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float,
-                 junction_classes: int, lane_points: int = 0):
+                 junction_classes: int, lane_points: int = 0, heading: bool = False):
         super().__init__()
         self.cells = cells
         self.lane_points = int(lane_points)
-        self.num_queries = cells * cells + NUM_WAYPOINTS + self.lane_points + 2
+        self.has_heading = bool(heading)
+        self.num_queries = cells * cells + NUM_WAYPOINTS + self.lane_points + int(self.has_heading) + 2
         self.queries = nn.Parameter(torch.randn(self.num_queries, embed_dim) * init_std)
         self.decoder = nn.TransformerDecoderLayer(embed_dim, num_heads, ffn_dim, dropout=0.0, batch_first=True,
                                                   norm_first=True)
@@ -106,6 +109,8 @@ class PerceptionHeads(nn.Module):
         self.junction = nn.Linear(embed_dim, junction_classes)
         # Only with lane points: an unused layer would still draw from the RNG and change every other weight.
         self.lane = nn.Linear(embed_dim, 2) if self.lane_points else None
+        # The yaw augmentation's angle (the car turned from the expert's heading): what model.heading_head reads.
+        self.heading = nn.Linear(embed_dim, 1) if self.has_heading else None
 
     def forward(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
         q = self.decoder(self.queries.expand(tokens.shape[0], -1, -1).to(tokens.dtype), tokens)
@@ -115,6 +120,7 @@ class PerceptionHeads(nn.Module):
             "waypoints": self.waypoint(q[:, g2 : g2 + NUM_WAYPOINTS]),
             **({"lane": self.lane(q[:, g2 + NUM_WAYPOINTS : g2 + NUM_WAYPOINTS + self.lane_points])}
                if self.lane is not None else {}),
+            **({"heading": self.heading(q[:, -3]).squeeze(-1)} if self.heading is not None else {}),
             "light": self.light(q[:, -2]),
             "junction": self.junction(q[:, -1]),
         }
@@ -145,7 +151,9 @@ class EncoderPretrainSystem(pl.LightningModule):
         self.encoder = build_vision_encoder(OmegaConf.create(dict(encoder_cfg)))
         self.heads = PerceptionHeads(int(self.encoder.embed_dim), int(cfg.bev.cells), int(cfg.head.num_heads),
                                      int(cfg.head.ffn_dim), float(cfg.head.init_std),
-                                     len(cfg.get("junction_bins_m", [])) + 1, int(cfg.get("lane_points", 0)))
+                                     len(cfg.get("junction_bins_m", [])) + 1, int(cfg.get("lane_points", 0)),
+                                     bool(cfg.get("heading_target", False)))
+        self.heading_scale = math.radians(float(cfg.get("heading_scale_deg", 8.0)))
         self.views = list(self.encoder.views)
 
     def _frame_inputs(self, features: Mapping[str, torch.Tensor], chosen: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -192,6 +200,12 @@ class EncoderPretrainSystem(pl.LightningModule):
             for i, metres in enumerate(ROUTE_AHEAD_M[: lateral.shape[1]]):
                 lane_metrics[f"lane_lateral_error_{metres:g}m"] = (
                     (err[:, i, 1] * lateral[:, i]).sum() / lateral[:, i].sum().clamp(min=1)).detach()
+        if self.heads.heading is not None:
+            offset = targets["heading_offset"].flatten(0, 1)[flat].float()
+            terms["loss_heading"] = float(w.get("heading", 0.0)) * F.smooth_l1_loss(
+                out["heading"].float(), offset / self.heading_scale)
+            lane_metrics["heading_error_deg"] = math.degrees(self.heading_scale) * (
+                out["heading"].float() - offset / self.heading_scale).abs().mean().detach()
         junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
             **terms,
@@ -246,6 +260,12 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     from lad_drive.models.tokenizer import build_tokenizer
 
     pcfg = cfg.pretrain
+    if bool(pcfg.get("heading_target", False)):
+        from lad_drive.data.yaw_rotation import yaw_offsets
+
+        if not yaw_offsets(cfg.data.features):
+            raise ConfigError("pretrain.heading_target needs yaw-rotated clips to learn from: set "
+                              "data.features.augment.yaw.probability > 0")
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     encoder_cfg = OmegaConf.to_container(cfg.model.vision_encoder, resolve=True)
     system = EncoderPretrainSystem(encoder_cfg, OmegaConf.to_container(pcfg, resolve=True))
