@@ -148,11 +148,11 @@ def _stage_llm_weights(cfg: DictConfig, context: dict) -> dict:
 
 def _stage_pretrain_encoder(cfg: DictConfig, context: dict) -> dict:
     """Perception pretraining of the small vision encoder; later stages load (and freeze) it."""
-    from lad_drive.training.pretrain_encoder import pretrain_encoder, pretrained_encoder_path
+    from lad_drive.training.pretrain_encoder import encoder_matches_recipe, pretrain_encoder, pretrained_encoder_path
 
     out = pretrained_encoder_path(cfg)
     manifest = Path(str(cfg.data.shards_dir)) / "manifest.json"
-    if _skip(cfg) and _up_to_date([out], [manifest]):
+    if _skip(cfg) and _up_to_date([out], [manifest]) and encoder_matches_recipe(out, cfg):
         return {"encoder_checkpoint": str(out), "pretrain": "up to date"}
     result = pretrain_encoder(cfg)
     return {"encoder_checkpoint": result["checkpoint"], "pretrain": result["metrics"]}

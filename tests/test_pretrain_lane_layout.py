@@ -76,3 +76,25 @@ def test_the_heading_target_adds_one_query_and_needs_rotated_clips():
     with pytest.raises(ConfigError, match="augment.yaw.probability"):
         pretrain_encoder(cfg)
     assert OmegaConf.select(cfg, "pretrain.loss_weights.heading") == 1.0
+
+
+def test_an_encoder_is_reused_only_for_the_recipe_it_was_pretrained_with(tmp_path):
+    """The pipeline's pretraining stage skips only when the saved encoder's recipe (pretraining config, encoder
+    architecture, augmentation) is the one asked for: its output path and how later stages use it do not count,
+    an encoder saved before recipes were recorded is pretrained again."""
+    from omegaconf import OmegaConf
+
+    from lad_drive.config import compose
+    from lad_drive.training.pretrain_encoder import encoder_matches_recipe, pretrain_recipe, save_encoder
+
+    cfg = compose(["experiment=tiny"])
+    path = save_encoder(torch.nn.Linear(2, 2), tmp_path / "encoder.pt", {"recipe": pretrain_recipe(cfg)})
+    assert encoder_matches_recipe(path, cfg)
+    same = compose(["experiment=tiny", f"pretrain.output={tmp_path}/elsewhere.pt", "model.vision_encoder.frozen=false"])
+    assert encoder_matches_recipe(path, same)
+    flipped = f"pretrain.heading_target={str(not cfg.pretrain.heading_target).lower()}"
+    for change in ("pretrain.epochs=7", "data.features.augment.yaw.probability=0.25", flipped):
+        assert not encoder_matches_recipe(path, compose(["experiment=tiny", change])), change
+    old = save_encoder(torch.nn.Linear(2, 2), tmp_path / "old.pt", {"metrics": {}})
+    assert not encoder_matches_recipe(old, cfg) and not encoder_matches_recipe(tmp_path / "missing.pt", cfg)
+    assert OmegaConf.select(cfg, "pretrain.output") not in str(pretrain_recipe(cfg))

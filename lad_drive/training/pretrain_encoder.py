@@ -12,6 +12,7 @@ embedded default runs this before instruction finetuning and then freezes the en
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -237,6 +238,32 @@ class EncoderPretrainSystem(pl.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
 
+# Encoder keys that say how later stages use the weights, not how they were made.
+_USE_KEYS = ("checkpoint", "frozen", "require_checkpoint")
+
+
+def pretrain_recipe(cfg: DictConfig) -> dict:
+    """What the pretrained weights depend on besides the shards: the pretraining config (less its output path),
+    the encoder's architecture and the training augmentation its clips pass through. Saved with the encoder; the
+    pipeline pretrains again when the config asks for another recipe (a file time alone cannot tell)."""
+    pretrain = OmegaConf.to_container(cfg.pretrain, resolve=True)
+    pretrain.pop("output", None)
+    encoder = {k: v for k, v in OmegaConf.to_container(cfg.model.vision_encoder, resolve=True).items()
+               if k not in _USE_KEYS}
+    augment = OmegaConf.to_container(cfg.data.features.get("augment") or {}, resolve=True)
+    return json.loads(json.dumps({"pretrain": pretrain, "encoder": encoder, "augment": augment}, default=str))
+
+
+def encoder_matches_recipe(path: Path, cfg: DictConfig) -> bool:
+    """Whether the encoder at ``path`` was pretrained with the recipe ``cfg`` asks for (files written before the
+    recipe was recorded do not match)."""
+    try:
+        metadata = torch.load(path, map_location="cpu", weights_only=True).get("metadata") or {}
+    except Exception:  # an unreadable file is retrained, not trusted
+        return False
+    return metadata.get("recipe") == pretrain_recipe(cfg)
+
+
 def pretrained_encoder_path(cfg: DictConfig) -> Path:
     return Path(str(cfg.pretrain.output))
 
@@ -295,5 +322,6 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     trainer.fit(system, datamodule=datamodule)
     metrics = {k: round(float(v), 4) for k, v in trainer.callback_metrics.items()
                if k.startswith("pretrain_val/") and torch.is_tensor(v)}
-    out = save_encoder(system.encoder, pretrained_encoder_path(cfg), {"metrics": metrics, "encoder": encoder_cfg})
+    out = save_encoder(system.encoder, pretrained_encoder_path(cfg),
+                       {"metrics": metrics, "encoder": encoder_cfg, "recipe": pretrain_recipe(cfg)})
     return {"checkpoint": str(out), "metrics": metrics}
