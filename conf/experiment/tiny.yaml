@@ -21,9 +21,16 @@ data:
   max_frames: 16            # frugal clips on a CPU (paper: 40)
   features:
     lidar_max_points: 2048
+    augment:
+      yaw:
+        probability: 0.5    # half the training windows seen from the car turned by ±4° / ±8°: what the heading head
+                            # learns from (docs/results.md §10)
 model:
   llm:
     frozen: false           # a random-initialised LLM has no language to keep; frozen it cannot pass the direction on
+  heading_head:
+    enabled: true           # the trajectory turned by δ̂ read from the vision tokens: the first change decided on the
+                            # validation routes of three seeds (+11.3 DS [+1.5, +21.6], docs/results.md §10)
   diffusion:
     intent_film: true       # z_si scales/shifts every mode (single-key attention only adds one vector to all modes)
   loss:
@@ -47,4 +54,5 @@ optim:
   warmup_fraction: 0.1
 pretrain:
   epochs: 3
+  heading_target: true      # the encoder also learns the rotation, so the head can read it on every seed (§10)
   output: ${paths.data_dir}/embedded/encoder/encoder.pt   # shared by every run on this data (table rows too)
