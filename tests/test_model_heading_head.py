@@ -88,11 +88,14 @@ def test_inference_turns_every_mode_by_the_clamped_correction():
 
 
 def test_the_switch_needs_rotated_windows():
-    cfg = compose(["experiment=tiny", *ON])
+    cfg = compose(["experiment=tiny", *ON, "data.features.augment.yaw.probability=0.0"])
     with pytest.raises(ConfigError, match="augment.yaw.probability"):
         check_heading_head(cfg)
     OmegaConf.update(cfg, "data.features.augment.yaw.probability", 0.5)
     check_heading_head(cfg)
+    default = compose(["experiment=tiny"])  # the embedded default: on, with half the windows rotated
+    assert default.model.heading_head.enabled and default.data.features.augment.yaw.probability == 0.5
+    check_heading_head(default)
 
 
 def test_the_standardiser_uses_the_statistics_of_every_training_row_not_the_batch():

@@ -44,6 +44,7 @@ def random_batch(model, batch: int = 2, frames: int = 5, points: int = 256, imag
         lateral_action=torch.randint(0, 6, (batch, frames), generator=g),
         longitudinal_action=torch.randint(0, 4, (batch, frames), generator=g),
         end_flag=torch.zeros(batch, frames, dtype=torch.long),
+        heading_offset=torch.zeros(batch, frames),  # the yaw augmentation's angle (rad): 0 = an unrotated clip
     )
     return features, targets
 

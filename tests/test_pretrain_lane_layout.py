@@ -72,10 +72,11 @@ def test_the_heading_target_adds_one_query_and_needs_rotated_clips():
     assert turned.num_queries == plain.num_queries + 1 and "heading" not in plain(torch.zeros(2, 7, 16))
     out = turned(torch.zeros(2, 7, 16))
     assert out["heading"].shape == (2,) and out["light"].shape[0] == 2 and out["junction"].shape == (2, 3)
-    cfg = compose(["experiment=tiny", "pretrain.heading_target=true"])
+    cfg = compose(["experiment=tiny", "pretrain.heading_target=true", "data.features.augment.yaw.probability=0.0"])
     with pytest.raises(ConfigError, match="augment.yaw.probability"):
         pretrain_encoder(cfg)
     assert OmegaConf.select(cfg, "pretrain.loss_weights.heading") == 1.0
+    assert compose(["experiment=tiny"]).pretrain.heading_target, "the embedded default pretrains the heading target"
 
 
 def test_an_encoder_is_reused_only_for_the_recipe_it_was_pretrained_with(tmp_path):

@@ -197,7 +197,8 @@ def test_clis_turn_bad_input_into_one_line_errors(lad_env, capsys):
     assert "missing.ckpt" in err and "not found" in err and "Traceback" not in err
     assert lad_data(["cache-features", str(lad_env / "features"), "experiment=tiny"]) == 2
     err = capsys.readouterr().err
-    assert "data.train_urls" in err and "Traceback" not in err
+    # The embedded default rotates training windows, so the missing shards show first as a missing manifest.
+    assert "no manifest in data.shards_dir" in err and "Traceback" not in err
 
 
 def test_mirror_augmentation_caches_the_mirrored_tokens_and_trains_on_them(trained, tmp_path, lad_roots):
