@@ -78,3 +78,22 @@ def test_cli_markdown_flags_what_the_routes_do_not_decide(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "3 shared routes" in text and "not decided (CI contains 0)" in text
     assert lad_eval(["summarize", str(a), "--compare", str(a), str(b)]) == 2  # files and --compare: one or the other
+
+
+def test_repeated_compare_pools_pairs_whose_route_ids_repeat(tmp_path, capsys):
+    """One pair per training seed: the seeds' runs drive the same validation route ids, which must count as
+    different routes; each pair is matched within itself and the interval is over the pool."""
+    a1 = _file(tmp_path / "a1.json", {"r0": 40.0, "r1": 60.0})
+    b1 = _file(tmp_path / "b1.json", {"r0": 50.0, "r1": 70.0})
+    a2 = _file(tmp_path / "a2.json", {"r0": 80.0, "r1": 20.0})
+    b2 = _file(tmp_path / "b2.json", {"r0": 90.0, "r1": 30.0})
+    args = ["summarize", "--compare", str(a1), str(b1), "--compare", str(a2), str(b2), "--format", "json"]
+    assert lad_eval(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["routes"] == 4 and out["pairs"] == 2
+    assert out["DS"]["mean_a"] == pytest.approx(50.0) and out["DS"]["ci95"] == pytest.approx([10.0, 10.0])
+    assert lad_eval(["summarize", "--compare", str(a1), str(b1), "--compare", str(a2), str(b2)]) == 0
+    assert "4 shared routes" in capsys.readouterr().out
+    other = _file(tmp_path / "other.json", {"elsewhere": 50.0})
+    assert lad_eval(["summarize", "--compare", str(a1), str(b1), "--compare", str(a2), str(other)]) == 2
+    assert "share no route id" in capsys.readouterr().err

@@ -7,7 +7,9 @@ expert's files (``--expert``, expert files among FILE, or the ``eval/expert/`` f
 ``eval/closed_loop/`` file) are the ceiling row beside the model, never part of its averages.
 
 ``--compare A B`` instead compares two results files route by route (lad_drive/eval/paired.py): the mean
-difference B − A of DS / RC / IS over the routes both drove, with a paired bootstrap 95 % interval.
+difference B − A of DS / RC / IS over the routes both drove, with a paired bootstrap 95 % interval. Repeated
+(``--compare A1 B1 --compare A2 B2``, e.g. one pair per training seed), the pairs pool: each pair's routes are
+matched within the pair (route ids repeat across seeds' runs) and the interval is over all of them.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="*", metavar="[TRACK=]FILE", help="leaderboard-1.0 results JSON files")
-    parser.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"), default=None,
-                        help="paired comparison of two results files on their shared routes (difference B - A)")
+    parser.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"), action="append", default=None,
+                        help="paired comparison of two results files on their shared routes (difference B - A); "
+                             "repeat it to pool several pairs (e.g. one per seed)")
     parser.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples of --compare")
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed of --compare")
     parser.add_argument("--format", choices=("markdown", "latex", "json"), default="markdown", help="output format")
@@ -51,19 +54,34 @@ def run_compare(args: argparse.Namespace) -> int:
         raise CommandError("lad-eval summarize: give either results files or --compare A B, not both")
     if args.format == "latex":
         raise CommandError("lad-eval summarize --compare prints markdown or json, not latex")
-    a, b = (read_results(path) for path in args.compare)
-    for results in (a, b):
-        if results.partial:
-            print(f"lad-eval summarize: warning: {results.path} is partial ({'; '.join(results.problems)}); "
-                  "compared on the routes it has", file=sys.stderr)
-    scores_a, scores_b = route_scores(a), route_scores(b)
-    comparison = compare_route_scores(scores_a, scores_b, BootstrapSettings(resamples=args.resamples, seed=args.seed),
-                                      names=(str(a.path), str(b.path)))
+    settings = BootstrapSettings(resamples=args.resamples, seed=args.seed)
+    pooled_a: dict[str, dict[str, float]] = {}
+    pooled_b: dict[str, dict[str, float]] = {}
+    only_a = only_b = 0
+    for index, pair in enumerate(args.compare):
+        a, b = (read_results(path) for path in pair)
+        for results in (a, b):
+            if results.partial:
+                print(f"lad-eval summarize: warning: {results.path} is partial ({'; '.join(results.problems)}); "
+                      "compared on the routes it has", file=sys.stderr)
+        scores_a, scores_b = route_scores(a), route_scores(b)
+        if not scores_a.keys() & scores_b.keys():  # every pair must share routes, not only the pool
+            compare_route_scores(scores_a, scores_b, settings, names=(str(a.path), str(b.path)))  # its clear error
+        only_a, only_b = only_a + len(scores_a.keys() - scores_b.keys()), only_b + len(scores_b.keys() - scores_a.keys())
+        prefix = f"{index}:" if len(args.compare) > 1 else ""  # the same route id in two pairs is two routes
+        pooled_a.update({prefix + route: v for route, v in scores_a.items()})
+        pooled_b.update({prefix + route: v for route, v in scores_b.items()})
+    comparison = compare_route_scores(pooled_a, pooled_b, settings)
+    if len(args.compare) > 1:
+        comparison["pairs"] = len(args.compare)
+        name_a = f"{len(args.compare)} A files ({', '.join(str(pair[0]) for pair in args.compare)})"
+        name_b = f"{len(args.compare)} B files ({', '.join(str(pair[1]) for pair in args.compare)})"
+    else:
+        name_a, name_b = (str(path) for path in args.compare[0])
     if args.format == "json":
         _write(json.dumps(comparison, indent=2) + "\n", args.out)
     else:
-        _write(comparison_markdown(comparison, str(a.path), str(b.path), len(scores_a.keys() - scores_b.keys()),
-                                   len(scores_b.keys() - scores_a.keys())), args.out)
+        _write(comparison_markdown(comparison, name_a, name_b, only_a, only_b), args.out)
     return 0
 
 
