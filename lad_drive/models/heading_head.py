@@ -64,16 +64,36 @@ class RunningStandardiser(nn.Module):
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.training and x.shape[0] > 0:
+        if self.training:
             with torch.no_grad():
-                n, seen = float(x.shape[0]), float(self.count)
-                batch_mean, batch_var = x.mean(0), x.var(0, unbiased=False)
-                total = seen + n
-                delta = batch_mean - self.mean
-                self.var.copy_((self.var * seen + batch_var * n + delta.square() * seen * n / total) / total)
-                self.mean.add_(delta * (n / total))
-                self.count.fill_(total)
+                self._update(*self._batch_statistics(x))
         return (x - self.mean) / torch.sqrt(self.var + self.eps)
+
+    def _batch_statistics(self, x: torch.Tensor) -> tuple[float, torch.Tensor, torch.Tensor]:
+        """(rows, mean, variance) of this step's rows — over every rank under DDP, so that all replicas keep the
+        same statistics (each rank would otherwise standardise by its own shard's, as plain BatchNorm does)."""
+        world = torch.distributed.get_world_size() if torch.distributed.is_available() and \
+            torch.distributed.is_initialized() else 1
+        if world == 1:
+            return float(x.shape[0]), x.mean(0), x.var(0, unbiased=False)
+        rows = x.double()
+        packed = torch.cat([rows.new_tensor([float(x.shape[0])]), rows.sum(0), rows.square().sum(0)])
+        torch.distributed.all_reduce(packed)  # every rank calls it, with or without rows of its own
+        n, width = float(packed[0]), x.shape[1]
+        mean = packed[1 : width + 1] / max(n, 1.0)
+        var = (packed[width + 1 :] / max(n, 1.0) - mean.square()).clamp(min=0.0)
+        return n, mean.to(x.dtype), var.to(x.dtype)
+
+    def _update(self, n: float, batch_mean: torch.Tensor, batch_var: torch.Tensor) -> None:
+        """Chan et al.'s parallel update of the running mean and variance with a batch of ``n`` rows."""
+        if n == 0:
+            return
+        seen = float(self.count)
+        total = seen + n
+        delta = batch_mean - self.mean
+        self.var.copy_((self.var * seen + batch_var * n + delta.square() * seen * n / total) / total)
+        self.mean.add_(delta * (n / total))
+        self.count.fill_(total)
 
 
 def turn_points(points: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
