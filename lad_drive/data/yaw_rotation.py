@@ -139,6 +139,14 @@ def yaw_offsets(features_cfg: Any) -> tuple[float, ...]:
     return offsets
 
 
+def require_rotated_windows(features_cfg: Any, switch: str) -> None:
+    """A ConfigError unless ``data.features`` rotates training windows: what learns the rotation's angle
+    (``switch``, e.g. ``model.heading_head.enabled``) would otherwise only ever see the target 0."""
+    if not yaw_offsets(features_cfg):
+        raise ConfigError(f"{switch} needs yaw-rotated training windows to learn from: set "
+                          "data.features.augment.yaw.probability > 0")
+
+
 def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes:
     """The packed views' sizes that `lad-data pack` recorded in the shard manifest (rotating camera images needs
     their focal lengths); a ConfigError when there is no manifest or it records none."""

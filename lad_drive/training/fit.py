@@ -49,12 +49,11 @@ def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
 
 def check_heading_head(cfg: DictConfig) -> None:
     """``model.heading_head`` learns the yaw augmentation's angle: without rotated windows its target is always 0."""
-    from lad_drive.data.yaw_rotation import yaw_offsets
+    from lad_drive.data.yaw_rotation import require_rotated_windows
 
     head = cfg.model.get("heading_head")
-    if head is not None and bool(head.enabled) and not yaw_offsets(cfg.data.features):
-        raise ConfigError("model.heading_head.enabled needs yaw-rotated training windows to learn from: set "
-                          "data.features.augment.yaw.probability > 0")
+    if head is not None and bool(head.enabled):
+        require_rotated_windows(cfg.data.features, "model.heading_head.enabled")
 
 
 def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dict | None = None):

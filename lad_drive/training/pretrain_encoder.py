@@ -288,11 +288,9 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
 
     pcfg = cfg.pretrain
     if bool(pcfg.get("heading_target", False)):
-        from lad_drive.data.yaw_rotation import yaw_offsets
+        from lad_drive.data.yaw_rotation import require_rotated_windows
 
-        if not yaw_offsets(cfg.data.features):
-            raise ConfigError("pretrain.heading_target needs yaw-rotated clips to learn from: set "
-                              "data.features.augment.yaw.probability > 0")
+        require_rotated_windows(cfg.data.features, "pretrain.heading_target")
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     encoder_cfg = OmegaConf.to_container(cfg.model.vision_encoder, resolve=True)
     system = EncoderPretrainSystem(encoder_cfg, OmegaConf.to_container(pcfg, resolve=True))
