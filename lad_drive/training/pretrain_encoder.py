@@ -188,24 +188,24 @@ class EncoderPretrainSystem(pl.LightningModule):
         union = (pred_occ | (occ > 0.5)).sum().float().clamp(min=1)
         terms = {"loss_occupancy": float(w.occupancy) * l_occ, "loss_waypoints": float(w.waypoints) * l_wp,
                  "loss_light": float(w.light) * l_light, "loss_junction": float(w.get("junction", 0.0)) * l_junction}
-        lane_metrics = {}
+        extra_metrics = {}  # lane and heading errors, when those targets are on
         if "route_ahead" in targets and self.heads.lane_points:
             lane = targets["route_ahead"].flatten(0, 1)[flat].float()
             known_lane = torch.isfinite(lane)
             err = (out["lane"].float() - torch.nan_to_num(lane)).abs() * known_lane
             terms["loss_lane"] = float(w.get("lane", 0.0)) * err.sum() / known_lane.sum().clamp(min=1)
             lateral = known_lane[..., 1]
-            lane_metrics["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
+            extra_metrics["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
             # Per point: the first is the car's own offset from the lane centre, the next ones add its heading
             # error — what steering back needs; the far ones mostly the route's curvature.
             for i, metres in enumerate(ROUTE_AHEAD_M[: lateral.shape[1]]):
-                lane_metrics[f"lane_lateral_error_{metres:g}m"] = (
+                extra_metrics[f"lane_lateral_error_{metres:g}m"] = (
                     (err[:, i, 1] * lateral[:, i]).sum() / lateral[:, i].sum().clamp(min=1)).detach()
         if self.heads.heading is not None:
             offset = targets["heading_offset"].flatten(0, 1)[flat].float()
             terms["loss_heading"] = float(w.get("heading", 0.0)) * F.smooth_l1_loss(
                 out["heading"].float(), offset / self.heading_scale)
-            lane_metrics["heading_error_deg"] = math.degrees(self.heading_scale) * (
+            extra_metrics["heading_error_deg"] = math.degrees(self.heading_scale) * (
                 out["heading"].float() - offset / self.heading_scale).abs().mean().detach()
         junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
@@ -214,7 +214,7 @@ class EncoderPretrainSystem(pl.LightningModule):
             "junction_accuracy": junction_hit.mean().detach() if known.any() else junction_hit.sum().detach(),
             "occupancy_iou": (inter / union).detach(),
             "light_accuracy": (out["light"].argmax(-1) == light).float().mean().detach(),
-            **lane_metrics,
+            **extra_metrics,
         }
 
     def training_step(self, batch, batch_idx):
