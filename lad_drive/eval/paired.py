@@ -63,14 +63,20 @@ def compare_results(a: ResultsFile, b: ResultsFile, settings: BootstrapSettings 
     return compare_route_scores(route_scores(a), route_scores(b), settings, names=(str(a.path), str(b.path)))
 
 
-def compare_route_scores(scores_a: dict[str, dict[str, float]], scores_b: dict[str, dict[str, float]],
-                         settings: BootstrapSettings | None = None, names: tuple[str, str] = ("A", "B")) -> dict:
-    """:func:`compare_results` on the per-route scores of :func:`route_scores` (for callers that keep them)."""
-    settings = settings or BootstrapSettings()
+def shared_routes(scores_a: dict, scores_b: dict, names: tuple[str, str] = ("A", "B")) -> list[str]:
+    """The route ids both score dicts hold, sorted; a one-line CommandError when they share none."""
     shared = sorted(set(scores_a) & set(scores_b))
     if not shared:
         raise CommandError(f"{names[0]} and {names[1]} share no route id: a paired comparison needs the same routes "
                            f"(A drove {len(scores_a)}, B {len(scores_b)})")
+    return shared
+
+
+def compare_route_scores(scores_a: dict[str, dict[str, float]], scores_b: dict[str, dict[str, float]],
+                         settings: BootstrapSettings | None = None, names: tuple[str, str] = ("A", "B")) -> dict:
+    """:func:`compare_results` on the per-route scores of :func:`route_scores` (for callers that keep them)."""
+    settings = settings or BootstrapSettings()
+    shared = shared_routes(scores_a, scores_b, names)
     out: dict = {"routes": len(shared)}
     for metric in METRIC_SCORES:
         va = np.array([scores_a[r][metric] for r in shared])

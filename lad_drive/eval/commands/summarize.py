@@ -48,7 +48,13 @@ def _write(text: str, out: Path | None) -> None:
 def run_compare(args: argparse.Namespace) -> int:
     from lad_drive.errors import CommandError
     from lad_drive.eval.leaderboard import read_results
-    from lad_drive.eval.paired import BootstrapSettings, compare_route_scores, comparison_markdown, route_scores
+    from lad_drive.eval.paired import (
+        BootstrapSettings,
+        compare_route_scores,
+        comparison_markdown,
+        route_scores,
+        shared_routes,
+    )
 
     if args.files:
         raise CommandError("lad-eval summarize: give either results files or --compare A B, not both")
@@ -65,8 +71,7 @@ def run_compare(args: argparse.Namespace) -> int:
                 print(f"lad-eval summarize: warning: {results.path} is partial ({'; '.join(results.problems)}); "
                       "compared on the routes it has", file=sys.stderr)
         scores_a, scores_b = route_scores(a), route_scores(b)
-        if not scores_a.keys() & scores_b.keys():  # every pair must share routes, not only the pool
-            compare_route_scores(scores_a, scores_b, settings, names=(str(a.path), str(b.path)))  # its clear error
+        shared_routes(scores_a, scores_b, (str(a.path), str(b.path)))  # every pair must share routes, not only the pool
         only_a, only_b = only_a + len(scores_a.keys() - scores_b.keys()), only_b + len(scores_b.keys() - scores_a.keys())
         prefix = f"{index}:" if len(args.compare) > 1 else ""  # the same route id in two pairs is two routes
         pooled_a.update({prefix + route: v for route, v in scores_a.items()})
