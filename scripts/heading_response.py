@@ -102,8 +102,9 @@ def decompose(model, data_cfg, focal, degrees: float, base_pred, base_true, seed
 
     def lidar_only(raw):
         clip = decode_clip(raw)
-        turned = rotate_clip(clip, delta, focal)
-        return {**turned, **{k: v for k, v in clip.items() if k.startswith("rgb_")}}
+        cameras = {k: v for k, v in clip.items() if k.startswith("rgb_")}
+        # Turned without its images (no warps to throw away), which then come back as they were.
+        return {**rotate_clip({k: v for k, v in clip.items() if k not in cameras}, delta, focal), **cameras}
 
     def cameras_only(raw):
         clip = decode_clip(raw)
