@@ -96,12 +96,14 @@ class Row:
 
 
 def build_dataset(root: Path, routes: int) -> None:
-    from lad_drive.pipeline import _lad_data
+    """The pipeline's data stage on testgen routes (``root`` is the data dir the composed config points at)."""
+    from lad_drive.config import compose
+    from lad_drive.pipeline import STAGES, PipelineState
 
-    src, shards = root / "data" / "embedded" / "routes", root / "data" / "embedded" / "shards"
-    _lad_data(["testgen", src, "--routes", routes, "--seed", 0, "--image-size", "200x150", "--lidar-points", 1500])
-    _lad_data(["pack", src, shards, "--config", "embedded", "--workers", 1, "--no-progress"])
-    _lad_data(["anchors", shards, "--out", root / "data" / "embedded" / "anchors", "--k", 8])
+    cfg = compose(["experiment=tiny", "data.source=testgen", f"data.generate.num_routes={routes}",
+                   "data.generate.seed=0", "data.generate.testgen_lidar_points=1500", "data.pack.seed=0",
+                   "data.anchors.k=8", "data.anchors.seed=0", f"paths.data_dir={root / 'data'}"])
+    STAGES["data"](cfg, PipelineState())
 
 
 class EncoderTimer:

@@ -36,7 +36,7 @@ from rich.console import Console
 from rich.table import Table
 
 from lad_drive.agent.config import load_agent_config
-from lad_drive.config import CONF_DIR, compose
+from lad_drive.config import compose
 from lad_drive.constants import CAMERA_VIEWS, MAX_CLIP_FRAMES
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.models import WordTokenizer, build_model
@@ -86,14 +86,12 @@ def experiment_model(args):
 
 
 def image_sizes(cfg, experiment: str | None) -> dict[str, tuple[int, int]]:
-    """(H, W) per view: the paper's LMDrive sizes, or an experiment's pack-time crops (data.pack.config)."""
+    """(H, W) per view: the paper's LMDrive sizes, or an experiment's pack-time crops (data.pack.cameras)."""
     if experiment is None:
         return {v: tuple(hw) for v, hw in compose(["data=lmdrive"]).data.features.image_sizes.items()}
     if cfg.data.features.get("image_sizes"):
         return {v: tuple(hw) for v, hw in cfg.data.features.image_sizes.items()}
-    pack = OmegaConf.merge(OmegaConf.load(CONF_DIR / "pack" / "default.yaml"),
-                           OmegaConf.load(CONF_DIR / "pack" / f"{cfg.data.pack.config}.yaml"))
-    cameras = CameraSizes.from_config(OmegaConf.to_container(pack.cameras))
+    cameras = CameraSizes.from_config(OmegaConf.to_container(cfg.data.pack.cameras, resolve=True))
     return {v: cameras.output_shape(v) for v in CAMERA_VIEWS}
 
 

@@ -22,7 +22,7 @@ seed: 42
 # Which stages `lad-train` runs, in order (registry: lad_drive/pipeline.py STAGES). `make data` runs [data].
 pipeline:
   stages: [train]
-  # Skip a stage whose outputs exist and are newer than its inputs (a re-run of `make train` is cheap).
+  # Skip a stage whose output carries the content fingerprint of its config and inputs (docs/training.md).
   skip_up_to_date: true
   # Closed-loop suite run by the `closed_loop` stage (lad_drive.eval.closed_loop.run_suite).
   closed_loop_suite: tiny

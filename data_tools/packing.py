@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import errno
 import fcntl
-import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -43,6 +42,7 @@ from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
 from lad_drive.errors import CommandError, ConfigError
+from lad_drive.fingerprints import digest
 from lad_drive.parts import check_part, in_part
 
 STATE_DIR = ".pack"
@@ -92,13 +92,8 @@ def _resolve_config(config) -> dict:
     return load_pack_config(overrides=cfg, labeling=cfg["labeling"])
 
 
-def _digest(data) -> str:
-    """Short stable hash of JSON-able data (key order does not matter)."""
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def _fingerprint(cfg: dict, src: Path) -> str:
-    return _digest({"config": cfg, "source": str(src.resolve())})
+    return digest({"config": cfg, "source": str(src.resolve())})
 
 
 def _validate(cfg: dict) -> None:
@@ -179,8 +174,8 @@ def _shard_inputs(job: dict, frames: dict[str, set[int]]) -> dict:
     routes = {}
     for name, route_frames in frames.items():
         location = job["locations"][name]
-        routes[name] = _digest({"location": location, "files": route_stamps(Path(location), route_frames)})
-    return {"clips": _digest(job["clips"]), "routes": routes}
+        routes[name] = digest({"location": location, "files": route_stamps(Path(location), route_frames)})
+    return {"clips": digest(job["clips"]), "routes": routes}
 
 
 def _changes(old: dict | None, inputs: dict, shard_stamp: list[int] | None) -> list[str]:
@@ -209,7 +204,7 @@ def _pack_shard(job: dict) -> tuple[dict, dict]:
         by_route.setdefault(clip.route, []).append(clip)
     frames = {name: _frames_read(route_clips) for name, route_clips in by_route.items()}
     inputs = _shard_inputs(job, frames)
-    fingerprint = _digest({"config": job["fingerprint"], "inputs": inputs})
+    fingerprint = digest({"config": job["fingerprint"], "inputs": inputs})
     old = _read_record(Path(job["out"]), job["name"])
     shard_stamp = file_stamp(out)
     if old is not None and old.get("fingerprint") == fingerprint and shard_stamp == _record_stamp(old):
@@ -353,7 +348,7 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
     root.check_route_paths(entries)
     _make_out(out)
     with _exclusive_writer(out):
-        _prepare_out(out, fingerprint if part is None else _digest({"pack": fingerprint, "part": list(part)}),
+        _prepare_out(out, fingerprint if part is None else digest({"pack": fingerprint, "part": list(part)}),
                      overwrite)
         table = InstructionTable.load(cfg.get("instruction_table"))
         notices = root.notices()

@@ -29,8 +29,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lad_drive.data.shards import sha256_file
 from lad_drive.errors import CommandError
+from lad_drive.fingerprints import sha256_file
 
 MANIFEST_NAME = "lad_weights.json"
 FORMAT_VERSION = 1

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from lad_drive.constants import CAMERA_VIEWS, NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
-from lad_drive.data.shards import ShardManifest, sha256_file
+from lad_drive.data.shards import ShardManifest
+from lad_drive.fingerprints import sha256_file
 
 
 def check_clip(clip: dict) -> list[str]:

@@ -40,11 +40,22 @@ def cpu_precision(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
     return "bf16-mixed" if flags & set(NATIVE_BF16_CPU_FLAGS) else "32-true"
 
 
+def shard_urls(shards_dir: str, split: str, count: int | None) -> str:
+    """The ``split`` shards of a pack folder: a brace pattern of a fixed ``count`` (``train-{000000..000003}.tar``,
+    the names `lad-data pack` writes), or every shard of the split (``train-*.tar``) when the count is null, so the
+    shard counts are written once, in the pack config, and the data config derives its URLs from them."""
+    if count is None:
+        return f"{shards_dir}/{split}-*.tar"
+    return f"{shards_dir}/{split}-{{000000..{int(count) - 1:06d}}}.tar"
+
+
 def _register_resolvers() -> None:
     if not OmegaConf.has_resolver("lad_wandb_offline"):
         OmegaConf.register_new_resolver("lad_wandb_offline", wandb_offline)
     if not OmegaConf.has_resolver("lad_cpu_precision"):
         OmegaConf.register_new_resolver("lad_cpu_precision", cpu_precision)
+    if not OmegaConf.has_resolver("lad_shard_urls"):
+        OmegaConf.register_new_resolver("lad_shard_urls", shard_urls)
 
 
 _register_resolvers()

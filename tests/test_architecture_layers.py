@@ -14,10 +14,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 # Package (the first two name parts, or a top-level module) -> floor. data_tools is a client of the library floors;
-# the pipeline still runs its subcommands in-process, so it sits just under the pipeline / cli floor.
+# the pipeline calls its functions (pack_dataset, fit_anchors, ...), so it sits just under the pipeline / cli floor.
 FLOORS = {
     "lad_drive": 0, "lad_drive.constants": 0, "lad_drive.errors": 0, "lad_drive.config": 0, "lad_drive.seeding": 0,
-    "lad_drive.subcommands": 0, "lad_drive.parts": 0,
+    "lad_drive.fingerprints": 0, "lad_drive.subcommands": 0, "lad_drive.parts": 0,
     "lad_drive.data": 1,
     "lad_drive.models": 2,
     "lad_drive.training": 3, "lad_drive.eval": 3, "lad_drive.agent": 3, "lad_drive.sim": 3,

@@ -52,12 +52,26 @@ def test_make_train_pipeline_end_to_end(lad_env, capsys):
         assert name in out, f"summary table lacks {name!r}"
     _check_summary_schema(json.loads((run_dir / "summary.json").read_text()), int(cfg.seed))
 
-    # A re-run finds every output up to date and redoes nothing.
+    # A re-run finds every output's fingerprint current and redoes nothing, even after every file was touched:
+    # what decides is content (config, shard bytes, encoder and checkpoint bytes), not file times.
+    import os
+
+    for path in lad_env.rglob("*"):
+        if path.is_file():
+            os.utime(path)
     run_pipeline(cfg)
     out = capsys.readouterr().out
-    for phrase in ("routes up to date", "shards up to date", "anchors up to date", "'pretrain': 'up to date'",
-                   "'feature_cache': 'up to date'", "up to date (2 epochs)"):
+    for phrase in ("routes up to date", "shards up to date", "anchors up to date", "'pretrain_encoder': 'up to date'",
+                   "'cache_features': 'up to date'", "up to date (2 epochs)"):
         assert phrase in out, phrase
+    from lad_drive.fingerprints import read_stamp
+
+    seed = int(cfg.seed)
+    for output in ("openloop/openloop.json", "intent.json", f"closed_loop/tiny_seed{seed}.json",
+                   f"expert/tiny_seed{seed}.json"):
+        assert read_stamp(run_dir / "eval" / output), f"{output} carries no fingerprint"
+    report_again = json.loads((run_dir / "eval" / "openloop" / "openloop.json").read_text())
+    assert report_again == report, "an up-to-date open-loop stage reads its report back, it does not recompute it"
 
 
 def _check_summary_schema(summary: dict, seed: int) -> None:

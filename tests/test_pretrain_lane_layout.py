@@ -79,23 +79,20 @@ def test_the_heading_target_adds_one_query_and_needs_rotated_clips():
     assert compose(["experiment=tiny"]).pretrain.heading_target, "the embedded default pretrains the heading target"
 
 
-def test_an_encoder_is_reused_only_for_the_recipe_it_was_pretrained_with(tmp_path):
-    """The pipeline's pretraining stage skips only when the saved encoder's recipe (pretraining config, encoder
-    architecture, augmentation) is the one asked for: its output path and how later stages use it do not count,
-    an encoder saved before recipes were recorded is pretrained again."""
+def test_the_pretraining_recipe_names_what_the_encoder_weights_depend_on(tmp_path):
+    """The pipeline's pretraining stage is up to date only for the recipe it was pretrained with (part of its
+    fingerprint, and saved with the encoder): the pretraining config, the encoder architecture and the
+    augmentation count; its output path and how later stages use the encoder (frozen or not) do not."""
     from omegaconf import OmegaConf
 
     from lad_drive.config import compose
-    from lad_drive.training.pretrain_encoder import encoder_matches_recipe, pretrain_recipe, save_encoder
+    from lad_drive.training.pretrain_encoder import pretrain_recipe
 
     cfg = compose(["experiment=tiny"])
-    path = save_encoder(torch.nn.Linear(2, 2), tmp_path / "encoder.pt", {"recipe": pretrain_recipe(cfg)})
-    assert encoder_matches_recipe(path, cfg)
+    recipe = pretrain_recipe(cfg)
     same = compose(["experiment=tiny", f"pretrain.output={tmp_path}/elsewhere.pt", "model.vision_encoder.frozen=false"])
-    assert encoder_matches_recipe(path, same)
+    assert pretrain_recipe(same) == recipe
     flipped = f"pretrain.heading_target={str(not cfg.pretrain.heading_target).lower()}"
     for change in ("pretrain.epochs=7", "data.features.augment.yaw.probability=0.25", flipped):
-        assert not encoder_matches_recipe(path, compose(["experiment=tiny", change])), change
-    old = save_encoder(torch.nn.Linear(2, 2), tmp_path / "old.pt", {"metrics": {}})
-    assert not encoder_matches_recipe(old, cfg) and not encoder_matches_recipe(tmp_path / "missing.pt", cfg)
-    assert OmegaConf.select(cfg, "pretrain.output") not in str(pretrain_recipe(cfg))
+        assert pretrain_recipe(compose(["experiment=tiny", change])) != recipe, change
+    assert OmegaConf.select(cfg, "pretrain.output") not in str(recipe)

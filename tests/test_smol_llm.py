@@ -285,11 +285,11 @@ def test_the_pipeline_stage_runs_the_fetch_command(converted, monkeypatch):
 
     _, folder, _, _, _ = converted
     calls = []
-    monkeypatch.setattr(pipeline, "_lad_data", calls.append)
+    monkeypatch.setitem(pipeline.LLM_FETCHERS, "smol-llm", calls.append)
     cfg = compose(["experiment=smol", f"model.llm.path={folder}"])
-    assert pipeline._stage_llm_weights(cfg, {}) == {"llm_weights": str(folder)}
-    assert calls == [["smol-llm", "--out", str(folder)]]
-    assert "nothing to fetch" in pipeline._stage_llm_weights(compose(["experiment=tiny"]), {})["llm_weights"]
+    assert pipeline._stage_llm_weights(cfg, pipeline.PipelineState()) == str(folder)
+    assert calls == [Path(folder)]
+    assert "nothing to fetch" in pipeline._stage_llm_weights(compose(["experiment=tiny"]), pipeline.PipelineState())
 
 
 def real_wheel() -> Path | None:

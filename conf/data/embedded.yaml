@@ -1,4 +1,13 @@
 # The embedded default dataset: routes collected in the highway-env world, packed into clip shards.
+defaults:
+  # `data.pack` IS the pack config the pipeline packs with (conf/pack/default.yaml, then the embedded delta, with
+  # conf/labeling/default.yaml under `labeling`): `lad-data pack --config embedded` composes the same files the
+  # same way, so `lad-train data.pack.cameras.front_crop=96` and a hand-run pack agree.
+  - /pack@pack: [default, embedded]
+  - /labeling@pack.labeling: default
+  - /anchors@anchors: default           # conf/anchors/default.yaml, as `lad-data anchors` reads it
+  - _self_
+
 name: embedded
 # Where the routes come from: `synth` = the embedded world (`lad-data synth`), `testgen` = the data tools' generator
 # of routes with known trajectories (no simulator needed).
@@ -6,8 +15,9 @@ source: synth
 source_dir: ${paths.data_dir}/embedded/routes        # LMDrive-layout route folders
 shards_dir: ${paths.data_dir}/embedded/shards        # webdataset shards + manifest.json written by `lad-data pack`
 anchors_dir: ${paths.data_dir}/embedded/anchors      # anchors.npy + anchor_stats.json written by `lad-data anchors`
-train_urls: ${.shards_dir}/train-{000000..000003}.tar
-val_urls: ${.shards_dir}/val-{000000..000001}.tar
+# The shards the pack config asks for (a brace pattern of its fixed counts, or every shard of the split when null).
+train_urls: ${lad_shard_urls:${.shards_dir},train,${.pack.shards.num_shards.train}}
+val_urls: ${lad_shard_urls:${.shards_dir},val,${.pack.shards.num_shards.val}}
 features_dir: null          # feature-cache shards (`lad-data cache-features`); when set, training skips the encoder
 batch_size: 4
 num_workers: 0
@@ -26,10 +36,9 @@ generate:
                             # +data.generate.synth_set.recorder.perturbation.enabled=true): recovery demonstrations
   testgen_image_size: [200, 150]
   testgen_lidar_points: 1500
-pack:
-  config: embedded          # conf/pack/embedded.yaml: 64 px crops, 4 train + 2 val shards (matches the URLs above)
-  workers: 1                # one process: packing is I/O-light and a pool only adds start-up on 2 cores
+pack:                       # over conf/pack/{default,embedded}.yaml: 64 px crops, 4 train + 2 val shards
   seed: ${seed}
+pack_workers: 1             # one process: packing is I/O-light and a pool only adds start-up on 2 cores
 anchors:
   k: 20
   seed: ${seed}

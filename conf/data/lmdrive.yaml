@@ -1,11 +1,17 @@
 # The LMDrive / GraphPilot dataset packed with `lad-data pack $LAD_DATASET_ROOT ${paths.data_dir}/lmdrive/shards`.
+defaults:
+  - /pack@pack: [default]             # `data.pack` is the pack config (paper sizes), labeling under `labeling`
+  - /labeling@pack.labeling: default
+  - /anchors@anchors: default           # conf/anchors/default.yaml, as `lad-data anchors` reads it
+  - _self_
+
 name: lmdrive
 source: lmdrive
 source_dir: ${paths.dataset_root}
 shards_dir: ${paths.data_dir}/lmdrive/shards
 anchors_dir: ${paths.data_dir}/lmdrive/anchors
-train_urls: ${.shards_dir}/train-{000000..000255}.tar
-val_urls: ${.shards_dir}/val-{000000..000031}.tar
+train_urls: ${lad_shard_urls:${.shards_dir},train,${.pack.shards.num_shards.train}}  # null counts: every shard
+val_urls: ${lad_shard_urls:${.shards_dir},val,${.pack.shards.num_shards.val}}
 features_dir: null
 batch_size: 2          # per GPU; 8 GPUs -> global batch 16 (paper)
 num_workers: 6
@@ -15,9 +21,8 @@ max_frames: 40
 
 generate: null
 pack:
-  config: default           # conf/pack/default.yaml (paper sizes); set shards.num_shards to match the URLs above
-  workers: 16
   seed: ${seed}
+pack_workers: 16
 anchors:
   k: 20
   seed: ${seed}

@@ -8,7 +8,6 @@ file as it lies on disk, read back after the fsync, never a figure kept in memor
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -20,6 +19,7 @@ import numpy as np
 import webdataset as wds
 
 from lad_drive.errors import ConfigError
+from lad_drive.fingerprints import digest, sha256_file
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_SCHEMA = "lad-drive-clip-shards/1"
@@ -34,15 +34,6 @@ def npy_bytes(array: np.ndarray) -> bytes:
 
 def tmp_name(final: Path) -> Path:
     return final.with_name(f".{final.name}.tmp")
-
-
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file, read in chunks (shards, packed manifests, downloaded LLM weights)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(chunk), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def file_stamp(path: Path) -> list[int] | None:
@@ -146,6 +137,10 @@ class ShardManifest:
 
     def shard_names(self, split: str | None = None) -> list[str]:
         return [s["name"] for s in self.shards if split is None or s["split"] == split]
+
+    def content_fingerprint(self) -> str:
+        """Fingerprint of the shards' bytes (their names and sha256): what a stage reading this folder depends on."""
+        return digest(sorted((s["name"], s["sha256"]) for s in self.shards))
 
     def sample_counts(self) -> dict[str, int]:
         return {s["name"]: int(s["num_samples"]) for s in self.shards}

@@ -244,24 +244,14 @@ _USE_KEYS = ("checkpoint", "frozen", "require_checkpoint")
 
 def pretrain_recipe(cfg: DictConfig) -> dict:
     """What the pretrained weights depend on besides the shards: the pretraining config (less its output path),
-    the encoder's architecture and the training augmentation its clips pass through. Saved with the encoder; the
-    pipeline pretrains again when the config asks for another recipe (a file time alone cannot tell)."""
+    the encoder's architecture and the training augmentation its clips pass through. Saved with the encoder and part
+    of the pipeline stage's fingerprint: it pretrains again when the config asks for another recipe."""
     pretrain = OmegaConf.to_container(cfg.pretrain, resolve=True)
     pretrain.pop("output", None)
     encoder = {k: v for k, v in OmegaConf.to_container(cfg.model.vision_encoder, resolve=True).items()
                if k not in _USE_KEYS}
     augment = OmegaConf.to_container(cfg.data.features.get("augment") or {}, resolve=True)
     return json.loads(json.dumps({"pretrain": pretrain, "encoder": encoder, "augment": augment}, default=str))
-
-
-def encoder_matches_recipe(path: Path, cfg: DictConfig) -> bool:
-    """Whether the encoder at ``path`` was pretrained with the recipe ``cfg`` asks for (files written before the
-    recipe was recorded do not match)."""
-    try:
-        metadata = torch.load(path, map_location="cpu", weights_only=True).get("metadata") or {}
-    except Exception:  # an unreadable file is retrained, not trusted
-        return False
-    return metadata.get("recipe") == pretrain_recipe(cfg)
 
 
 def pretrained_encoder_path(cfg: DictConfig) -> Path:
