@@ -112,3 +112,66 @@ def test_the_standardiser_uses_the_statistics_of_every_training_row_not_the_batc
     expected = (rows[4:] - rows.mean(0)) / rows.std(0, unbiased=False)
     assert torch.allclose(out, expected, atol=1e-4)
     assert torch.allclose(norm.eval()(rows[4:]), expected, atol=1e-4) and float(norm.count) == 12
+
+
+LATERAL = [*ON, "model.heading_head.lateral=true"]
+
+
+def test_move_points_is_the_torch_twin_of_the_augmentations_move_and_unmove_inverts_it():
+    from lad_drive.data.yaw_rotation import rotate_clip
+    from lad_drive.models.heading_head import move_points, unmove_points
+
+    points = np.random.default_rng(1).normal(size=(2, 5, 2)).astype(np.float32)
+    delta, shift = np.array([0.1, -0.05], np.float32), np.array([0.8, -1.2], np.float32)
+    moved = move_points(torch.from_numpy(points), torch.from_numpy(delta), torch.from_numpy(shift))
+    for i in range(2):
+        expected = rotate_clip({"waypoints": points[i]}, float(delta[i]), None, shift_m=float(shift[i]))["waypoints"]
+        np.testing.assert_allclose(moved[i].numpy(), expected, atol=1e-6)
+    back = unmove_points(moved, torch.from_numpy(delta), torch.from_numpy(shift))
+    np.testing.assert_allclose(back.numpy(), points, atol=1e-6)
+
+
+def test_a_shifted_window_gives_the_decoder_the_expert_path_and_the_head_learns_the_shift():
+    """With ``lateral`` the targets of a window whose car sits 1 m left of the expert are moved back: the trajectory
+    losses equal the plain window's, the head's own loss differs; without a lateral target it is an error."""
+    model = tiny_model(LATERAL)
+    features, targets = random_batch(model)
+    shape = targets["end_flag"].shape
+    shifted = {**targets, "heading_offset": torch.zeros(shape), "lateral_offset": torch.full(shape, 1.0),
+               "waypoints": targets["waypoints"] - torch.tensor([0.0, 1.0])}
+    plain = {**targets, "heading_offset": torch.zeros(shape), "lateral_offset": torch.zeros(shape)}
+    torch.manual_seed(1)
+    a = model.training_loss(features, plain, lambda_action=1.0)
+    torch.manual_seed(1)
+    b = model.training_loss(features, shifted, lambda_action=1.0)
+    for key in ("loss_wp", "loss_cls"):
+        assert torch.allclose(a[key], b[key], atol=1e-5), key
+    assert not torch.allclose(a["loss_heading"], b["loss_heading"])
+    del plain["lateral_offset"]
+    with pytest.raises(ValueError, match="lateral_offset"):
+        model.training_loss(features, plain, lambda_action=1.0)
+
+
+def test_inference_moves_every_mode_by_the_clamped_shift():
+    """A head that reads ŝ = 5 m left everywhere moves the modes 2 m (max_lateral_m) to the right: back to the
+    expert's path."""
+    model = tiny_model(LATERAL)
+    model.eval()
+    head = model.heading_head
+    with torch.no_grad():
+        head.mlp[2].weight.zero_()
+        head.mlp[2].bias.copy_(torch.tensor([0.0, 5.0 / head.lateral_scale]))
+    features, _ = random_batch(model)
+    out = model.predict(features, generator=torch.Generator().manual_seed(0))
+    valid = features["frame_mask"]
+    assert torch.allclose(out["lateral_correction"][valid], torch.tensor(2.0))
+    model.heading_head = None
+    bare = model.predict(features, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(out["modes"][valid], bare["modes"][valid] - torch.tensor([0.0, 2.0]), atol=1e-5)
+
+
+def test_the_lateral_switch_needs_shifted_windows():
+    cfg = compose(["experiment=tiny", *LATERAL])
+    with pytest.raises(ConfigError, match="shifts_m"):
+        check_heading_head(cfg)
+    check_heading_head(compose(["experiment=tiny", *LATERAL, "data.features.augment.yaw.shifts_m=[-1.0,1.0]"]))

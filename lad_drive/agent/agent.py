@@ -43,6 +43,7 @@ class TickInfo:
     mode_scores: np.ndarray | None = None  # [K]
     action_probs: np.ndarray | None = None  # [6]
     heading_correction: float | None = None  # rad, model.heading_head's turn of the trajectory (None without one)
+    lateral_correction: float | None = None  # m, its sideways move (None without model.heading_head.lateral)
     decision: ControlDecision | None = None
     control: Control | None = None
 
@@ -157,7 +158,7 @@ class LADDriveAgent:
         with self._autocast():
             out = self.model.predict(features, generator=self.generator, last_frame_only=True)
         result = {"trajectory": out["trajectory"][0, -1].float().cpu().numpy()}
-        for key in ("modes", "mode_scores", "action_probs", "heading_correction"):
+        for key in ("modes", "mode_scores", "action_probs", "heading_correction", "lateral_correction"):
             if key in out and out[key] is not None:
                 result[key] = out[key][0, -1].float().cpu().numpy()
         return result
@@ -212,8 +213,9 @@ class LADDriveAgent:
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
         info.action_probs = prediction.get("action_probs")
-        if "heading_correction" in prediction:
-            info.heading_correction = float(prediction["heading_correction"])
+        for key in ("heading_correction", "lateral_correction"):
+            if key in prediction:
+                setattr(info, key, float(prediction[key]))
         info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
         info.control = Control(info.decision.steer, info.decision.throttle, info.decision.brake).clipped()
         self.last = info

@@ -8,8 +8,9 @@ straight two-lane road left at 12° with p̂ = LANEFOLLOW 0.99). Rotating the se
 exact for cameras (a homography, whatever the depth: K·R·K⁻¹) and for the LiDAR (a rotation of the points), and
 the expert's future positions are the same points in the turned frame — the way back to the lane — so the
 augmented clip is a true demonstration of turning back, with no simulator in the loop (the "shifted and rotated
-views" of Bojarski et al., "End to end learning for self-driving cars", 2016, rotation part only: a lateral shift
-would need depth).
+views" of Bojarski et al., "End to end learning for self-driving cars", 2016). A lateral shift (``shifts_m``: the car
+beside the expert's path, the failure left once the heading is read, docs/results.md §10) is exact for the LiDAR
+and the expert's path, not for the cameras, which would need depth and keep the expert's view.
 
 The rotation turns the car by δ counter-clockwise (left, the project's yaw sign) about its own origin; camera mount
 offsets (≈ 1.3 m ahead) make that a 0.2 m shift for 8°, which is neglected. Works on C1 clips and on feature-cache
@@ -31,6 +32,7 @@ from lad_drive.data.sensors import CameraSizes
 from lad_drive.errors import ConfigError
 
 YAW_TOKENS = "vision_tokens_yaw"
+MAX_SHIFT_M = 5.0  # a larger lateral shift leaves a lane-sized road: no demonstration of anything
 
 
 def view_focal_lengths(sizes: CameraSizes, fov_deg: float) -> dict[str, float]:
@@ -85,27 +87,41 @@ def rotate_xy(array: np.ndarray, delta_rad: float) -> np.ndarray:
 
 
 def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str, float] | None,
-                token_index: int | None = None) -> dict[str, Any]:
-    """The clip of the same drive with the car's heading turned left by ``delta_rad`` (a new dict).
+                token_index: int | None = None, shift_m: float = 0.0) -> dict[str, Any]:
+    """The clip of the same drive with the car moved ``shift_m`` to the left of the expert's path and its heading
+    turned left by ``delta_rad`` (a new dict): every point p of the expert's frame is R(−δ)·(p − (0, shift)).
 
-    Cameras by their homography (``focal_px`` per view), LiDAR points and actor boxes rotated, the waypoints, the
-    target point and the route ahead rotated (the same places, seen from the turned car), the ego yaw + δ (the
-    ego status reads yaw changes only, so it is unchanged) and ``yaw_offset`` += δ. Labels stay: the manoeuvre is the same. A feature-cache
-    clip takes the cached tokens of offset ``token_index`` instead of rotating sensors."""
+    Cameras by their homography (``focal_px`` per view; a shift leaves them as they are, see below), LiDAR points
+    and actor boxes moved, the waypoints, the target point and the route ahead moved (the same places, seen from
+    the moved car), ``yaw_offset`` += δ and ``lateral_offset`` += shift. The ego status reads yaw changes only, so
+    it is unchanged; labels stay: the manoeuvre is the same. A feature-cache clip takes the cached tokens of pose
+    ``token_index`` instead of transforming sensors.
+
+    A shift is exact for the LiDAR (a translation of the points) but not for the cameras, which would need depth:
+    they keep the expert's view, so what learns the shift reads it from the LiDAR."""
     out = dict(clip)
     out["yaw_offset"] = float(clip.get("yaw_offset", 0.0)) + delta_rad  # the window's rotation: model.heading_head's target
+    out["lateral_offset"] = float(clip.get("lateral_offset", 0.0)) + float(shift_m)
+
+    def move(points: np.ndarray) -> np.ndarray:
+        points = np.asarray(points)
+        if shift_m and points.size:
+            points = np.array(points, copy=True)
+            points[..., 1] = points[..., 1] - shift_m
+        return rotate_xy(points, delta_rad)
+
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
-            out[name] = rotate_xy(clip[name], delta_rad)
+            out[name] = move(clip[name])
     if clip.get("lidar") is not None:
-        out["lidar"] = [rotate_xy(points, delta_rad) for points in clip["lidar"]]
+        out["lidar"] = [move(points) for points in clip["lidar"]]
     if clip.get("actors") is not None:
         boxes = []
         for rows in clip["actors"]:
-            rotated = rotate_xy(rows, delta_rad)
-            if rotated.size:
-                rotated[:, 2] = np.asarray(rows)[:, 2] - delta_rad  # (x, y, yaw, ...): headings seen from the turned car
-            boxes.append(rotated)
+            moved = move(rows)
+            if moved.size:
+                moved[:, 2] = np.asarray(rows)[:, 2] - delta_rad  # (x, y, yaw, ...): headings seen from the turned car
+            boxes.append(moved)
         out["actors"] = boxes
     if "vision_tokens" in clip:
         if YAW_TOKENS not in clip or token_index is None:
@@ -113,15 +129,37 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
                               "tokens: rebuild it (the pipeline's cache_features stage does when the offsets change)")
         out["vision_tokens"] = np.asarray(clip[YAW_TOKENS][token_index])
         return out
+    cameras = [k for k in clip if k.startswith("rgb_")]
+    if delta_rad == 0.0 or not cameras:
+        return out
     if focal_px is None:
         raise ConfigError("yaw rotation of camera images needs the packed views' focal lengths (the shard "
                           "manifest's camera sizes and augment.yaw.camera_fov_deg)")
-    for key in [k for k in clip if k.startswith("rgb_")]:
+    for key in cameras:
         view = key[len("rgb_"):]
         if view not in focal_px:
             raise ConfigError(f"yaw rotation: no focal length for camera view {view!r}")
         out[key] = rotate_images(np.asarray(clip[key]), delta_rad, focal_px[view])
     return out
+
+
+def augment_poses(features_cfg: Any) -> tuple[tuple[float, float], ...]:
+    """``(δ degrees, lateral shift metres)`` of every augmented view a training window may take (and a feature
+    cache holds tokens for, in this order): each of ``augment.yaw.offsets_deg`` unshifted, then each of
+    ``augment.yaw.shifts_m`` unturned; () when ``augment.yaw.probability`` is 0."""
+    return tuple((d, 0.0) for d in yaw_offsets(features_cfg)) + tuple((0.0, m) for m in lateral_shifts(features_cfg))
+
+
+def lateral_shifts(features_cfg: Any) -> tuple[float, ...]:
+    """``augment.yaw.shifts_m`` (+ = the car left of the expert's path) when ``augment.yaw.probability`` > 0."""
+    yaw = select(select(features_cfg, "augment", {}) or {}, "yaw", {}) or {}
+    if float(select(yaw, "probability", 0.0) or 0.0) == 0.0:
+        return ()
+    shifts = tuple(float(m) for m in (select(yaw, "shifts_m", ()) or ()))
+    if any(m == 0.0 or abs(m) > MAX_SHIFT_M for m in shifts):
+        raise ConfigError(f"data.features.augment.yaw.shifts_m must be non-zero shifts of at most {MAX_SHIFT_M} m, "
+                          f"got {list(shifts)}")
+    return shifts
 
 
 def yaw_offsets(features_cfg: Any) -> tuple[float, ...]:
@@ -147,6 +185,14 @@ def require_rotated_windows(features_cfg: Any, switch: str) -> None:
                           "data.features.augment.yaw.probability > 0")
 
 
+def require_shifted_windows(features_cfg: Any, switch: str) -> None:
+    """A ConfigError unless ``data.features`` also shifts training windows sideways (``augment.yaw.shifts_m``):
+    what learns the shift (``switch``) would otherwise only ever see the target 0."""
+    if not lateral_shifts(features_cfg):
+        raise ConfigError(f"{switch} needs sideways-shifted training windows to learn from: set "
+                          "data.features.augment.yaw.shifts_m (and augment.yaw.probability > 0)")
+
+
 def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes:
     """The packed views' sizes that `lad-data pack` recorded in the shard manifest (rotating camera images needs
     their focal lengths); a ConfigError when there is no manifest or it records none."""
@@ -162,8 +208,8 @@ def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes:
     return CameraSizes.from_config(cameras)
 
 
-def choose_offset(offsets: Sequence[float], probability: float, draw: float, pick: float) -> int | None:
-    """Index of the offset to apply for uniform draws ``draw`` (rotate when < probability) and ``pick``."""
+def choose_offset(offsets: Sequence[Any], probability: float, draw: float, pick: float) -> int | None:
+    """Index of the offset (pose) to apply for uniform draws ``draw`` (rotate when < probability) and ``pick``."""
     if not offsets or draw >= probability:
         return None
     return min(int(pick * len(offsets)), len(offsets) - 1)

@@ -19,7 +19,7 @@ from lad_drive.models import losses
 from lad_drive.models.checkpoints import load_vision_encoder_weights
 from lad_drive.models.diffusion_decoder import DiffusionDecoder
 from lad_drive.models.frozen_weights import fully_frozen
-from lad_drive.models.heading_head import HeadingHead, turn_points
+from lad_drive.models.heading_head import HeadingHead, move_points, unmove_points
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
 from lad_drive.models.qformer import InstructionQFormer
@@ -239,14 +239,19 @@ class LADDriveModel(nn.Module):
         lcfg = self.cfg.loss
         out: dict[str, torch.Tensor] = {}
         if self.heading_head is not None:
-            # The head learns the window's rotation; the trajectory heads learn the expert's path in the expert's
-            # own heading (the rotated targets turned back), which the head's δ̂ turns at inference.
+            # The head learns the window's rotation (and sideways shift); the trajectory heads learn the expert's
+            # path in the expert's own pose (the moved targets moved back), which the head's δ̂ (ŝ) moves at inference.
             if "heading_offset" not in targets:
                 raise ValueError("model.heading_head needs targets['heading_offset'] (ClipFeatureBuilder.targets)")
             offset = targets["heading_offset"][valid].float()
+            shift = None
+            if self.heading_head.lateral:
+                if "lateral_offset" not in targets:
+                    raise ValueError("model.heading_head.lateral needs targets['lateral_offset'] (ClipFeatureBuilder)")
+                shift = targets["lateral_offset"][valid].float()
             out["loss_heading"] = float(self.cfg.heading_head.loss_weight) * self.heading_head.loss(
-                features["vision_tokens"][valid], offset)
-            gt = turn_points(gt, -offset)
+                features["vision_tokens"][valid], offset, shift)
+            gt = unmove_points(gt, offset, shift)
         labels = targets["lateral_action"][valid]
         if self.kind == "diffusion":
             keep = wp_mask.any(dim=-1)
@@ -335,9 +340,12 @@ class LADDriveModel(nn.Module):
         pick = _last_valid(valid)[valid] if last_frame_only else slice(None)  # one row per clip, or every valid row
         rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
         if self.heading_head is not None:
-            delta = self.heading_head.correction(features["vision_tokens"][valid][pick])
-            rows["trajectory"], rows["modes"] = turn_points(rows["trajectory"], delta), turn_points(rows["modes"], delta)
+            delta, shift = self.heading_head.correction(features["vision_tokens"][valid][pick])
+            rows["trajectory"] = move_points(rows["trajectory"], delta, shift)
+            rows["modes"] = move_points(rows["modes"], delta, shift)
             rows["heading_correction"] = delta
+            if shift is not None:
+                rows["lateral_correction"] = shift
         if last_frame_only:
             return {k: v[:, None] for k, v in rows.items()}
         return {k: _scatter_rows(v, valid) for k, v in rows.items()}

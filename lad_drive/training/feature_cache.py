@@ -25,7 +25,7 @@ from lad_drive.data.feature_cache import (
 )
 from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.shards import ShardWriter, npy_bytes
-from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, yaw_offsets
+from lad_drive.data.yaw_rotation import augment_poses, camera_sizes_of_shards, lateral_shifts, rotate_clip, yaw_offsets
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
@@ -47,13 +47,14 @@ def cache_shard(
     builder,
     on_clip: Callable[[], None] | None = None,
     mirrored: bool = False,
-    yaw_offsets_deg: Sequence[float] = (),
+    poses: Sequence[tuple[float, float]] = (),
     focal_px: dict | None = None,
 ) -> int:
     """Write the feature shard of one clip shard (atomically: temp name + rename); returns the clip count.
 
     ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them),
-    ``yaw_offsets_deg`` those of the sensors turned by each offset (yaw augmentation; ``focal_px`` per view)."""
+    ``poses`` those of the sensors turned by each (δ degrees, shift metres) of the yaw augmentation (``focal_px``
+    per view), in that order."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
@@ -68,9 +69,9 @@ def cache_shard(
             if mirrored:
                 kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
                     encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
-            if yaw_offsets_deg:
-                rotated = [encode_clip_tokens(model, builder, rotate_clip(clip, math.radians(d), focal_px))
-                           for d in yaw_offsets_deg]
+            if poses:
+                rotated = [encode_clip_tokens(model, builder, rotate_clip(clip, math.radians(d), focal_px, shift_m=m))
+                           for d, m in poses]
                 kept[YAW_TOKENS_MEMBER] = npy_bytes(np.stack(rotated).astype(np.float16))
             writer.write(raw["__key__"], kept)
             if on_clip is not None:
@@ -106,8 +107,8 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     model = EncoderOnly(encoder, int(cfg.model.vision_encoder.get("chunk_size", 64)))
     # Every frame of a clip is cached: training cuts its windows from the whole clip (data.features.train_window).
     features_cfg = OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES})
-    offsets = yaw_offsets(cfg.data.features)
-    sizes = camera_sizes_of_shards(cfg.data.get("shards_dir")) if offsets else None
+    poses = augment_poses(cfg.data.features)
+    sizes = camera_sizes_of_shards(cfg.data.get("shards_dir")) if yaw_offsets(cfg.data.features) else None
     builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False,
                                  camera_sizes=sizes)
     sha = encoder_weights_sha256(encoder)
@@ -120,12 +121,14 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
             for url in urls:
                 target = out_dir / Path(url).name
                 count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored,
-                                    yaw_offsets_deg=offsets if split == "train" else (),
+                                    poses=poses if split == "train" else (),
                                     focal_px=builder.yaw_focal_px)
                 entries.append({"name": target.name, "split": split, "count": count, "source": url})
     source = {"model_vision_encoder": OmegaConf.to_container(cfg.model.vision_encoder, resolve=True),
               "data_features": OmegaConf.to_container(cfg.data.features, resolve=True)}
-    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored, yaw_offsets_deg=offsets)
+    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored,
+                                yaw_offsets_deg=yaw_offsets(cfg.data.features),
+                                lateral_shifts_m=lateral_shifts(cfg.data.features))
 
 
 def cache_needs_mirrored(cfg: DictConfig) -> bool:
