@@ -46,6 +46,13 @@ def normalisation_box(anchors: np.ndarray, futures: np.ndarray, quantiles=(0.005
     return low.astype(float), high.astype(float)
 
 
+def fit_anchors_from_config(shard_urls, cfg, out_dir, progress: bool = True) -> dict:
+    """:func:`fit_anchors` with a conf/anchors config (``data.anchors`` in the pipeline, the CLI's loaded file)."""
+    return fit_anchors(shard_urls, k=int(cfg["k"]), seed=int(cfg["seed"]), out_dir=out_dir, n_init=int(cfg["n_init"]),
+                       max_trajectories=cfg.get("max_trajectories"), quantiles=tuple(cfg["robust_quantiles"]),
+                       margin=float(cfg["margin_m"]), plot_background=int(cfg["plot_background"]), progress=progress)
+
+
 def fit_anchors(shard_urls, k: int = 20, seed: int = 0, out_dir=None, n_init: int = 10,
                 max_trajectories: int | None = 200_000, quantiles=(0.005, 0.995), margin: float = 1.0,
                 plot_background: int = 2000, progress: bool = False) -> dict:

@@ -26,7 +26,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from lad_drive.errors import CommandError, ConfigError
+from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import clear_stamp, digest, is_current, sha256_file, write_stamp
 
 # Training metrics shown per stage and in the summary (all of them are in the CSV / wandb run).
@@ -168,12 +168,9 @@ def _synthesize(out: Path, sim: DictConfig, suite: str, routes: int, seed: int, 
     import os
 
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
-    from lad_drive.sim.collect import synthesize
-    from lad_drive.sim.suites import load_suite
+    from lad_drive.sim.collect import synthesize_suite
 
-    summary = synthesize(out, load_suite(suite, seed, sim, num_routes=routes), sim, seed=seed, workers=workers)
-    if not summary.kept:
-        raise CommandError("no route was kept (all failed or were shorter than sim.recorder.min_route_frames)")
+    summary = synthesize_suite(out, sim, suite, seed, routes, workers)
     _console().print(f"synth: {len(summary.kept)} routes, {sum(r['num_frames'] for r in summary.kept)} frames in "
                      f"{summary.seconds:.1f}s; dropped {len(summary.dropped)}")
 
@@ -203,7 +200,7 @@ def _pack(cfg: DictConfig, routes_fingerprint: str | None) -> tuple[str, str]:
 
 def _fit_anchors(cfg: DictConfig, shards_fingerprint: str) -> str:
     """k-means anchors + normalisation box with ``data.anchors`` (the anchors config itself)."""
-    from data_tools.anchors import fit_anchors
+    from data_tools.anchors import fit_anchors_from_config
     from data_tools.cli_support import resolve_shards
     from lad_drive.training.fit import anchor_paths
 
@@ -214,10 +211,7 @@ def _fit_anchors(cfg: DictConfig, shards_fingerprint: str) -> str:
         return "anchors up to date"
     clear_stamp(anchors_npy)
     urls = resolve_shards([str(cfg.data.shards_dir)], acfg.get("split"))
-    fit_anchors(urls, k=int(acfg["k"]), seed=int(acfg["seed"]), out_dir=anchors_npy.parent,
-                n_init=int(acfg["n_init"]), max_trajectories=acfg.get("max_trajectories"),
-                quantiles=tuple(acfg["robust_quantiles"]), margin=float(acfg["margin_m"]),
-                plot_background=int(acfg["plot_background"]), progress=True)
+    fit_anchors_from_config(urls, acfg, anchors_npy.parent)
     write_stamp(anchors_npy, fingerprint, {"anchors": acfg, "shards": shards_fingerprint})
     return f"k={acfg['k']}"
 

@@ -16,15 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from data_tools.anchors import fit_anchors
+    from data_tools.anchors import fit_anchors_from_config
     from data_tools.cli_support import load_group_config, resolve_shards
 
     cfg = load_group_config("anchors", args.config,
                             {"k": args.k, "seed": args.seed, "split": args.split, "margin_m": args.margin})
     urls = resolve_shards(args.shards, cfg.get("split"))
-    stats = fit_anchors(urls, k=int(cfg["k"]), seed=int(cfg["seed"]), out_dir=args.out, n_init=int(cfg["n_init"]),
-                        max_trajectories=cfg.get("max_trajectories"), quantiles=tuple(cfg["robust_quantiles"]),
-                        margin=float(cfg["margin_m"]), plot_background=int(cfg["plot_background"]), progress=True)
+    stats = fit_anchors_from_config(urls, cfg, args.out)
     low, high = stats["normalisation"]["low"], stats["normalisation"]["high"]
     print(f"{stats['k']} anchors from {stats['num_trajectories']} futures; box x [{low[0]:.2f}, {high[0]:.2f}] "
           f"y [{low[1]:.2f}, {high[1]:.2f}] m; all anchors inside: {stats['all_anchors_inside']}")

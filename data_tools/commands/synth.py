@@ -36,9 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
     from lad_drive.errors import ConfigError
-    from lad_drive.sim.collect import synthesize
+    from lad_drive.sim.collect import synthesize_suite
     from lad_drive.sim.config import load_sim_config
-    from lad_drive.sim.suites import load_suite
 
     if args.routes is not None and args.routes < 1:
         raise CommandError(f"--routes must be >= 1, got {args.routes}")
@@ -53,9 +52,8 @@ def run(args: argparse.Namespace) -> int:
     if bad:
         raise CommandError(f"--set expects KEY=VALUE, got {bad[0]!r}")
     try:
-        cfg = load_sim_config(args.overrides)
-        specs = load_suite(args.suite, args.seed, cfg, num_routes=args.routes)
-        summary = synthesize(out, specs, cfg, seed=args.seed, workers=args.workers, progress=not args.no_progress)
+        summary = synthesize_suite(out, load_sim_config(args.overrides), args.suite, args.seed, args.routes,
+                                   args.workers, progress=not args.no_progress)
     except ConfigError as exc:
         raise CommandError(str(exc)) from exc
     dropped = ", ".join(f"{d['name']} ({d['record']['status']}, {d['num_frames']} frames)" for d in summary.dropped)
@@ -63,6 +61,4 @@ def run(args: argparse.Namespace) -> int:
           f"written to {out} in {summary.seconds:.1f}s ({summary.frames_per_second:.0f} frames/s)")
     if dropped:
         print(f"lad-data synth: dropped {len(summary.dropped)} route(s): {dropped}")
-    if not summary.kept:
-        raise CommandError("no route was kept (all failed or were shorter than sim.recorder.min_route_frames)")
     return 0

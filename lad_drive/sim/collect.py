@@ -176,3 +176,18 @@ def synthesize(root: Path, specs: list[RouteSpec], cfg=None, seed: int = 0, work
         write_preview(root, results, int(cfg.recorder.preview_routes))
     frames = sum(r["num_frames"] for r in results)
     return SynthSummary(root, kept, [r for r in results if not r["keep"]], frames, time.perf_counter() - t0)
+
+
+def synthesize_suite(root: Path, cfg, suite: str = "train", seed: int = 0, num_routes: int | None = None,
+                     workers: int = 1, progress: bool = True) -> SynthSummary:
+    """:func:`synthesize` the routes of ``suite`` (``num_routes`` of them, or the suite's own count): what
+    `lad-data synth` and the pipeline's data stage run. A ConfigError when no route was kept."""
+    from lad_drive.errors import ConfigError
+    from lad_drive.sim.suites import load_suite
+
+    cfg = as_sim_config(cfg)
+    summary = synthesize(root, load_suite(suite, seed, cfg, num_routes=num_routes), cfg, seed=seed, workers=workers,
+                         progress=progress)
+    if not summary.kept:
+        raise ConfigError("no route was kept (all failed or were shorter than sim.recorder.min_route_frames)")
+    return summary
