@@ -40,14 +40,10 @@ class PipelineState:
     what each stage reported (``shown``, in stage order: the summary table)."""
 
     shown: dict[str, Any] = field(default_factory=dict)
-    run_dir: str | None = None
-    resolved_config: str | None = None
-    shards_dir: str | None = None
     shards_fingerprint: str | None = None
     encoder_checkpoint: str | None = None
     encoder_fingerprint: str | None = None
     features_dir: str | None = None
-    features_fingerprint: str | None = None
     last_ckpt: str | None = None
     dashboard: str | None = None
     val_metrics: dict[str, float] = field(default_factory=dict)
@@ -55,7 +51,6 @@ class PipelineState:
     intent_metrics: dict | None = None
     closed_loop_results: str | None = None
     expert_results: str | None = None
-    summary: str | None = None
     _checkpoint_hashes: dict[str, str] = field(default_factory=dict, repr=False)
 
     def checkpoint(self, cfg: DictConfig) -> Path:
@@ -96,7 +91,6 @@ def _write_config(cfg: DictConfig, state: PipelineState) -> str:
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "resolved_config.yaml"
     path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    state.run_dir, state.resolved_config = str(run_dir), str(path)
     return str(path)
 
 
@@ -221,7 +215,6 @@ def _stage_data(cfg: DictConfig, state: PipelineState) -> str:
     routes, routes_fingerprint = _generate_routes(cfg)
     packed, state.shards_fingerprint = _pack(cfg, routes_fingerprint)
     anchors = _fit_anchors(cfg, state.shards_fingerprint)
-    state.shards_dir = str(cfg.data.shards_dir)
     return f"{routes}; {packed}; {anchors}"
 
 
@@ -278,14 +271,13 @@ def _stage_pretrain_encoder(cfg: DictConfig, state: PipelineState) -> dict | str
     out = pretrained_encoder_path(cfg)
     recipe = pretrain_recipe(cfg)
     fingerprint = digest({"recipe": recipe, "shards": _shards_fingerprint(cfg, state)})
-    state.encoder_checkpoint = str(out)
+    state.encoder_checkpoint, state.encoder_fingerprint = str(out), None  # hashed when a later stage asks
     if _skip(cfg) and is_current(out, fingerprint):
-        state.encoder_fingerprint = sha256_file(out)
         return "up to date"
     clear_stamp(out)
     result = pretrain_encoder(cfg)
     write_stamp(out, fingerprint, {"recipe": recipe, "shards": state.shards_fingerprint})
-    state.encoder_checkpoint, state.encoder_fingerprint = str(result["checkpoint"]), sha256_file(out)
+    state.encoder_checkpoint = str(result["checkpoint"])
     return result["metrics"]
 
 
@@ -303,13 +295,13 @@ def _stage_cache_features(cfg: DictConfig, state: PipelineState) -> str:
               "encoder": encoder, "features": features, "mirrored": cache_needs_mirrored(cfg),
               "augment_poses": [list(pose) for pose in augment_poses(cfg.data.features)]}
     fingerprint = digest(inputs)
-    state.features_dir, state.features_fingerprint = str(out), fingerprint
     if _skip(cfg) and is_current([out, out / "manifest.json"], fingerprint):
+        state.features_dir = str(out)
         return "up to date"
     clear_stamp(out)
-    state_without_cache = PipelineState(encoder_checkpoint=state.encoder_checkpoint)
-    build_feature_cache(_with_encoder(cfg, state_without_cache), out)
+    build_feature_cache(_with_encoder(cfg, state), out)  # before features_dir is set: the encoder reads the shards
     write_stamp(out, fingerprint, inputs)
+    state.features_dir = str(out)
     return str(out)
 
 
@@ -408,6 +400,11 @@ def _stage_openloop(cfg: DictConfig, state: PipelineState) -> dict:
             "action_acc": m["action_accuracy"], "macro_recall": m.get("action_macro_recall"), "ECE": m["ece"]}
 
 
+def _closed_loop_suite(cfg: DictConfig) -> tuple[str, int, int | None]:
+    """(suite, seed, max routes) the closed-loop and expert stages both drive."""
+    return str(cfg.pipeline.closed_loop_suite), int(cfg.seed), cfg.pipeline.get("closed_loop_max_routes")
+
+
 def _stage_closed_loop(cfg: DictConfig, state: PipelineState) -> dict | str:
     """The embedded world's closed-loop suite with the trained checkpoint (skipped if the world is unavailable)."""
     try:
@@ -415,7 +412,7 @@ def _stage_closed_loop(cfg: DictConfig, state: PipelineState) -> dict | str:
         from lad_drive.sim.config import load_sim_config
     except ImportError as exc:
         return f"skipped (embedded world unavailable: {exc})"
-    suite, seed, max_routes = str(cfg.pipeline.closed_loop_suite), int(cfg.seed), cfg.pipeline.get("closed_loop_max_routes")
+    suite, seed, max_routes = _closed_loop_suite(cfg)
     out = Path(str(cfg.paths.run_dir)) / "eval" / "closed_loop" / f"{suite}_seed{seed}.json"
     # The agent's history matches the clips the model was trained on; an experiment may change more of the agent
     # (Table 3 row 1 uses LMDrive's controller gains). Everything else comes from conf/agent.
@@ -440,7 +437,7 @@ def _stage_expert(cfg: DictConfig, state: PipelineState) -> dict | str:
         from lad_drive.sim.config import load_sim_config
     except ImportError as exc:
         return f"skipped (embedded world unavailable: {exc})"
-    suite, seed, max_routes = str(cfg.pipeline.closed_loop_suite), int(cfg.seed), cfg.pipeline.get("closed_loop_max_routes")
+    suite, seed, max_routes = _closed_loop_suite(cfg)
     out = Path(str(cfg.paths.run_dir)) / "eval" / "expert" / f"{suite}_seed{seed}.json"
     fingerprint = digest({"suite": suite, "seed": seed, "max_routes": max_routes, "sim": _plain(load_sim_config())})
     state.expert_results = str(out)
@@ -525,10 +522,10 @@ def _stage_summary(cfg: DictConfig, state: PipelineState) -> str:
         table.add_row("closed-loop results", state.closed_loop_results)
     if state.openloop_report:
         table.add_row("open-loop report", state.openloop_report)
-    state.summary = str(write_summary_json(cfg, state))
-    table.add_row("summary.json", state.summary)
+    summary = str(write_summary_json(cfg, state))
+    table.add_row("summary.json", summary)
     _console().print(table)
-    return state.summary
+    return summary
 
 
 def _scores(document: dict | None) -> dict:

@@ -152,24 +152,28 @@ def augment_poses(features_cfg: Any) -> tuple[tuple[float, float], ...]:
 
 def lateral_shifts(features_cfg: Any) -> tuple[float, ...]:
     """``augment.yaw.shifts_m`` (+ = the car left of the expert's path) when ``augment.yaw.probability`` > 0."""
-    yaw = select(select(features_cfg, "augment", {}) or {}, "yaw", {}) or {}
-    if float(select(yaw, "probability", 0.0) or 0.0) == 0.0:
-        return ()
-    shifts = tuple(float(m) for m in (select(yaw, "shifts_m", ()) or ()))
+    yaw = _active_yaw(features_cfg)
+    shifts = tuple(float(m) for m in (select(yaw, "shifts_m", ()) or ())) if yaw is not None else ()
     if any(m == 0.0 or abs(m) > MAX_SHIFT_M for m in shifts):
         raise ConfigError(f"data.features.augment.yaw.shifts_m must be non-zero shifts of at most {MAX_SHIFT_M} m, "
                           f"got {list(shifts)}")
     return shifts
 
 
-def yaw_offsets(features_cfg: Any) -> tuple[float, ...]:
-    """``augment.yaw.offsets_deg`` of a ``data.features`` node when ``augment.yaw.probability`` > 0, else () — the
-    offsets (degrees) a feature cache must hold tokens for."""
+def _active_yaw(features_cfg: Any) -> Any:
+    """The ``augment.yaw`` block of a ``data.features`` node when its ``probability`` is > 0, else None."""
     yaw = select(select(features_cfg, "augment", {}) or {}, "yaw", {}) or {}
     p = float(select(yaw, "probability", 0.0) or 0.0)
     if not 0.0 <= p <= 1.0:
         raise ConfigError(f"data.features.augment.yaw.probability must be in [0, 1], got {p}")
-    if p == 0.0:
+    return yaw if p > 0.0 else None
+
+
+def yaw_offsets(features_cfg: Any) -> tuple[float, ...]:
+    """``augment.yaw.offsets_deg`` of a ``data.features`` node when ``augment.yaw.probability`` > 0, else () — the
+    offsets (degrees) a feature cache must hold tokens for."""
+    yaw = _active_yaw(features_cfg)
+    if yaw is None:
         return ()
     offsets = tuple(float(d) for d in (select(yaw, "offsets_deg", ()) or ()))
     if not offsets or any(d == 0.0 or abs(d) >= 45.0 for d in offsets):

@@ -125,21 +125,20 @@ class RunningStandardiser(nn.Module):
 def move_points(points: torch.Tensor, delta: torch.Tensor, shift: torch.Tensor | None) -> torch.Tensor:
     """Points [F, ..., 2] of the expert's frame seen from a car ``shift`` [F] metres to its left and turned left by
     ``delta`` [F]: R(−δ)·(p − (0, s)), the torch twin of lad_drive.data.yaw_rotation.rotate_clip's move."""
-    if shift is not None:
-        offset = torch.zeros_like(points)
-        offset[..., 1] = shift.view((shift.shape[0],) + (1,) * (points.dim() - 2)).to(points)
-        points = points - offset
-    return turn_points(points, delta)
+    return turn_points(points if shift is None else points - _sideways(points, shift), delta)
 
 
 def unmove_points(points: torch.Tensor, delta: torch.Tensor, shift: torch.Tensor | None) -> torch.Tensor:
     """The inverse of :func:`move_points`: points seen from the moved car back in the expert's frame."""
     points = turn_points(points, -delta)
-    if shift is None:
-        return points
+    return points if shift is None else points + _sideways(points, shift)
+
+
+def _sideways(points: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """(0, s) per row, shaped like ``points`` [F, ..., 2]."""
     offset = torch.zeros_like(points)
     offset[..., 1] = shift.view((shift.shape[0],) + (1,) * (points.dim() - 2)).to(points)
-    return points + offset
+    return offset
 
 
 def turn_points(points: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
