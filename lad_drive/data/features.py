@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from lad_drive.config import select
-from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS
+from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS, ROUTE_AHEAD_M
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
 from lad_drive.data.yaw_rotation import augment_poses, choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
@@ -270,8 +270,8 @@ class ClipFeatureBuilder:
     # --- targets ------------------------------------------------------------------------------------------
 
     def targets(self, clip: Mapping[str, Any]) -> dict[str, torch.Tensor]:
-        """Supervision of one clip: waypoints, masks, actions, the end-of-instruction flag and the heading offset
-        of a yaw-rotated window (what ``model.heading_head`` learns)."""
+        """Supervision of one clip: waypoints, masks, actions, the end-of-instruction flag, the heading offset
+        of a yaw-rotated window (what ``model.heading_head`` learns) and the route ahead (``model.road_head``'s)."""
         t = self.num_frames(clip)
         waypoints = np.asarray(clip["waypoints"][:t], dtype=np.float32).reshape(t, NUM_WAYPOINTS, 2)
         mask = np.asarray(clip.get("waypoint_mask", np.ones((t, NUM_WAYPOINTS), bool))[:t], dtype=bool)
@@ -281,6 +281,9 @@ class ClipFeatureBuilder:
         end_flag[-1] = 1
         heading_offset = np.full(t, float(clip.get("yaw_offset", 0.0)), dtype=np.float32)
         lateral_offset = np.full(t, float(clip.get("lateral_offset", 0.0)), dtype=np.float32)
+        route = clip.get("route_ahead")
+        route = np.full((t, len(ROUTE_AHEAD_M), 2), np.nan, np.float32) if route is None else \
+            np.asarray(route[:t], dtype=np.float32).reshape(t, len(ROUTE_AHEAD_M), 2)
         return {
             "waypoints": torch.from_numpy(np.ascontiguousarray(waypoints)),
             "waypoint_mask": torch.from_numpy(mask.reshape(t, NUM_WAYPOINTS)),
@@ -289,6 +292,7 @@ class ClipFeatureBuilder:
             "end_flag": torch.from_numpy(end_flag),
             "heading_offset": torch.from_numpy(heading_offset),  # the yaw augmentation's δ (rad), 0 when unrotated
             "lateral_offset": torch.from_numpy(lateral_offset),  # its sideways shift (m, + = left), 0 when unshifted
+            "route_ahead": torch.from_numpy(np.ascontiguousarray(route)),  # the plan ahead (m, ego frame; NaN: unknown)
         }
 
     def sample(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, Any]:
