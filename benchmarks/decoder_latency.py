@@ -29,12 +29,12 @@ from lad_drive.config import compose
 from lad_drive.constants import MAX_CLIP_FRAMES
 from lad_drive.models import build_model
 from lad_drive.models.heads import RegressionHeads
-from lad_drive.models.inference_precision import apply_inference_precision
+from lad_drive.models.inference import prepare_for_inference
 
 TARGET_RATIO = 1.5
 F32, BF16 = torch.float32, torch.bfloat16
 # precision policy -> (head_dtype, decoder_dtype, pack_weights, bf16 autocast): the agent.inference knobs
-# (lad_drive/models/inference_precision.py), applied to both sides alike; the LMDrive heads are per-frame work,
+# (lad_drive/models/inference.py), applied to both sides alike; the LMDrive heads are per-frame work,
 # so decoder_dtype does not concern them.
 POLICIES = {
     "fp32": (F32, F32, False, False),            # as trained
@@ -140,8 +140,8 @@ def main() -> None:
         head_dtype, decoder_dtype, pack, use_autocast = POLICIES[policy]
         autocast = torch.autocast(args.device, dtype=torch.bfloat16, enabled=use_autocast)
         model, regression = copy.deepcopy(base), copy.deepcopy(base_regression)  # policies change modules in place
-        apply_inference_precision(model, head_dtype, decoder_dtype, pack)
-        apply_inference_precision(regression, head_dtype, head_dtype, pack)
+        prepare_for_inference(model, head_dtype, decoder_dtype, pack)
+        prepare_for_inference(regression, head_dtype, head_dtype, pack)
         for frames in (1, MAX_CLIP_FRAMES):
             readout = torch.randn(frames, hidden, device=args.device, generator=torch.Generator().manual_seed(frames))
             ego = torch.randn(frames, 3, device=args.device, generator=torch.Generator().manual_seed(-frames))

@@ -41,7 +41,7 @@ from lad_drive.constants import CAMERA_VIEWS, MAX_CLIP_FRAMES
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.models import WordTokenizer, build_model
 from lad_drive.models.heads import RegressionHeads
-from lad_drive.models.inference_precision import apply_inference_precision, resolve_dtype
+from lad_drive.models.inference import prepare_for_inference, resolve_dtype
 
 PAPER_TOTAL_MS, PAPER_LMDRIVE_MS = 47.04, 40.15
 PAPER_RATIO = round(PAPER_TOTAL_MS / PAPER_LMDRIVE_MS, 2)  # 1.17
@@ -154,8 +154,8 @@ def main() -> None:
     policy = load_agent_config().inference
     head_dtype = resolve_dtype(str(policy.head_dtype), "agent.inference.head_dtype")
     decoder_dtype = resolve_dtype(str(policy.decoder_dtype), "agent.inference.decoder_dtype")
-    apply_inference_precision(model, head_dtype, decoder_dtype, bool(policy.pack_weights))
-    apply_inference_precision(regression, head_dtype, head_dtype, bool(policy.pack_weights))
+    prepare_for_inference(model, head_dtype, decoder_dtype, bool(policy.pack_weights))
+    prepare_for_inference(regression, head_dtype, head_dtype, bool(policy.pack_weights))
     heads_policy = f"heads {policy.head_dtype}/{policy.decoder_dtype}{', packed' if policy.pack_weights else ''}"
     window = window_features(cfg, model, frames, args.device, image_sizes(cfg, args.experiment))
     build_s = time.perf_counter() - start

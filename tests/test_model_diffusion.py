@@ -10,7 +10,7 @@ from test_model_support import one_torch_thread, random_batch, tiny_cfg, tiny_mo
 
 from lad_drive.errors import ConfigError
 from lad_drive.models import losses
-from lad_drive.models.diffusion_decoder import RefinementLayer, cross_attend, single_key_value
+from lad_drive.models.diffusion_decoder import RefinementLayer
 from lad_drive.models.truncated_diffusion import TruncatedDDIM
 
 
@@ -153,41 +153,6 @@ def test_upstream_parity_uses_the_released_box_and_frame():
     hook.remove()
     assert seen == [[50], [0]] and out["trajectory"].shape == (2, 5, 5, 2)
     assert torch.isfinite(model.training_loss(features, targets, 1.0)["loss"])
-
-
-def test_single_key_shortcut_equals_real_attention():
-    """With one key the attention weight is 1: the shortcut (precomputed once per frame, reused at both steps)
-    is exactly nn.MultiheadAttention's output, for every query."""
-    torch.manual_seed(0)
-    attention = torch.nn.MultiheadAttention(16, 4, batch_first=True).eval()
-    query, kv = torch.randn(3, 7, 16), torch.randn(3, 1, 16)
-    expected = attention(query, kv, kv, need_weights=False)[0]
-    torch.testing.assert_close(cross_attend(attention, query, kv, single_key_value(attention, kv)), expected)
-    torch.testing.assert_close(cross_attend(attention, query, kv), expected)  # no value given: real attention
-    assert single_key_value(attention, torch.randn(3, 2, 16)) is None  # two keys: real attention
-    assert single_key_value(attention.train(), kv) is None  # training: dropout inside attention
-
-
-def test_decoder_conditioning_is_reused_across_steps_without_changing_the_result():
-    model = tiny_model()
-    features, _ = random_batch(model)
-    calls = []
-    hook = model.diffusion_decoder.bottleneck.register_forward_hook(lambda *args: calls.append(1))
-    out = model.predict(features)
-    hook.remove()
-    assert len(calls) == 1  # the bottleneck (and z_si, attention values) run once for both denoising steps
-    model.eval()  # no dropout, so the two calls below are comparable
-    readout, context, ego = model.rows(features)
-    decoder = model.diffusion_decoder
-    state = model._state_intent(ego, model.action_decoder(readout))
-    points = model.anchors[None].expand(readout.shape[0], -1, -1, -1)
-    t = torch.full((readout.shape[0],), 50)
-    fresh = decoder(points, t, context, state)
-    reused = decoder(points, t, decoder.condition(context, state))
-    for (p_fresh, c_fresh), (p_reused, c_reused) in zip(fresh, reused, strict=True):
-        torch.testing.assert_close(p_fresh, p_reused)
-        torch.testing.assert_close(c_fresh, c_reused)
-    assert torch.isfinite(out["trajectory"]).all()
 
 
 @pytest.mark.parametrize("parity", [False, True])

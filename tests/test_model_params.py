@@ -67,7 +67,7 @@ def test_context_option_sets_the_number_of_attended_tokens(context, keys):
     model = tiny_model([f"model.diffusion.context={context}"])
     features, _ = random_batch(model, batch=1, frames=2)
     seen = []
-    # Sampling conditions the decoder once per frame (DecoderConditioning); its h′ holds the attended tokens.
-    model.diffusion_decoder.register_forward_pre_hook(lambda mod, args: seen.append(args[2].h.shape[1]))
+    # The decoder's context argument holds the attended tokens (one call per denoising step).
+    model.diffusion_decoder.register_forward_pre_hook(lambda mod, args: seen.append(args[2].shape[1]))
     model.predict(features)
     assert seen == [keys, keys]

@@ -35,7 +35,7 @@ inference:
   score_smoothing: 0.0          # drive the mode whose confidence, averaged over ticks (s = a*s_prev + (1-a)*score,
                                # per anchor), is highest; 0 = the paper's per-tick argmax (docs/results.md §8)
   fixed_noise: false           # reseed the diffusion noise with the route's seed every tick (the same draw each tick)
-  # Precision of the heads (backbone untouched), lad_drive/models/inference_precision.py; benchmarks/decoder_latency.py
+  # Precision of the heads (backbone untouched), lad_drive/models/inference.py; benchmarks/decoder_latency.py
   # times every combination at paper size.
   head_dtype: float32          # float32 | bfloat16: per-frame matrix-vector work (action decoder, regression heads,
                                # the diffusion decoder's conditioning); bf16 pays off only with pack_weights

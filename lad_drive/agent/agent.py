@@ -22,7 +22,7 @@ from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
 from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
-from lad_drive.models.inference_precision import apply_inference_precision, resolve_dtype
+from lad_drive.models.inference import prepare_for_inference, resolve_dtype
 from lad_drive.sim.types import Control
 
 
@@ -95,7 +95,7 @@ class LADDriveAgent:
             )
         self.model.to(self.device)
         # Heads only (benchmarks/decoder_latency.py times each combination); trajectories come back in float32.
-        apply_inference_precision(self.model, head_dtype, decoder_dtype, pack_weights)
+        prepare_for_inference(self.model, head_dtype, decoder_dtype, pack_weights)
         self.generator = torch.Generator(device=self.device)
         self.noise_seed = self.base_seed
         self.reset(self.base_seed)

@@ -7,20 +7,16 @@ with ``intent_film``] [→ h′ scale/shift with ``context_film``] → offset he
 weights, form the cascade (the second refines the first's detached output); the same decoder is reused at every
 denoising step. ``upstream_parity`` reproduces the released FFN without residual; the default is LN(f + FFN(f)).
 
-Two kinds of work, which may run in different dtypes at inference (``lad_drive/models/inference_precision.py``):
-*per-mode* modules (anchor encoder, norms, FFN, offset and confidence heads) run on every one of the K modes — GEMMs
-that bf16 speeds up; *per-frame* modules (bottleneck, state-intent encoder, attention, timestep embedding/FiLM) run
-once per frame or step — matrix-vector products, which bf16 does not speed up on CPUs. Each module casts its input to
-its own weights' dtype; per-frame results enter the per-mode stream in the per-mode dtype.
+Written as the paper describes it, in one dtype; the deployment path (conditioning computed once per frame, the
+single-key attention shortcut, per-mode dtypes, packed weights) is ``lad_drive/models/inference.py``, which transforms
+a trained decoder and is tested to compute the same.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from lad_drive.constants import NUM_WAYPOINTS
@@ -61,7 +57,7 @@ class AnchorEncoder(nn.Module):
         # Second coordinate first, then the first (the released checkpoint's layout).
         emb = torch.cat([sine_embedding(points[..., 1], self.point_dim, self.scale, self.temperature),
                          sine_embedding(points[..., 0], self.point_dim, self.scale, self.temperature)], dim=-1)
-        return self.mlp(emb.flatten(-2).to(self.mlp[0].weight.dtype))
+        return self.mlp(emb.flatten(-2))
 
 
 class FeatureBottleneck(nn.Module):
@@ -92,7 +88,7 @@ class TimeEmbedding(nn.Module):
         self.net = nn.Sequential(SinusoidalTimestep(d, max_period), nn.Linear(d, hidden), nn.Mish(), nn.Linear(hidden, d))
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
-        return self.net[1:](self.net[0](t).to(self.net[1].weight.dtype))
+        return self.net(t)
 
 
 class TimestepFiLM(nn.Module):
@@ -104,7 +100,7 @@ class TimestepFiLM(nn.Module):
         self.net = nn.Sequential(nn.Mish(), nn.Linear(d, 2 * d))
 
     def forward(self, f: torch.Tensor, t_emb: torch.Tensor) -> torch.Tensor:
-        scale, shift = self.net(t_emb.to(self.net[1].weight.dtype))[:, None].to(f.dtype).chunk(2, dim=-1)
+        scale, shift = self.net(t_emb)[:, None].chunk(2, dim=-1)
         return f * (1 + scale) + shift
 
 
@@ -126,38 +122,6 @@ class OffsetHead(nn.Module):
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
         return self.net(f).view(*f.shape[:-1], NUM_WAYPOINTS, 2)
-
-
-def single_key_value(attention: nn.MultiheadAttention, kv: torch.Tensor) -> torch.Tensor | None:
-    """MHCA(query, kv, kv) when ``kv`` holds one key, at inference: the softmax weight is 1, so the result is
-    out_proj(v_proj(kv)) for every query (the q/k projections cannot matter) — one [N, 1, d] vector per row,
-    independent of the queries and of the denoising step. ``None`` where that shortcut does not apply."""
-    if kv.shape[1] != 1 or attention.training:
-        return None
-    d, weight = attention.embed_dim, attention.in_proj_weight
-    return attention.out_proj(F.linear(kv.to(weight.dtype), weight[2 * d :], attention.in_proj_bias[2 * d :]))
-
-
-def cross_attend(attention: nn.MultiheadAttention, query: torch.Tensor, kv: torch.Tensor,
-                 value: torch.Tensor | None = None) -> torch.Tensor:
-    """MHCA(query, kv, kv) in the query's dtype; ``value`` is :func:`single_key_value`'s result, precomputed once
-    per frame by :meth:`DiffusionDecoder.condition` (``None``: run the attention)."""
-    if value is not None:
-        return value.to(query.dtype).expand(-1, query.shape[1], -1)
-    dtype = attention.in_proj_weight.dtype
-    kv = kv.to(dtype)
-    return attention(query.to(dtype), kv, kv, need_weights=False)[0].to(query.dtype)
-
-
-@dataclass
-class DecoderConditioning:
-    """What a decoder call needs from the frame, computed once per frame and reused by every denoising step:
-    h′ (bottleneck output), z_si, and per layer the single-key attention outputs (``None`` when attention must
-    run, i.e. in training or with a multi-token context)."""
-
-    h: torch.Tensor
-    z_si: torch.Tensor | None
-    values: list[tuple[torch.Tensor | None, torch.Tensor | None]]
 
 
 class RefinementLayer(nn.Module):
@@ -185,30 +149,22 @@ class RefinementLayer(nn.Module):
         self.confidence_head = ConfidenceHead(d, float(cfg.confidence_prior))
         self.offset_head = OffsetHead(d)
 
-    def per_mode_modules(self) -> list[nn.Module]:
-        """The modules that run on every mode (see the module docstring); the rest run once per frame or step."""
-        norms = [self.norm1, self.norm3] + ([self.norm2] if self.state_intent_attention is not None else [])
-        return [*norms, self.ffn, self.confidence_head, self.offset_head]
-
-    def attention_values(self, context: torch.Tensor, z_si: torch.Tensor | None):
-        """The step-independent attention outputs (see :func:`single_key_value`) for this layer, in the per-mode
-        dtype."""
-        state = None if self.state_intent_attention is None else single_key_value(self.state_intent_attention, z_si)
-        values = (single_key_value(self.context_attention, context), state)
-        return tuple(None if v is None else v.to(self.norm1.weight.dtype) for v in values)
-
-    def forward(self, z_a, context, z_si, t_emb, points, with_confidence: bool = True, values=(None, None)):
-        context_value, state_value = values
-        f = self.norm1(z_a + self.dropout(cross_attend(self.context_attention, z_a, context, context_value)))
+    def forward(self, z_a: torch.Tensor, context: torch.Tensor, z_si: torch.Tensor | None, t_emb: torch.Tensor,
+                points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mode features z_a [N, K, d], context h′ [N, M, d], z_si [N, 1, d] (or None), timestep embedding [N or 1,
+        d] and the layer's input trajectories [N, K, T, 2] → (refined trajectories, confidence logits [N, K])."""
+        attended = self.context_attention(z_a, context, context, need_weights=False)[0]
+        f = self.norm1(z_a + self.dropout(attended))
         if self.state_intent_attention is not None:
-            f = self.norm2(f + self.dropout(cross_attend(self.state_intent_attention, f, z_si, state_value)))
+            attended = self.state_intent_attention(f, z_si, z_si, need_weights=False)[0]
+            f = self.norm2(f + self.dropout(attended))
         f = self.norm3(f + self.ffn(f) if self.ffn_residual else self.ffn(f))
         f = self.time_film(f, t_emb)
         if self.intent_film is not None:
             f = self.intent_film(f, z_si[:, 0])
         if self.context_film is not None:
             f = self.context_film(f, context.mean(dim=1))
-        return points + self.offset_head(f), self.confidence_head(f) if with_confidence else None
+        return points + self.offset_head(f), self.confidence_head(f)
 
 
 class DiffusionDecoder(nn.Module):
@@ -226,37 +182,17 @@ class DiffusionDecoder(nn.Module):
             [RefinementLayer(cfg, d, self.state_intent is not None, upstream_parity) for _ in range(int(cfg.num_layers))]
         )
 
-    def per_mode_modules(self) -> list[nn.Module]:
-        """Modules that run once per mode (K per frame): the anchor encoder and each layer's norms, FFN and heads."""
-        return [self.anchor_encoder, *(m for layer in self.layers for m in layer.per_mode_modules())]
-
-    def condition(self, context: torch.Tensor, state_intent: torch.Tensor | None) -> DecoderConditioning:
-        """The per-frame part of a decoder call (``context`` [N, M, H_llm], ``state_intent`` [N, c]); sampling
-        computes it once and reuses it at both denoising steps."""
-        first = next(iter(self.bottleneck.parameters()), None)
-        h = self.bottleneck(context if first is None else context.to(first.dtype))
-        z_si = None
-        if self.state_intent is not None:
-            z_si = self.state_intent(state_intent.to(self.state_intent.net[0].weight.dtype))[:, None]
-        return DecoderConditioning(h, z_si, [layer.attention_values(h, z_si) for layer in self.layers])
-
-    def forward(self, points: torch.Tensor, t: torch.Tensor, context: torch.Tensor | DecoderConditioning,
-                state_intent: torch.Tensor | None = None,
-                confidence: str = "all") -> list[tuple[torch.Tensor, torch.Tensor]]:
+    def forward(self, points: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
+                state_intent: torch.Tensor | None = None) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N] (or [1]: one timestep for every frame),
-        ``context`` [N, M, H_llm] (or its :meth:`condition`), ``state_intent`` [N, c] → per layer (refined points
-        [N, K, T, 2], logits [N, K]).
-
-        ``confidence`` = "all" | "last" | "none": which layers evaluate the confidence head (inference only needs
-        the last layer of the last step); skipped layers return ``None`` logits."""
-        cond = context if isinstance(context, DecoderConditioning) else self.condition(context, state_intent)
+        ``context`` [N, M, H_llm], ``state_intent`` [N, c] → per layer (refined points [N, K, T, 2], logits [N, K])."""
+        h = self.bottleneck(context)
+        z_si = None if self.state_intent is None else self.state_intent(state_intent)[:, None]
         t_emb = self.time_embedding(t)
         z_a = self.anchor_encoder(points)
         outputs = []
-        last = len(self.layers) - 1
-        for i, (layer, values) in enumerate(zip(self.layers, cond.values, strict=True)):
-            wanted = confidence == "all" or (confidence == "last" and i == last)
-            refined, logits = layer(z_a, cond.h, cond.z_si, t_emb, points, with_confidence=wanted, values=values)
+        for layer in self.layers:
+            refined, logits = layer(z_a, h, z_si, t_emb, points)
             outputs.append((refined, logits))
             points = refined.detach()
         return outputs

@@ -24,7 +24,6 @@ class ActionDecoder(nn.Module):
         self.longitudinal = two_layer_mlp(in_dim, hidden, NUM_LONGITUDINAL_ACTIONS) if cfg.longitudinal else None
 
     def forward(self, readout: torch.Tensor) -> dict[str, torch.Tensor]:
-        readout = readout.to(self.lateral[0].weight.dtype)  # inference may run the heads in bf16
         out = {"lateral_logits": self.lateral(readout)}
         if self.longitudinal is not None:
             out["longitudinal_logits"] = self.longitudinal(readout)
@@ -41,6 +40,5 @@ class RegressionHeads(nn.Module):
         self.end = two_layer_mlp(in_dim, hidden, 2)
 
     def forward(self, readout: torch.Tensor) -> dict[str, torch.Tensor]:
-        readout = readout.to(self.waypoints[0].weight.dtype)  # inference may run the heads in bf16
         return {"waypoints": self.waypoints(readout).view(*readout.shape[:-1], NUM_WAYPOINTS, 2),
                 "end_logits": self.end(readout)}

@@ -195,11 +195,10 @@ class LADDriveModel(nn.Module):
             parts.append(actions["longitudinal_logits"].float().softmax(-1))
         return torch.cat(parts, dim=-1) if parts else None
 
-    def _decode(self, points_ego: torch.Tensor, t: torch.Tensor, context, state: torch.Tensor | None,
-                confidence: str = "all"):
-        """Decoder call in ego-frame metres (frame change for upstream parity handled here); ``context`` is the
-        raw context or the decoder's precomputed conditioning."""
-        outs = self.diffusion_decoder(self._to_decoder_frame(points_ego), t, context, state, confidence)
+    def _decode(self, points_ego: torch.Tensor, t: torch.Tensor, context: torch.Tensor, state: torch.Tensor | None):
+        """Decoder call in ego-frame metres (frame change for upstream parity handled here); a deployment decoder
+        (lad_drive/models/inference.py) may skip confidences nothing reads (``None`` logits)."""
+        outs = self.diffusion_decoder(self._to_decoder_frame(points_ego), t, context, state)
         return [(self._from_decoder_frame(p), None if c is None else c.float()) for p, c in outs]
 
     def _to_decoder_frame(self, points_ego: torch.Tensor) -> torch.Tensor:
@@ -421,11 +420,9 @@ class LADDriveModel(nn.Module):
         steps = self.schedule.inference_timesteps()
         t0 = torch.full((n,), steps[0][0], dtype=torch.long, device=x0.device)
         z = self.schedule.clip(self.schedule.add_noise(x0, t0, noise))
-        conditioning = self.diffusion_decoder.condition(context, state)  # the same frame at every step
-        for step, (t, t_next) in enumerate(steps):
+        for t, t_next in steps:
             t_row = torch.full((1,), t, dtype=torch.long, device=x0.device)  # one timestep row serves every frame
-            confidence = "last" if step == len(steps) - 1 else "none"  # only the final call's scores are used
-            points, logits = self._decode(self._denormalise(z), t_row, conditioning, None, confidence)[-1]
+            points, logits = self._decode(self._denormalise(z), t_row, context, state)[-1]
             z = self.schedule.ddim_update(self._normalise(points), z, t, t_next)
         return points, logits
 
