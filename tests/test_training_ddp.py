@@ -72,7 +72,7 @@ def test_ddp_two_gloo_processes(tmp_path, monkeypatch, lad_roots):
 
     # Single process, same weights, all validation clips: the cross-rank sums give the same metrics.
     from lad_drive.data.datamodule import ClipDataModule
-    from lad_drive.eval.metrics import OpenLoopAccumulator
+    from lad_drive.eval.metrics import OpenLoopMetrics
     from lad_drive.training.checkpoint import load_system
 
     system = load_system(result["last_ckpt"])
@@ -80,7 +80,7 @@ def test_ddp_two_gloo_processes(tmp_path, monkeypatch, lad_roots):
         cfg.data.batch_size = 3
     dm = ClipDataModule(cfg.data, system.tokenizer)
     dm.setup("validate")
-    acc = OpenLoopAccumulator()
+    acc = OpenLoopMetrics()
     for batch in dm.val_dataloader():
         acc.update(system.model.predict(batch["features"]), batch["targets"], batch["features"]["frame_mask"])
     single = acc.compute()

@@ -1,41 +1,50 @@
 """Open-loop metrics shared by validation and `lad-eval openloop`.
 
 Everything is accumulated as sums over valid frames/waypoints (padded frames and masked waypoints count for
-nothing), so per-rank sums can be added across DDP processes before the ratios are taken.
+nothing), so per-rank sums can be added across DDP processes before the ratios are taken: a torchmetrics ``Metric``
+whose states are those sums (``dist_reduce_fx="sum"``), so ``compute`` under DDP reduces them over the ranks.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 
 import torch
+from torchmetrics import Metric
 
 from lad_drive.constants import LATERAL_ACTIONS, NUM_LATERAL_ACTIONS, NUM_WAYPOINTS, WAYPOINT_DT_S
 
 HORIZONS_S = tuple(round(WAYPOINT_DT_S * (i + 1), 2) for i in range(NUM_WAYPOINTS))  # 0.5 ... 2.5 s
 
 
-class OpenLoopAccumulator:
-    """Running sums of trajectory, action and calibration statistics; :meth:`compute` turns them into metrics."""
+class OpenLoopMetrics(Metric):
+    """Running sums of trajectory, action and calibration statistics; :meth:`compute` turns them into metrics.
 
-    def __init__(self, num_calibration_bins: int = 10, device: torch.device | str = "cpu"):
+    Its states are not saved with a checkpoint (torchmetrics' default), so a system that holds it keeps its keys."""
+
+    full_state_update = False
+    SUMS = {"l2_sum": (NUM_WAYPOINTS,), "l2_count": (NUM_WAYPOINTS,),  # per horizon, best (highest-confidence) mode
+            "ade_sum": (), "fde_sum": (), "traj_frames": (), "fde_frames": (), "min_ade_sum": (), "min_fde_sum": (),
+            "diversity_sum": (), "diversity_frames": (),
+            "confusion": (NUM_LATERAL_ACTIONS, NUM_LATERAL_ACTIONS)}  # rows = ground truth, cols = prediction
+
+    def __init__(self, num_calibration_bins: int = 10):
+        super().__init__()
         self.num_bins = int(num_calibration_bins)
-        z = lambda *shape: torch.zeros(*shape, dtype=torch.float64, device=device)  # noqa: E731
-        self.sums: dict[str, torch.Tensor] = {
-            "l2_sum": z(NUM_WAYPOINTS),  # per horizon, best (highest-confidence) mode
-            "l2_count": z(NUM_WAYPOINTS),
-            "ade_sum": z(()), "fde_sum": z(()), "traj_frames": z(()), "fde_frames": z(()),
-            "min_ade_sum": z(()), "min_fde_sum": z(()),
-            "diversity_sum": z(()), "diversity_frames": z(()),
-            "confusion": z(NUM_LATERAL_ACTIONS, NUM_LATERAL_ACTIONS),  # rows = ground truth, cols = prediction
-            "bin_count": z(self.num_bins), "bin_conf": z(self.num_bins), "bin_correct": z(self.num_bins),
-        }
+        shapes = {**self.SUMS, "bin_count": (self.num_bins,), "bin_conf": (self.num_bins,),
+                  "bin_correct": (self.num_bins,)}
+        for name, shape in shapes.items():
+            self.add_state(name, default=torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
+
+    @property
+    def sums(self) -> dict[str, torch.Tensor]:
+        return {name: getattr(self, name) for name in self._defaults}
 
     @torch.no_grad()
     def update(self, prediction: Mapping[str, torch.Tensor], targets: Mapping[str, torch.Tensor],
                frame_mask: torch.Tensor) -> None:
         """Add a batch: ``prediction`` from ``model.predict`` and the C2 targets (all [B,T,...])."""
-        s = self.sums
+        s = self.sums  # the state tensors themselves: updated in place
         gt = targets["waypoints"].float()
         wp_mask = targets["waypoint_mask"].bool() & frame_mask.bool()[..., None]
         err = (prediction["trajectory"].float() - gt).norm(dim=-1)  # [B,T,5]
@@ -80,10 +89,6 @@ class OpenLoopAccumulator:
                 s["bin_conf"] += torch.bincount(bins, weights=conf.double(), minlength=self.num_bins)
                 s["bin_correct"] += torch.bincount(bins, weights=(pred == y).double(), minlength=self.num_bins)
 
-    def reduce(self, reduce_sum: Callable[[torch.Tensor], torch.Tensor]) -> None:
-        """Replace every sum by ``reduce_sum(sum)`` (e.g. an all-reduce across DDP ranks)."""
-        self.sums = {k: reduce_sum(v) for k, v in self.sums.items()}
-
     def compute(self) -> dict:
         """Metrics as plain Python numbers/lists (JSON-ready); NaN where nothing was counted."""
         s = {k: v.detach().cpu() for k, v in self.sums.items()}
@@ -120,7 +125,7 @@ class OpenLoopAccumulator:
 
 
 def flat_scalars(metrics: Mapping, prefix: str) -> dict[str, float]:
-    """The scalar entries of :meth:`OpenLoopAccumulator.compute` as ``{prefix/name: value}`` for loggers."""
+    """The scalar entries of :meth:`OpenLoopMetrics.compute` as ``{prefix/name: value}`` for loggers."""
     flat: dict[str, float] = {}
     for key in ("ade", "fde", "min_ade", "min_fde", "mode_diversity", "l2_avg", "action_accuracy",
                 "action_macro_recall", "ece"):

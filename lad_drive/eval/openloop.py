@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from lad_drive.constants import LATERAL_ACTION_SHORT, LATERAL_ACTIONS
 from lad_drive.errors import ConfigError
-from lad_drive.eval.metrics import OpenLoopAccumulator
+from lad_drive.eval.metrics import OpenLoopMetrics
 
 
 def eval_data_config(run_cfg: Any, urls: str | None, batch_size: int | None):
@@ -60,7 +60,7 @@ def evaluate_checkpoint(
     seed = int(training.get("eval_seed", 0)) if seed is None else int(seed)
     datamodule = ClipDataModule(data_cfg, model.tokenizer, seed=seed)
     datamodule.setup("validate")
-    accumulator = OpenLoopAccumulator(int(training.get("calibration_bins", 10)))
+    accumulator = OpenLoopMetrics(int(training.get("calibration_bins", 10)))
     example = None
     batches = 0
     loader = datamodule.val_dataloader()

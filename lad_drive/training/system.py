@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.errors import ConfigError
-from lad_drive.eval.metrics import OpenLoopAccumulator, flat_scalars
+from lad_drive.eval.metrics import OpenLoopMetrics, flat_scalars
 from lad_drive.models.frozen_weights import (
     FrozenWeights,
     checkpoint_policy,
@@ -124,7 +124,7 @@ class LADDriveSystem(pl.LightningModule):
         self.curriculum_stage = 0
         self.eval_seed = int(training_cfg.get("eval_seed", 0))
         self.calibration_bins = int(training_cfg.get("calibration_bins", 10))
-        self._val_metrics: OpenLoopAccumulator | None = None
+        self.val_metrics = OpenLoopMetrics(self.calibration_bins)  # summed over DDP ranks by compute()
         self.val_example: dict | None = None  # first validation batch's predictions, for the plots callback
         self.last_val_metrics: dict | None = None
         self.schedule_max_epochs: int | None = None  # set by training.fit to trainer.max_epochs of the full run
@@ -150,7 +150,7 @@ class LADDriveSystem(pl.LightningModule):
     # --- validation ---------------------------------------------------------------------------------------
 
     def on_validation_epoch_start(self) -> None:
-        self._val_metrics = OpenLoopAccumulator(self.calibration_bins, device=self.device)
+        self.val_metrics.reset()
         self.val_example = None
 
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
@@ -169,7 +169,7 @@ class LADDriveSystem(pl.LightningModule):
                      batch_size=batch_size, sync_dist=True)
         generator = torch.Generator(device=self.device).manual_seed(self.eval_seed + batch_idx)
         prediction = self.model.predict(features, generator=generator)
-        self._val_metrics.update(prediction, targets, features["frame_mask"])
+        self.val_metrics.update(prediction, targets, features["frame_mask"])
         if self.val_example is None:
             self.val_example = {
                 "keys": list(batch.get("keys", [])),
@@ -181,11 +181,9 @@ class LADDriveSystem(pl.LightningModule):
             }
 
     def on_validation_epoch_end(self) -> None:
-        if self._val_metrics is None:
+        if not self.val_metrics.update_called:
             return
-        if self.trainer is not None and self.trainer.world_size > 1:
-            self._val_metrics.reduce(lambda t: self.trainer.strategy.reduce(t, reduce_op="sum"))
-        metrics = self._val_metrics.compute()
+        metrics = self.val_metrics.compute()
         self.last_val_metrics = metrics
         scalars = flat_scalars(metrics, "val")
         if scalars:
