@@ -26,12 +26,12 @@ FLOORS = {
 }
 # The only imports between siblings of one floor: the config raises ConfigError; training logs the evaluation
 # metrics and plots; the closed loop drives the agent in the world, whose observation types the agent reads;
-# `lad-train` runs the pipeline.
+# `lad-train` runs the pipeline; the study sweeps it.
 SIBLING_ARROWS = {
     ("lad_drive.config", "lad_drive.errors"), ("lad_drive.parts", "lad_drive.errors"),
     ("lad_drive.training", "lad_drive.eval"),
     ("lad_drive.eval", "lad_drive.agent"), ("lad_drive.eval", "lad_drive.sim"), ("lad_drive.agent", "lad_drive.sim"),
-    ("lad_drive.cli", "lad_drive.pipeline"),
+    ("lad_drive.cli", "lad_drive.pipeline"), ("lad_drive.reproduce", "lad_drive.pipeline"),
 }
 
 

@@ -1,4 +1,5 @@
-"""End to end on a micro study: the real CLIs train, evaluate and fill a results page, and the notebook reads it."""
+"""End to end on a micro study: the study driver trains, evaluates (the library calls behind the CLIs) and fills a
+results page, and the notebook reads it."""
 
 from __future__ import annotations
 

@@ -1,9 +1,10 @@
 """Run the study: shared data once, then train → open loop → closed loop → crossroads per (experiment, seed).
 
-Every step is a subprocess of the public CLIs (``lad-train``, ``lad-eval``, ``lad-data``) with its log in
-``<run>/logs/``; an evaluation whose output exists is skipped and ``lad-train`` skips its finished stages, so an
-interrupted study resumes where it stopped. A failed step is recorded and the study goes on (its cells stay empty
-and the report lists it).
+A sweep of library calls (``lad_drive/reproduce/steps.py``: the pipeline's ``run_pipeline`` for training,
+``evaluate_checkpoint``, ``run_suite``, ...) over the planned runs, then the aggregator: each step's output goes
+to its log in ``<run>/logs/`` (which starts with the equivalent CLI line); an evaluation whose output exists is
+skipped and training skips its finished stages, so an interrupted study resumes where it stopped. A failed step is
+recorded and the study goes on (its cells stay empty and the report lists it).
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -23,28 +23,21 @@ from rich.progress import Progress
 
 from lad_drive.constants import LATERAL_ACTION_INDEX
 from lad_drive.reproduce import plan as P
+from lad_drive.reproduce import steps as S
 from lad_drive.reproduce.aggregate import aggregate, run_metrics
 from lad_drive.reproduce.report import git_commit, machine_info, now_utc, render_block, write_results_doc
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-MODULES = {"lad-train": "lad_drive.cli.train", "lad-eval": "lad_drive.cli.evaluate", "lad-data": "data_tools.cli"}
+STEP_ENVIRONMENT = {"SDL_VIDEODRIVER": "offscreen", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
 
 
-def _python_argv(argv: list[str]) -> list[str]:
-    """``lad-train …`` → ``<this python> -m lad_drive.cli.train …`` (works without the venv's bin on PATH)."""
-    return [sys.executable, "-m", MODULES[argv[0]], *argv[1:]]
-
-
-def run_step(argv: list[str], log: Path) -> bool:
-    """Run one CLI step, output to ``log``; True on exit code 0."""
-    log.parent.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, SDL_VIDEODRIVER=os.environ.get("SDL_VIDEODRIVER", "offscreen"),
-               WANDB_MODE=os.environ.get("WANDB_MODE", "offline"), WANDB_SILENT="true")
-    with log.open("w") as fh:
-        fh.write(f"$ {P.shell_line(argv)}\n")
-        fh.flush()
-        code = subprocess.run(_python_argv(argv), stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO_ROOT).returncode
-    return code == 0
+def _terminal_console() -> Console:
+    """A console on a copy of the terminal's stdout, so the study's progress bar stays on the terminal while a
+    step's own output is redirected into its log."""
+    try:
+        return Console(file=os.fdopen(os.dup(sys.stdout.fileno()), "w", buffering=1))
+    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured by a test runner)
+        return Console()
 
 
 def study_dir_for(cfg: DictConfig) -> Path:
@@ -63,33 +56,18 @@ def _agent_section(study_dir: Path, run: P.StudyRun) -> dict | None:
     return section or None
 
 
-def _crossroads_steps(cfg: DictConfig, study_dir: Path) -> tuple[list[tuple[list[str], Path, Path]], Path, Path]:
-    data = P.study_paths(study_dir)["data"] / "crossroads"
-    routes, shards = data / "routes", data / "shards"
-    mm = cfg.multimodal
-    steps = [
-        (["lad-data", "synth", str(routes), "--suite", str(mm.suite), "--routes", str(int(mm.num_routes)),
-          "--seed", str(int(cfg.data.seed)), "--force", "--no-progress"], routes / "embedded_routes.json", data),
-        (["lad-data", "pack", str(routes), str(shards), "--config", "embedded", "--overwrite"],
-         shards / "manifest.json", data),
-    ]
-    return steps, routes, shards
-
-
 def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = False,
               console: Console | None = None) -> dict:
     """Execute (or, with ``dry_run``, only print) the whole study; returns the summary it writes."""
-    console = console or Console()
+    console = console or _terminal_console()
     study_dir = Path(study_dir or study_dir_for(cfg))
     rows = P.plan_runs(cfg)
     runs = P.unique_runs(rows)  # what is trained; `rows` is what the tables show
     suites = [str(s) for s in cfg.suites]
-    paths = P.study_paths(study_dir)
-    mm_steps, mm_routes, mm_shards = _crossroads_steps(cfg, study_dir)
+    mm_steps, mm_routes, mm_shards = S.crossroads_data_steps(cfg, study_dir)
+    shared = [S.data_step(cfg, study_dir)] + ([S.cache_step(cfg, study_dir)] if cfg.feature_cache else [])
     if dry_run:
-        commands = [P.data_command(cfg, study_dir)]
-        commands += [P.cache_command(cfg, study_dir)] if cfg.feature_cache else []
-        commands += [argv for argv, _, _ in mm_steps] if cfg.multimodal.enabled else []
+        commands = [step.argv for step in shared] + ([step.argv for step in mm_steps] if cfg.multimodal.enabled else [])
         for run in runs:
             commands += [P.train_command(cfg, study_dir, run), P.openloop_command(cfg, study_dir, run)]
             commands += [P.closed_loop_command(cfg, study_dir, run, suite) for suite in suites]
@@ -97,43 +75,36 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
         print("\n".join(lines))
         return {"runs": [r.name for r in runs], "dry_run": True, "commands": lines}
 
+    for key, value in STEP_ENVIRONMENT.items():
+        os.environ.setdefault(key, value)
     t0 = time.perf_counter()
     commit = git_commit(REPO_ROOT)  # before the study rewrites results.md and its figures (tracked files)
     failures: list[str] = []
     per_run: dict[str, dict] = {}
-    total = 1 + int(bool(cfg.feature_cache)) + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
+    total = len(shared) + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
     with Progress(console=console) as progress:
         task = progress.add_task("reproduction study", total=total)
 
-        def step(argv: list[str], output: Path | None, log: Path, what: str) -> bool:
-            progress.update(task, description=what)
+        def step(item: S.Step) -> bool:
+            progress.update(task, description=item.what)
             ok = True
-            if output is None or not output.exists():
-                ok = run_step(argv, log)
+            if item.output is None or not item.output.exists():
+                ok = S.run_step(item)
                 if not ok:
-                    failures.append(f"{what} (log: `{log}`)")
+                    failures.append(f"{item.what} (log: `{item.log}`)")
             progress.advance(task)
             return ok
 
-        step(P.data_command(cfg, study_dir), None, paths["root"] / "logs" / "data.log", "shared data")
-        if cfg.feature_cache:
-            step(P.cache_command(cfg, study_dir), P.features_dir(study_dir) / "manifest.json",
-                 paths["root"] / "logs" / "cache_features.log", "feature cache")
-        mm_ready = False
-        if cfg.multimodal.enabled:
-            mm_ready = all(step(argv, out, where / "logs" / f"crossroads_{argv[1]}.log", f"crossroads {argv[1]}")
-                           for argv, out, where in mm_steps)
+        for item in shared:
+            step(item)
+        mm_ready = cfg.multimodal.enabled and all(step(item) for item in mm_steps)
         for run in runs:
-            logs = P.run_dir(study_dir, run) / "logs"
-            # Always called: lad-train itself skips finished stages and resumes a run interrupted mid-training.
-            trained = step(P.train_command(cfg, study_dir, run), None, logs / "train.log", f"train {run.name}")
+            # Always called: training itself skips finished stages and resumes a run interrupted mid-training.
+            trained = step(S.train_step(cfg, study_dir, run))
             if trained:
-                step(P.openloop_command(cfg, study_dir, run), P.openloop_path(study_dir, run), logs / "openloop.log",
-                     f"open loop {run.name}")
+                step(S.openloop_step(cfg, study_dir, run))
                 for suite in suites:
-                    step(P.closed_loop_command(cfg, study_dir, run, suite, _agent_section(study_dir, run)),
-                         P.closed_loop_path(study_dir, run, suite), logs / f"closed_loop_{suite}.log",
-                         f"closed loop {suite} {run.name}")
+                    step(S.closed_loop_step(cfg, study_dir, run, suite, _agent_section(study_dir, run)))
             else:
                 progress.advance(task, 1 + len(suites))
             progress.update(task, description=f"crossroads {run.name}")
@@ -153,6 +124,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     meta = {"study": str(cfg.name), "seeds": list(cfg.seeds), "suites": suites, "command": str(cfg.command),
             "commit": commit, "machine": machine_info(), "finished": now_utc(),
             "wall_minutes": (time.perf_counter() - t0) / 60.0}
+    paths = P.study_paths(study_dir)
     summary = {"meta": meta, "tables": tables, "per_run": per_run, "failures": failures, "figures": figures}
     paths["summary"].parent.mkdir(parents=True, exist_ok=True)
     paths["summary"].write_text(json.dumps(summary, indent=1, allow_nan=True))

@@ -1,4 +1,5 @@
-"""What the study runs: the (table, experiment, seed) list and the exact command line of every step.
+"""What the study runs: the (table, experiment, seed) list and the exact command line of every step (the driver
+makes the same steps as library calls, ``lad_drive/reproduce/steps.py``).
 
 Pure functions of the study config and folder, so the plan can be printed (``--dry-run``), tested and copied into
 ``docs/results.md`` without running anything.
@@ -81,12 +82,17 @@ def features_dir(study_dir: str | Path) -> Path:
     return study_paths(study_dir)["data"] / "embedded" / "features"
 
 
+def cache_overrides(cfg: DictConfig, study_dir: str | Path) -> list[str]:
+    """The training-config overrides whose frozen shared encoder ``lad-data cache-features`` runs once for every run."""
+    study_dir = Path(study_dir)
+    return [f"experiment={cfg.data.experiment}", *_shared_overrides(cfg, study_dir),
+            *[str(o) for o in cfg.data.overrides], f"model.vision_encoder.checkpoint={encoder_path(study_dir)}"]
+
+
 def cache_command(cfg: DictConfig, study_dir: str | Path) -> list[str]:
     """``lad-data cache-features`` argv: the frozen shared encoder's tokens, computed once for every run."""
-    study_dir = Path(study_dir)
-    return ["lad-data", "cache-features", str(features_dir(study_dir)), f"experiment={cfg.data.experiment}",
-            *_shared_overrides(cfg, study_dir), *[str(o) for o in cfg.data.overrides],
-            f"model.vision_encoder.checkpoint={encoder_path(study_dir)}", "--no-progress"]
+    return ["lad-data", "cache-features", str(features_dir(study_dir)), *cache_overrides(cfg, study_dir),
+            "--no-progress"]
 
 
 def data_command(cfg: DictConfig, study_dir: str | Path) -> list[str]:
@@ -162,16 +168,26 @@ def agent_overrides(agent_section: Mapping | None) -> list[str]:
     return flat
 
 
+def closed_loop_max_routes(cfg: DictConfig, suite: str) -> int | None:
+    """How many routes of ``suite`` the study drives (None: every route)."""
+    max_routes = (cfg.get("closed_loop_routes") or {}).get(suite)
+    return None if max_routes is None else int(max_routes)
+
+
+def closed_loop_overrides(cfg: DictConfig, agent_section: Mapping | None = None) -> list[str]:
+    """Agent overrides of a run's closed loop: its experiment's ``agent`` settings, then the study's tick cap."""
+    cap = cfg.get("closed_loop_max_ticks")
+    return agent_overrides(agent_section) + ([f"closed_loop.max_ticks={int(cap)}"] if cap is not None else [])
+
+
 def closed_loop_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun, suite: str,
                         agent_section: Mapping | None = None) -> list[str]:
     argv = ["lad-eval", "closed-loop", "--ckpt", str(checkpoint_path(study_dir, run)), "--suite", suite,
             "--seed", str(run.seed), "--out", str(closed_loop_path(study_dir, run, suite))]
-    max_routes = (cfg.get("closed_loop_routes") or {}).get(suite)
+    max_routes = closed_loop_max_routes(cfg, suite)
     if max_routes is not None:
-        argv += ["--max-routes", str(int(max_routes))]
-    argv += agent_overrides(agent_section)
-    cap = cfg.get("closed_loop_max_ticks")
-    return argv + ([f"closed_loop.max_ticks={int(cap)}"] if cap is not None else [])  # last: the study's cap wins
+        argv += ["--max-routes", str(max_routes)]
+    return argv + closed_loop_overrides(cfg, agent_section)  # last: the study's cap wins
 
 
 def shell_line(argv: list[str]) -> str:
