@@ -7,6 +7,7 @@ stages (stage 1, stage 2, the combined ``train``) and the tests call :func:`fit`
 from __future__ import annotations
 
 import inspect
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -128,7 +129,10 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     if trainer.is_global_zero:
         log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
     with damaged_shards_as_errors():
-        trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
+        with warnings.catch_warnings():
+            # The frozen encoder and LLM stay in eval mode on purpose (LADDriveModel.train); Lightning warns about it.
+            warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode", category=UserWarning)
+            trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1}
     return {

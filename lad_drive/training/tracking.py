@@ -151,7 +151,7 @@ def dashboard_location(loggers: list[Logger]) -> str | None:
     for logger in loggers:
         if isinstance(logger, WandbLogger):
             run = logger.experiment
-            url = getattr(run, "url", None)
+            url = None if getattr(run, "offline", False) else getattr(run, "url", None)  # offline: no URL (wandb warns)
             return url or getattr(run, "dir", None)
     for logger in loggers:
         if isinstance(logger, CSVLogger):
