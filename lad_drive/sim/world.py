@@ -176,9 +176,6 @@ class EmbeddedWorld:
     def expert_state(self):
         return None if self._expert is None else self._expert.state
 
-    def current_stretch(self) -> Stretch:
-        return self.stretches[stretch_at(self.stretches, self.progress)]
-
     def gps(self) -> tuple[float, float]:
         gx, gy = carla_world_to_gps(float(self.ego.position[0]), float(self.ego.position[1]))
         return float(gx), float(gy)

@@ -84,11 +84,6 @@ class PerceptionTargets:
             out["route_ahead"] = torch.from_numpy(lane)
         return out
 
-    @property
-    def num_junction_classes(self) -> int:
-        """Junction-distance classes: one more than the bin edges (the last: farther or none ahead)."""
-        return len(self.junction_edges) + 1
-
 
 class PerceptionHeads(nn.Module):
     """Learned queries (G² BEV cells, 5 waypoints, [lane points], [1 heading], 1 light, 1 junction) cross-attend to
