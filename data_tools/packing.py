@@ -37,7 +37,7 @@ from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
 from data_tools.labeling import LabelingConfig
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
-from lad_drive.config import load_group
+from lad_drive.config import compose_groups, is_group_entry, load_group
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
@@ -62,14 +62,22 @@ def load_pack_config(name_or_path: str | Path = "default", overrides: Mapping | 
     """``conf/pack/<name>.yaml`` (or a YAML path) over ``default.yaml``, with ``conf/labeling/<labeling>.yaml`` under
     ``labeling``.
 
-    ``overrides`` (a nested mapping) is merged last. Returns a plain dict (what the manifest records).
+    Files of conf/ are composed by Hydra from the same defaults list the pipeline's ``data.pack`` uses
+    (``+pack=[default,<name>]``, ``+labeling@pack.labeling=<labeling>``), so `lad-data pack --config embedded` and
+    the pipeline read one config; a YAML path of the user's is merged the same way by hand. ``overrides`` (a nested
+    mapping) is merged last. Returns a plain dict (what the manifest records).
     """
-    cfg = load_group("pack", name_or_path)
-    if isinstance(labeling, Mapping):
-        label_cfg = OmegaConf.create(dict(labeling))
+    from hydra.core.global_hydra import GlobalHydra
+
+    name, label = str(name_or_path or "default"), labeling or "default"
+    if is_group_entry("pack", name) and not isinstance(label, Mapping) and is_group_entry("labeling", label) \
+            and not GlobalHydra.instance().is_initialized():
+        packs = "default" if name == "default" else f"[default,{name}]"
+        cfg = compose_groups([f"+pack={packs}", f"+labeling@pack.labeling={label}"]).pack
     else:
-        label_cfg = load_group("labeling", labeling or "default")
-    cfg = OmegaConf.merge(cfg, {"labeling": label_cfg})
+        cfg = load_group("pack", name_or_path)
+        label_cfg = OmegaConf.create(dict(label)) if isinstance(label, Mapping) else load_group("labeling", label)
+        cfg = OmegaConf.merge(cfg, {"labeling": label_cfg})
     if overrides:
         cfg = OmegaConf.merge(cfg, OmegaConf.create(_plain(overrides)))
     return OmegaConf.to_container(cfg, resolve=True)

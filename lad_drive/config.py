@@ -91,6 +91,23 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
         return hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
 
 
+def compose_groups(overrides: list[str]) -> DictConfig:
+    """A tree of ``conf/`` groups alone, without train.yaml: Hydra's compose with no primary config and ``+group=…``
+    overrides (``+pack=[default,embedded]``) — how `lad-data` builds the pack config the pipeline's ``data.pack``
+    composes from the same defaults list. Outside a running Hydra app only (Hydra allows one at a time)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra_compose(config_name=None, overrides=list(overrides), return_hydra_config=False)
+
+
+def is_group_entry(group: str, name) -> bool:
+    """Whether ``name`` names a file of ``conf/<group>/`` (not a YAML path of the user's)."""
+    entry = str(name)
+    return not (Path(entry).suffix in (".yaml", ".yml") or os.sep in entry) and (CONF_DIR / group / f"{entry}.yaml").is_file()
+
+
 def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
     """``cfg`` with overrides merged in: a dotlist (``["a.b=1"]``) or a nested mapping (its None values skipped at
     the top level: unset CLI options). A malformed override is a ConfigError naming ``what``."""
