@@ -122,15 +122,20 @@ def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
             delta = OmegaConf.from_dotlist(list(overrides))
         return OmegaConf.merge(cfg, delta)
     except Exception as exc:  # OmegaConf raises several types for malformed overrides
-        raise ConfigError(f"bad {what} override in {overrides}: {exc}") from exc
+        key = getattr(exc, "full_key", None)
+        where = f" (key {key})" if key else ""
+        raise ConfigError(f"bad {what} override in {overrides}: {str(exc).splitlines()[0]}{where}") from exc
 
 
 def load_group(group: str, name_or_path: str | Path | None = "default", overrides=None, *,
-               base: str | None = "default", what: str | None = None) -> DictConfig:
+               base: str | None = "default", what: str | None = None, schema: type | None = None) -> DictConfig:
     """The one loader of a ``conf/<group>/`` file outside a Hydra app (agent, sim, pack, labeling, anchors,
     reproduce, ...): ``<base>.yaml``, merged with ``name_or_path`` (a file of the group, or a YAML path) unless it
     is the base, then with ``overrides`` (see :func:`merge_dotlist`). Files other than the base are deltas: they
     state only what they change, and lists are replaced whole. ``base=None`` loads the named file alone.
+
+    ``schema`` (a structured-config dataclass, e.g. lad_drive.agent.schema.AgentConfig) is merged under everything:
+    a key it does not know or a value of the wrong type is then an error naming the key.
 
     Every problem is a one-line ConfigError naming ``what`` (default: the group) and, for an unknown name, the
     files the group holds.
@@ -158,7 +163,21 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
     cfg = OmegaConf.load(path_of(base)) if base is not None else OmegaConf.create({})
     if name != base:
         cfg = OmegaConf.merge(cfg, OmegaConf.load(path_of(name)))
+    if schema is not None:
+        cfg = merge_onto_schema(schema, cfg, what)
     return merge_dotlist(cfg, overrides, what)
+
+
+def merge_onto_schema(schema: type, cfg, what: str) -> DictConfig:
+    """``cfg`` merged onto the structured config ``schema``: unknown keys and wrong types are a ConfigError."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    from lad_drive.errors import ConfigError
+
+    try:
+        return OmegaConf.merge(OmegaConf.structured(schema), cfg)
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"{what} config: {str(exc).splitlines()[0]} (key {exc.full_key})") from None
 
 
 def dataclass_from_mapping(cls, cfg, section: str):

@@ -138,3 +138,19 @@ def test_conf_files_are_read_by_the_one_loader():
     readers = sorted(str(p.relative_to(root)) for package in ("lad_drive", "data_tools")
                      for p in (root / package).rglob("*.py") if "OmegaConf.load(" in p.read_text(encoding="utf-8"))
     assert readers == ["lad_drive/config.py", "lad_drive/reproduce/aggregate.py", "lad_drive/reproduce/driver.py"]
+
+
+def test_the_agent_config_is_typed_a_misspelt_key_or_a_wrong_type_names_the_key():
+    """conf/agent/ is merged onto lad_drive/agent/schema.py: values keep their types, mistakes fail at load time."""
+    from lad_drive.agent.config import as_agent_config, load_agent_config
+    from lad_drive.errors import ConfigError
+
+    cfg = load_agent_config("default", ["controller.steer_scale=0.9"])
+    assert cfg.controller.steer_scale == 0.9 and isinstance(cfg.controller.turn_pid.window, int)
+    assert load_agent_config("carla").carla.route_planner.max_distance_m == 25.0
+    with pytest.raises(ConfigError, match=r"steer_scal.*key controller\.steer_scal\)"):
+        load_agent_config("default", ["controller.steer_scal=0.9"])
+    with pytest.raises(ConfigError, match=r"could not be converted to Float \(key controller\.steer_scale\)"):
+        load_agent_config("default", ["controller.steer_scale=fast"])
+    with pytest.raises(ConfigError, match=r"key controller\.turn_pid\.kp"):
+        as_agent_config({"controller": {"turn_pid": {"kp": 1.0}}})

@@ -14,8 +14,11 @@ AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_
 
 
 def load_agent_config(name: str = "default", overrides: Sequence[str] | None = None) -> DictConfig:
-    """``conf/agent/default.yaml``, merged with ``conf/agent/<name>.yaml`` and dotlist ``overrides``."""
-    return load_group("agent", name, overrides)
+    """``conf/agent/default.yaml``, merged with ``conf/agent/<name>.yaml`` and dotlist ``overrides``, on the typed
+    schema (lad_drive/agent/schema.py: a misspelt key or a wrong type is a ConfigError naming it)."""
+    from lad_drive.agent.schema import AgentConfig
+
+    return load_group("agent", name, overrides, schema=AgentConfig)
 
 
 def as_agent_config(cfg: Any) -> DictConfig:
@@ -33,4 +36,14 @@ def as_agent_config(cfg: Any) -> DictConfig:
     unknown = sorted(set(cfg.keys()) - set(AGENT_SECTIONS) - {"carla"})
     if unknown:
         raise ConfigError(f"agent config: unknown section(s) {unknown}; known: {list(AGENT_SECTIONS)}")
-    return OmegaConf.merge(load_agent_config(), cfg)
+    return _merge_checked(load_agent_config(), cfg)
+
+
+def _merge_checked(base: DictConfig, delta: DictConfig) -> DictConfig:
+    """``delta`` merged over the schema-backed ``base``: unknown keys and wrong types are a ConfigError."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        return OmegaConf.merge(base, delta)
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"agent config: {str(exc).splitlines()[0]} (key {exc.full_key})") from None
