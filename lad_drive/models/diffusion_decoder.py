@@ -158,13 +158,19 @@ class RefinementLayer(nn.Module):
         if self.state_intent_attention is not None:
             attended = self.state_intent_attention(f, z_si, z_si, need_weights=False)[0]
             f = self.norm2(f + self.dropout(attended))
+        f = self.modulate(f, t_emb, z_si, context)
+        return points + self.offset_head(f), self.confidence_head(f)
+
+    def modulate(self, f: torch.Tensor, t_emb: torch.Tensor, z_si: torch.Tensor | None,
+                 context: torch.Tensor) -> torch.Tensor:
+        """What follows the two attentions: the FFN, then the timestep FiLM (and the intent / context FiLMs)."""
         f = self.norm3(f + self.ffn(f) if self.ffn_residual else self.ffn(f))
         f = self.time_film(f, t_emb)
         if self.intent_film is not None:
             f = self.intent_film(f, z_si[:, 0])
         if self.context_film is not None:
             f = self.context_film(f, context.mean(dim=1))
-        return points + self.offset_head(f), self.confidence_head(f)
+        return f
 
 
 class DiffusionDecoder(nn.Module):

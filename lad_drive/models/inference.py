@@ -230,12 +230,7 @@ class FastDiffusionDecoder(DiffusionDecoder):
             f = layer.norm1(z_a + cross_attend(layer.context_attention, z_a, h, context_value))
             if layer.state_intent_attention is not None:
                 f = layer.norm2(f + cross_attend(layer.state_intent_attention, f, z_si, state_value))
-            f = layer.norm3(f + layer.ffn(f) if layer.ffn_residual else layer.ffn(f))
-            f = layer.time_film(f, t_emb)
-            if layer.intent_film is not None:
-                f = layer.intent_film(f, z_si[:, 0])
-            if layer.context_film is not None:
-                f = layer.context_film(f, h.mean(dim=1))
+            f = layer.modulate(f, t_emb, z_si, h)
             refined = points + layer.offset_head(f)
             outputs.append((refined, layer.confidence_head(f) if scored and i == last else None))
             points = refined
