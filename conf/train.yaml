@@ -18,6 +18,9 @@ defaults:
 experiment_name: default
 run_name: ${oc.env:LAD_RUN_NAME,${experiment_name}}
 seed: 42
+# torch CPU threads of the run (null: torch's default, one per core). Float sums depend on the thread count, so a
+# run's numbers repeat only at the same count (docs/results.md §8); experiment=tiny pins it.
+cpu_threads: null
 
 # Which stages `lad-train` runs, in order (registry: lad_drive/pipeline.py STAGES). `make data` runs [data].
 pipeline:

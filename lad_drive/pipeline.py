@@ -606,6 +606,10 @@ def run_pipeline(cfg: DictConfig) -> float | None:
     unknown = [s for s in names if s not in STAGES]
     if unknown:
         raise ConfigError(f"pipeline.stages: unknown stage(s) {unknown}; available: {sorted(STAGES)}")
+    if cfg.get("cpu_threads"):  # the numbers repeat only at one thread count
+        import torch
+
+        torch.set_num_threads(int(cfg.cpu_threads))
     console = _console()
     state = PipelineState()
     t_start = time.perf_counter()

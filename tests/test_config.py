@@ -154,3 +154,22 @@ def test_the_agent_config_is_typed_a_misspelt_key_or_a_wrong_type_names_the_key(
         load_agent_config("default", ["controller.steer_scale=fast"])
     with pytest.raises(ConfigError, match=r"key controller\.turn_pid\.kp"):
         as_agent_config({"controller": {"turn_pid": {"kp": 1.0}}})
+
+
+def test_the_embedded_default_pins_its_thread_count(monkeypatch, lad_env):
+    """Float sums depend on the thread count: experiment=tiny runs at 2 threads on any machine (OMP_NUM_THREADS
+    wins when set), and the pipeline applies `cpu_threads` before its first stage."""
+    import torch
+
+    from lad_drive.pipeline import run_pipeline
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert compose(["experiment=tiny"]).cpu_threads == 2 and compose([]).cpu_threads is None
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert compose(["experiment=tiny"]).cpu_threads == 1
+    before = torch.get_num_threads()
+    try:
+        run_pipeline(compose(["experiment=tiny", "cpu_threads=3", "pipeline.stages=[config]"]))
+        assert torch.get_num_threads() == 3
+    finally:
+        torch.set_num_threads(before)

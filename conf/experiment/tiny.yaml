@@ -9,6 +9,9 @@ defaults:
   - override /model: tiny
   - override /trainer: cpu
 experiment_name: tiny
+# Two threads (OMP_NUM_THREADS wins when set): the numbers in docs/results.md then repeat on any machine with two or
+# more cores of the same instruction set, not only on a two-core one (the small GEMMs gain nothing from more).
+cpu_threads: ${oc.decode:${oc.env:OMP_NUM_THREADS,2}}
 pipeline:
   stages: [data, pretrain_encoder, cache_features, stage1, stage2, openloop, intent, closed_loop, expert, summary]
   closed_loop_max_routes: null   # every route of the tiny suite
