@@ -102,10 +102,15 @@ def compose_groups(overrides: list[str]) -> DictConfig:
         return hydra_compose(config_name=None, overrides=list(overrides), return_hydra_config=False)
 
 
+def _is_user_file(entry: str) -> bool:
+    """A YAML path of the user's (a ``.yaml``/``.yml`` name or a path), not the name of a file in a conf/ group."""
+    return Path(entry).suffix in (".yaml", ".yml") or os.sep in entry
+
+
 def is_group_entry(group: str, name) -> bool:
     """Whether ``name`` names a file of ``conf/<group>/`` (not a YAML path of the user's)."""
     entry = str(name)
-    return not (Path(entry).suffix in (".yaml", ".yml") or os.sep in entry) and (CONF_DIR / group / f"{entry}.yaml").is_file()
+    return not _is_user_file(entry) and (CONF_DIR / group / f"{entry}.yaml").is_file()
 
 
 def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
@@ -148,7 +153,7 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
 
     def path_of(entry: str) -> Path:
         path = Path(entry)
-        if path.suffix in (".yaml", ".yml") or os.sep in entry:  # a file of the user's, not a name in the group
+        if _is_user_file(entry):
             if not path.is_file():
                 raise ConfigError(f"{what} config {path} does not exist")
             return path
@@ -170,12 +175,18 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
 
 def merge_onto_schema(schema: type, cfg, what: str) -> DictConfig:
     """``cfg`` merged onto the structured config ``schema``: unknown keys and wrong types are a ConfigError."""
+    return merge_checked(what, OmegaConf.structured(schema), cfg)
+
+
+def merge_checked(what: str, *configs) -> DictConfig:
+    """``OmegaConf.merge(*configs)``; onto a schema-backed config an unknown key or a wrong type is a one-line
+    ConfigError naming ``what`` and the key."""
     from omegaconf.errors import OmegaConfBaseException
 
     from lad_drive.errors import ConfigError
 
     try:
-        return OmegaConf.merge(OmegaConf.structured(schema), cfg)
+        return OmegaConf.merge(*configs)
     except OmegaConfBaseException as exc:
         raise ConfigError(f"{what} config: {str(exc).splitlines()[0]} (key {exc.full_key})") from None
 

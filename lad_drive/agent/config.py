@@ -7,7 +7,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import load_group
+from lad_drive.config import load_group, merge_checked
 from lad_drive.errors import ConfigError
 
 AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_loop", "preprocess", "expect")
@@ -36,14 +36,4 @@ def as_agent_config(cfg: Any) -> DictConfig:
     unknown = sorted(set(cfg.keys()) - set(AGENT_SECTIONS) - {"carla"})
     if unknown:
         raise ConfigError(f"agent config: unknown section(s) {unknown}; known: {list(AGENT_SECTIONS)}")
-    return _merge_checked(load_agent_config(), cfg)
-
-
-def _merge_checked(base: DictConfig, delta: DictConfig) -> DictConfig:
-    """``delta`` merged over the schema-backed ``base``: unknown keys and wrong types are a ConfigError."""
-    from omegaconf.errors import OmegaConfBaseException
-
-    try:
-        return OmegaConf.merge(base, delta)
-    except OmegaConfBaseException as exc:
-        raise ConfigError(f"agent config: {str(exc).splitlines()[0]} (key {exc.full_key})") from None
+    return merge_checked("agent", load_agent_config(), cfg)

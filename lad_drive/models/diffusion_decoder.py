@@ -188,12 +188,17 @@ class DiffusionDecoder(nn.Module):
             [RefinementLayer(cfg, d, self.state_intent is not None, upstream_parity) for _ in range(int(cfg.num_layers))]
         )
 
+    def condition(self, context: torch.Tensor, state_intent: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The frame's part of a decoder call: h′ [N, M, d] (the bottleneck of ``context``) and z_si [N, 1, d] (None
+        without a state-intent vector)."""
+        h = self.bottleneck(context)
+        return h, None if self.state_intent is None else self.state_intent(state_intent)[:, None]
+
     def forward(self, points: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
                 state_intent: torch.Tensor | None = None) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """``points`` [N, K, T, 2] noisy trajectories (metres), ``t`` [N] (or [1]: one timestep for every frame),
         ``context`` [N, M, H_llm], ``state_intent`` [N, c] → per layer (refined points [N, K, T, 2], logits [N, K])."""
-        h = self.bottleneck(context)
-        z_si = None if self.state_intent is None else self.state_intent(state_intent)[:, None]
+        h, z_si = self.condition(context, state_intent)
         t_emb = self.time_embedding(t)
         z_a = self.anchor_encoder(points)
         outputs = []

@@ -22,22 +22,34 @@ import torch
 from torch import nn
 
 
-class HeadingHead(nn.Module):
+class TokenReadout(nn.Module):
+    """A small head on the frame's frozen vision tokens [F, N, C]: each (token, channel) standardised by the running
+    statistics of the training frames (they vary by a few per cent of their size, docs/results.md §8; the statistics
+    travel in the checkpoint), then Linear(N·C, hidden) → GELU → Linear(hidden, outputs). The heading and road heads
+    are both one."""
+
+    def __init__(self, what: str, cfg, num_tokens: int, vision_dim: int, outputs: int):
+        super().__init__()
+        if num_tokens <= 0:
+            raise ValueError(f"{what} needs the vision encoder's token count")
+        width = int(num_tokens) * int(vision_dim)
+        self.standardiser = RunningStandardiser(width, float(cfg.standardise_eps))
+        self.mlp = nn.Sequential(nn.Linear(width, int(cfg.hidden_dim)), nn.GELU(),
+                                 nn.Linear(int(cfg.hidden_dim), int(outputs)))
+
+    def readout(self, tokens: torch.Tensor) -> torch.Tensor:
+        """[F, outputs] of every frame's tokens [F, N, C], in float32."""
+        return self.mlp(self.standardiser(tokens.float().flatten(1)))
+
+
+class HeadingHead(TokenReadout):
     """[F, N, C] vision tokens → δ̂ [F] in radians (counter-clockwise positive: the car turned left of the expert)
     and, with ``lateral``, ŝ [F] in metres (positive: the car left of the expert's path)."""
 
     def __init__(self, cfg, num_tokens: int, vision_dim: int):
-        super().__init__()
-        if num_tokens <= 0:
-            raise ValueError("model.heading_head needs the vision encoder's token count")
-        width = int(num_tokens) * int(vision_dim)
-        # The frozen tokens vary by a few per cent of their size (docs/results.md §8): standardise each (token,
-        # channel) over the training frames first (statistics travel in the checkpoint).
-        self.standardiser = RunningStandardiser(width, float(cfg.standardise_eps))
-        self.lateral = bool(cfg.get("lateral", False))
-        outputs = 1 + int(self.lateral)
-        self.mlp = nn.Sequential(nn.Linear(width, int(cfg.hidden_dim)), nn.GELU(),
-                                 nn.Linear(int(cfg.hidden_dim), outputs))
+        lateral = bool(cfg.get("lateral", False))
+        super().__init__("model.heading_head", cfg, num_tokens, vision_dim, outputs=1 + int(lateral))
+        self.lateral = lateral
         self.scale = math.radians(float(cfg.scale_deg))  # the regression target is δ / scale (order 1)
         self.max_correction = math.radians(float(cfg.max_correction_deg))
         self.lateral_scale = float(cfg.get("lateral_scale_m", 1.0))  # ... and s / lateral_scale
@@ -46,7 +58,7 @@ class HeadingHead(nn.Module):
 
     def pose(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Unclamped (δ̂ [F] radians, ŝ [F] metres or None without ``lateral``) of every frame's tokens [F, N, C]."""
-        out = self.mlp(self.standardiser(tokens.float().flatten(1)))
+        out = self.readout(tokens)
         return out[:, 0] * self.scale, (out[:, 1] * self.lateral_scale if self.lateral else None)
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:

@@ -156,7 +156,7 @@ def prepare_for_inference(model: nn.Module, head_dtype: torch.dtype = torch.floa
             packed += sum(pack_linears(module) for module in per_mode)
             if head_dtype == torch.bfloat16:
                 packed += pack_linears(part)
-        if isinstance(part, DiffusionDecoder):
+        if per_mode:  # the diffusion decoder
             schedule = getattr(model, "schedule", None)
             FastDiffusionDecoder.converting(part, None if schedule is None else schedule.inference_timesteps()[-1][0])
     if head_dtype != torch.float32 or decoder_dtype != torch.float32:
@@ -241,8 +241,7 @@ class FastDiffusionDecoder(DiffusionDecoder):
         frame = self._frame
         if frame is not None and frame[0] is context and frame[1] is state_intent:
             return frame[2]
-        h = self.bottleneck(context)
-        z_si = None if self.state_intent is None else self.state_intent(state_intent)[:, None]
+        h, z_si = self.condition(context, state_intent)
         values = []
         for layer in self.layers:
             state = None if layer.state_intent_attention is None else single_key_value(layer.state_intent_attention,

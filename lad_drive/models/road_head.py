@@ -14,21 +14,15 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from lad_drive.models.heading_head import RunningStandardiser
+from lad_drive.models.heading_head import TokenReadout
 
 
-class RoadHead(nn.Module):
+class RoadHead(TokenReadout):
     """[F, N, C] vision tokens → the route ahead [F, P, 2] (metres, in the frame the decoder draws in)."""
 
     def __init__(self, cfg, num_tokens: int, vision_dim: int, num_points: int):
-        super().__init__()
-        if num_tokens <= 0:
-            raise ValueError("model.road_head needs the vision encoder's token count")
-        width = int(num_tokens) * int(vision_dim)
+        super().__init__("model.road_head", cfg, num_tokens, vision_dim, outputs=2 * int(num_points))
         self.num_points = int(num_points)
-        self.standardiser = RunningStandardiser(width, float(cfg.standardise_eps))
-        self.mlp = nn.Sequential(nn.Linear(width, int(cfg.hidden_dim)), nn.GELU(),
-                                 nn.Linear(int(cfg.hidden_dim), 2 * self.num_points))
         self.scale = float(cfg.scale_m)  # points are regressed as p / scale (order 1 within 20 m)
 
     @property
@@ -38,8 +32,7 @@ class RoadHead(nn.Module):
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         """The route ahead [F, P, 2] in metres of every frame's tokens [F, N, C]."""
-        out = self.mlp(self.standardiser(tokens.float().flatten(1)))
-        return out.view(-1, self.num_points, 2) * self.scale
+        return self.readout(tokens).view(-1, self.num_points, 2) * self.scale
 
     def decoder_input(self, tokens: torch.Tensor) -> torch.Tensor:
         """[F, 2P]: the predicted points / scale, without gradient — appended to the ego status."""

@@ -123,8 +123,7 @@ class LADDriveSystem(pl.LightningModule):
         self.lambda_action = float(training_cfg.get("lambda_action", 1.0))
         self.curriculum_stage = 0
         self.eval_seed = int(training_cfg.get("eval_seed", 0))
-        self.calibration_bins = int(training_cfg.get("calibration_bins", 10))
-        self.val_metrics = OpenLoopMetrics(self.calibration_bins)  # summed over DDP ranks by compute()
+        self.val_metrics = OpenLoopMetrics(int(training_cfg.get("calibration_bins", 10)))  # summed over DDP ranks
         self.val_example: dict | None = None  # first validation batch's predictions, for the plots callback
         self.last_val_metrics: dict | None = None
         self.schedule_max_epochs: int | None = None  # set by training.fit to trainer.max_epochs of the full run
