@@ -218,6 +218,8 @@ class LADDriveModel(nn.Module):
     def rows(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per valid frame: the LLM readout [N, H], the decoder context [N, M, H] and the ego status [N, E], in
         float32 — what :meth:`heads_from_rows` takes (frames in ``frame_mask`` order)."""
+        if (self.vision_context is not None or self.road_head is not None) and "vision_tokens" not in features:
+            features = {**features, "vision_tokens": self.encode_frames(features)}  # encoded once for all readers
         readout, query_states = self._backbone(features)
         valid = features["frame_mask"]
         readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
