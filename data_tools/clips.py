@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from data_tools.lmdrive_source import NavigationEntry
-from lad_drive.config import dataclass_from_mapping
+from lad_drive.config import typed
 from lad_drive.data.instructions import InstructionError, InstructionTable
 
 _KEY_SAFE = re.compile(r"[^A-Za-z0-9_-]+")
@@ -35,7 +35,7 @@ class ClipConfig:
 
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> ClipConfig:
-        return dataclass_from_mapping(cls, cfg, "clips")
+        return typed(cls, cfg, "clips")
 
 
 @dataclass

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lad_drive.config import dataclass_from_mapping
+from lad_drive.config import typed
 from lad_drive.constants import LATERAL_ACTION_INDEX, LATERAL_ACTIONS, road_option_to_lateral_action
 from lad_drive.data.frames import gps_to_ego, relative_yaw
 
@@ -75,7 +75,7 @@ class LabelingConfig:
 
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> LabelingConfig:
-        return dataclass_from_mapping(cls, cfg, "labeling")
+        return typed(cls, cfg, "labeling")
 
     @property
     def lane_change_threshold_m(self) -> float:

@@ -191,43 +191,16 @@ def merge_checked(what: str, *configs) -> DictConfig:
         raise ConfigError(f"{what} config: {str(exc).splitlines()[0]} (key {exc.full_key})") from None
 
 
-def dataclass_from_mapping(cls, cfg, section: str):
-    """Build the dataclass ``cls`` from a config mapping: missing keys keep their defaults, unknown keys and values
-    of the wrong type are a ``ValueError`` naming ``section`` (the YAML block), values are coerced to the field type
-    (``int``, ``float``, ``str``, ``bool`` — which must really be a boolean —, ``X | None`` and ``tuple[...]``)."""
+def typed(schema: type, cfg, what: str):
+    """The dataclass ``schema`` built from a config mapping (None: its defaults) through OmegaConf's structured
+    configs, the one config system: missing keys keep the dataclass's defaults, an unknown key or a value of the
+    wrong type is a one-line ConfigError naming ``what`` and the key. Lists come back as tuples where the field is
+    a tuple, so frozen dataclasses stay hashable."""
     import dataclasses
-    import typing
 
-    if not cfg:
-        return cls()
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(cfg) - known)
-    if unknown:
-        raise ValueError(f"{section}: unknown key(s) {unknown}; known: {sorted(known)}")
-    hints = typing.get_type_hints(cls)
-    values = {}
-    for key, value in cfg.items():
-        kind = hints[key]
-        args = [a for a in typing.get_args(kind) if a is not type(None)]
-        if type(None) in typing.get_args(kind):
-            if value is None:
-                values[key] = None
-                continue
-            kind = args[0]
-        if typing.get_origin(kind) is tuple:
-            item = typing.get_args(kind)[0]
-            try:
-                values[key] = tuple(item(v) for v in value)
-            except (TypeError, ValueError):
-                raise ValueError(f"{section}: {key} must be a list of {item.__name__}, got {value!r}") from None
-            continue
-        if kind is bool and not isinstance(value, bool):
-            raise ValueError(f"{section}: {key} must be true or false, got {value!r}")
-        try:
-            values[key] = kind(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{section}: {key} must be a {kind.__name__}, got {value!r}") from None
-    return cls(**values)
+    built = OmegaConf.to_object(merge_onto_schema(schema, cfg or {}, what))
+    lists = {f.name: tuple(v) for f in dataclasses.fields(built) if isinstance(v := getattr(built, f.name), list)}
+    return dataclasses.replace(built, **lists) if lists else built
 
 
 def experiment_names() -> list[str]:

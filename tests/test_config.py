@@ -10,6 +10,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from lad_drive.config import CONF_DIR, compose, experiment_names, select
+from lad_drive.errors import ConfigError
 
 EXPERIMENTS = experiment_names()
 
@@ -69,27 +70,28 @@ def test_wandb_offline_without_api_key(lad_env, monkeypatch):
     assert compose(["experiment=tiny"]).logger.wandb.offline is False
 
 
-def test_dataclass_from_mapping_coerces_and_names_the_section():
+def test_typed_builds_a_dataclass_through_the_structured_config_and_names_the_section():
     from dataclasses import dataclass
 
-    from lad_drive.config import dataclass_from_mapping
+    from lad_drive.config import typed
 
-    @dataclass
+    @dataclass(frozen=True)
     class Knobs:
         size: tuple[int, int] = (4, 3)
         rate: float = 1.0
         limit: int | None = None
         strict: bool = True
 
-    assert dataclass_from_mapping(Knobs, None, "knobs") == Knobs()
-    got = dataclass_from_mapping(Knobs, {"size": ["8", 6], "rate": 2, "limit": None}, "knobs")
+    assert typed(Knobs, None, "knobs") == Knobs()
+    got = typed(Knobs, {"size": ["8", 6], "rate": 2, "limit": None}, "knobs")
     assert got == Knobs(size=(8, 6), rate=2.0, limit=None) and isinstance(got.rate, float)
-    with pytest.raises(ValueError, match="knobs: unknown key"):
-        dataclass_from_mapping(Knobs, {"sise": [1, 2]}, "knobs")
-    with pytest.raises(ValueError, match="knobs: strict must be true or false"):
-        dataclass_from_mapping(Knobs, {"strict": "maybe"}, "knobs")
-    with pytest.raises(ValueError, match="knobs: rate must be a float"):
-        dataclass_from_mapping(Knobs, {"rate": "fast"}, "knobs")
+    assert hash(got) == hash(Knobs(size=(8, 6), rate=2.0))  # tuples again: a frozen config stays hashable
+    with pytest.raises(ConfigError, match=r"knobs config: Key 'sise' not in 'Knobs' \(key sise\)"):
+        typed(Knobs, {"sise": [1, 2]}, "knobs")
+    with pytest.raises(ConfigError, match=r"knobs config: .*'maybe'.* \(key strict\)"):
+        typed(Knobs, {"strict": "maybe"}, "knobs")
+    with pytest.raises(ConfigError, match=r"knobs config: .*'fast'.* \(key rate\)"):
+        typed(Knobs, {"rate": "fast"}, "knobs")
 
 
 def test_select_reads_dotted_keys_from_dicts_omegaconf_and_objects():
@@ -110,7 +112,6 @@ def test_load_group_is_a_base_plus_a_delta_plus_overrides(tmp_path):
     """``conf/<group>/default.yaml``, then the named file's changes, then overrides (a dotlist or a mapping whose
     None values are unset CLI options); an unknown name lists the group's files; a YAML path is a user's delta."""
     from lad_drive.config import load_group
-    from lad_drive.errors import ConfigError
 
     base = load_group("pack")
     embedded = load_group("pack", "embedded")
@@ -143,7 +144,6 @@ def test_conf_files_are_read_by_the_one_loader():
 def test_the_agent_config_is_typed_a_misspelt_key_or_a_wrong_type_names_the_key():
     """conf/agent/ is merged onto lad_drive/agent/schema.py: values keep their types, mistakes fail at load time."""
     from lad_drive.agent.config import as_agent_config, load_agent_config
-    from lad_drive.errors import ConfigError
 
     cfg = load_agent_config("default", ["controller.steer_scale=0.9"])
     assert cfg.controller.steer_scale == 0.9 and isinstance(cfg.controller.turn_pid.window, int)

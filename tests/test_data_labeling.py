@@ -261,11 +261,11 @@ def test_gt_command_void_is_masked_and_confusion_counts(tmp_path):
 
 
 def test_labeling_config_rejects_unknown_keys_and_bad_values():
-    with pytest.raises(ValueError, match="unknown key"):
+    with pytest.raises(ValueError, match="labeling config: Key 'turn_deg' not in"):
         LabelingConfig.from_config({"turn_deg": 10})
-    with pytest.raises(ValueError, match="true or false"):
-        LabelingConfig.from_config({"lane_change_outside_junctions": "no"})
-    with pytest.raises(ValueError, match="must be a float"):
+    with pytest.raises(ValueError, match="key lane_change_outside_junctions"):
+        LabelingConfig.from_config({"lane_change_outside_junctions": "maybe"})
+    with pytest.raises(ValueError, match="'wide'.*key lane_width_m"):
         LabelingConfig.from_config({"lane_width_m": "wide"})
     assert LabelingConfig.from_config({"turn_heading_deg": 45}).turn_heading_deg == 45.0
     assert LabelingConfig.from_config({"lane_change_offset_m": None}).lane_change_threshold_m == 0.5 * 3.5

@@ -45,7 +45,7 @@ def test_small_raw_images_and_configured_sizes_work():
     assert out["front"].shape == (64, 64, 3) and out["left"].shape == (32, 32, 3) and out["center"].shape == (32, 32, 3)
     with pytest.raises(ValueError, match="larger than"):
         CameraSizes.from_config({"front_crop": 400})
-    with pytest.raises(ValueError, match="unknown key"):
+    with pytest.raises(ValueError, match="cameras config: Key 'front_size' not in 'CameraSizes'"):
         CameraSizes.from_config({"front_size": 3})
 
 

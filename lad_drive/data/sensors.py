@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from lad_drive.config import dataclass_from_mapping
+from lad_drive.config import typed
 from lad_drive.data.frames import lmdrive_lidar_to_ego
 
 # Order of the four views stacked top to bottom in LMDrive's rgb_full image.
@@ -38,7 +38,7 @@ class CameraSizes:
     @classmethod
     def from_config(cls, cfg: Mapping | None) -> CameraSizes:
         """Build from a config mapping (e.g. ``conf/pack/*.yaml: cameras``); missing keys keep the defaults."""
-        sizes = dataclass_from_mapping(cls, cfg, "cameras")
+        sizes = typed(cls, cfg, "cameras")
         sizes.validate()
         return sizes
 
