@@ -37,7 +37,7 @@ from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
 from data_tools.labeling import LabelingConfig
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
-from lad_drive.config import compose_groups, is_group_entry, load_group
+from lad_drive.config import compose_groups, is_group_entry, load_group, merge_checked
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
@@ -79,7 +79,7 @@ def load_pack_config(name_or_path: str | Path = "default", overrides: Mapping | 
         label_cfg = OmegaConf.create(dict(label)) if isinstance(label, Mapping) else load_group("labeling", label)
         cfg = OmegaConf.merge(cfg, {"labeling": label_cfg})
     if overrides:
-        cfg = OmegaConf.merge(cfg, OmegaConf.create(_plain(overrides)))
+        cfg = merge_checked("pack", cfg, OmegaConf.create(_plain(overrides)))
     return OmegaConf.to_container(cfg, resolve=True)
 
 
@@ -105,16 +105,17 @@ def _fingerprint(cfg: dict, src: Path) -> str:
 
 
 def _validate(cfg: dict) -> None:
-    if cfg.get("label_source") not in LABEL_SOURCES:
-        raise ConfigError(f"label_source={cfg.get('label_source')!r}; choose one of {LABEL_SOURCES}")
+    from data_tools.pack_schema import PackConfig
+    from lad_drive.config import typed
+
+    pack = typed(PackConfig, cfg, "pack")
+    if pack.label_source not in LABEL_SOURCES:
+        raise ConfigError(f"label_source={pack.label_source!r}; choose one of {LABEL_SOURCES}")
     try:
-        CameraSizes.from_config(cfg.get("cameras"))
-        ClipConfig.from_config(cfg.get("clips"))
-        LabelingConfig.from_config(cfg.get("labeling"))
-    except (TypeError, ValueError) as exc:
+        pack.cameras.validate()
+    except ValueError as exc:
         raise ConfigError(f"pack config: {exc}") from exc
-    per_shard = int(cfg["shards"]["clips_per_shard"])
-    if per_shard < 1:
+    if pack.shards.clips_per_shard < 1:
         raise ConfigError("shards.clips_per_shard must be >= 1")
 
 

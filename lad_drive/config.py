@@ -174,8 +174,19 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
 
 
 def merge_onto_schema(schema: type, cfg, what: str) -> DictConfig:
-    """``cfg`` merged onto the structured config ``schema``: unknown keys and wrong types are a ConfigError."""
-    return merge_checked(what, OmegaConf.structured(schema), cfg)
+    """``cfg`` merged onto the structured config ``schema``: unknown keys and wrong types are a ConfigError.
+    Sections typed by frozen dataclasses (the pack's clips, cameras, labeling) are made writable first: OmegaConf
+    makes them read-only, and nothing could be merged onto them."""
+    base = OmegaConf.structured(schema)
+    _writable(base)
+    return merge_checked(what, base, cfg)
+
+
+def _writable(node) -> None:
+    OmegaConf.set_readonly(node, None)
+    for key in node.keys() if isinstance(node, DictConfig) else range(len(node)):
+        if not OmegaConf.is_missing(node, key) and OmegaConf.is_config(child := node[key]):
+            _writable(child)
 
 
 def merge_checked(what: str, *configs) -> DictConfig:
@@ -194,13 +205,26 @@ def merge_checked(what: str, *configs) -> DictConfig:
 def typed(schema: type, cfg, what: str):
     """The dataclass ``schema`` built from a config mapping (None: its defaults) through OmegaConf's structured
     configs, the one config system: missing keys keep the dataclass's defaults, an unknown key or a value of the
-    wrong type is a one-line ConfigError naming ``what`` and the key. Lists come back as tuples where the field is
-    a tuple, so frozen dataclasses stay hashable."""
-    import dataclasses
+    wrong type is a one-line ConfigError naming ``what`` and the key."""
+    return _tuples(OmegaConf.to_object(merge_onto_schema(schema, cfg or {}, what)))
 
-    built = OmegaConf.to_object(merge_onto_schema(schema, cfg or {}, what))
-    lists = {f.name: tuple(v) for f in dataclasses.fields(built) if isinstance(v := getattr(built, f.name), list)}
-    return dataclasses.replace(built, **lists) if lists else built
+
+def _tuples(built):
+    """``built`` with tuple-typed fields as tuples again (OmegaConf returns lists), in nested dataclasses too:
+    frozen dataclasses stay hashable and compare equal to their defaults."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(type(built))
+    changes = {}
+    for f in dataclasses.fields(built):
+        value = getattr(built, f.name)
+        if dataclasses.is_dataclass(value):
+            changes[f.name] = _tuples(value)
+        elif isinstance(value, list) and tuple in (typing.get_origin(hints[f.name]),
+                                                   *map(typing.get_origin, typing.get_args(hints[f.name]))):
+            changes[f.name] = tuple(value)
+    return dataclasses.replace(built, **changes) if changes else built
 
 
 def experiment_names() -> list[str]:

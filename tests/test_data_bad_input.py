@@ -14,6 +14,7 @@ import pytest
 from data_tools.cli import main as lad_data
 from data_tools.packing import load_pack_config, pack_dataset
 from data_tools.testgen import archive_route, generate_routes
+from lad_drive.errors import ConfigError
 
 SMALL = {
     "cameras": {"front_resize": [43, 32], "front_crop": 32, "side_resize": [22, 16], "side_crop": 16,
@@ -139,3 +140,15 @@ def test_cli_rejects_bad_arguments_without_traceback(tmp_path, capsys):
     assert lad_data(["pack", str(tmp_path / "nowhere"), str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 3
+
+
+def test_a_misspelt_or_mistyped_pack_key_fails_before_packing_naming_the_key(tmp_path):
+    """The composed pack config is checked against data_tools/pack_schema.py (the packer's own dataclasses for
+    clips, cameras and labeling) before a single clip is planned."""
+    generate_routes(tmp_path / "src", 1, seed=1, image_size=(48, 36), lidar_points=50)
+    for overrides, message in (({"shards": {"clip_per_shard": 8}}, r"pack config: Key 'clip_per_shard' is not in"),
+                               ({"cameras": {"front_crop": "big"}}, r"'big'.*\(key cameras.front_crop\)"),
+                               ({"labeling": {"turn_heading_deg": "steep"}}, r"key labeling.turn_heading_deg")):
+        with pytest.raises(ConfigError, match=message):
+            pack_dataset(tmp_path / "src", tmp_path / "out", load_pack_config("default", overrides), progress=False)
+    assert not (tmp_path / "out" / "manifest.json").exists()
