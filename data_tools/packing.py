@@ -37,10 +37,11 @@ from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
 from data_tools.labeling import LabelingConfig
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
+from lad_drive.atomic import tmp_name, write_json_atomic
 from lad_drive.config import compose_groups, is_group_entry, load_group, merge_checked
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
-from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp, write_json_atomic
+from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp
 from lad_drive.errors import CommandError, ConfigError
 from lad_drive.fingerprints import digest
 from lad_drive.parts import check_part, in_part
@@ -448,7 +449,7 @@ def _move(src: Path, dst: Path, copy: bool) -> None:
         except OSError as exc:
             if exc.errno != errno.EXDEV:
                 raise
-    tmp = dst.parent / f".{dst.name}.tmp"
+    tmp = tmp_name(dst)
     shutil.copy2(src, tmp)
     os.replace(tmp, dst)
     if not copy:

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any
+
+from lad_drive.atomic import write_json_atomic
 
 DIGEST_CHARS = 16  # hex characters kept: 64 bits, ample for telling configurations apart
 
@@ -50,12 +51,7 @@ def read_stamp(output: Path) -> str | None:
 
 def write_stamp(output: Path, fingerprint: str, inputs: Any = None) -> None:
     """Record ``fingerprint`` for ``output`` (and, for whoever reads the stamp, the ``inputs`` it was made from)."""
-    path = stamp_path(output)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp")
-    tmp.write_text(json.dumps({"fingerprint": fingerprint, "inputs": inputs}, indent=1, sort_keys=True,
-                              default=str))
-    os.replace(tmp, path)
+    write_json_atomic(stamp_path(output), {"fingerprint": fingerprint, "inputs": inputs}, default=str)
 
 
 def clear_stamp(output: Path) -> None:

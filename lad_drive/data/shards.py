@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import webdataset as wds
 
+from lad_drive.atomic import tmp_name, write_json_atomic
 from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import digest, sha256_file
 
@@ -30,10 +31,6 @@ def npy_bytes(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
     return buf.getvalue()
-
-
-def tmp_name(final: Path) -> Path:
-    return final.with_name(f".{final.name}.tmp")
 
 
 def file_stamp(path: Path) -> list[int] | None:
@@ -81,14 +78,6 @@ class ShardWriter:
             os.replace(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """``data`` as sorted, indented JSON at ``path``, written under a temporary name and renamed into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_name(path)
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    os.replace(tmp, path)
 
 
 @dataclass

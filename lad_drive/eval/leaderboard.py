@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lad_drive.atomic import write_json_atomic
 from lad_drive.constants import LB1_INFRACTION_KEYS
 from lad_drive.errors import CommandError
 
@@ -227,15 +226,8 @@ def results_document(records: list[Mapping], total_routes: int, sensors: list[st
 
 
 def write_results(path: str | Path, document: Mapping) -> Path:
-    """Write a results file atomically (a crash never leaves half a JSON file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as handle:
-        json.dump(document, handle, indent=2)
-    os.chmod(tmp, 0o644)  # mkstemp creates 0600; results files are meant to be shared
-    os.replace(tmp, path)
-    return path
+    """Write a results file atomically (a crash never leaves half a JSON file), keys in the document's order."""
+    return write_json_atomic(Path(path), document, indent=2, sort_keys=False)
 
 
 @dataclass
