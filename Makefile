@@ -31,7 +31,9 @@ help: ## show this help
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip setuptools wheel
-	$(BIN)/python -m pip install --quiet -e '.[$(EXTRAS)]'
+	@# setuptools' editable build of a flat layout emits an InformationOnly "Editable installation." warning
+	@# (folders named like a package may shadow it); nothing to fix in the project, so the install stays quiet.
+	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/python -m pip install --quiet -e '.[$(EXTRAS)]'
 	@touch $(STAMP)
 
 install: $(STAMP) ## create .venv and install the project (editable) with the dev, sim and smol extras

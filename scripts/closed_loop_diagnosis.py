@@ -6,7 +6,12 @@ route sampled at the expert's target speed (the "oracle" waypoints):
 
 * ``oracle``: the oracle waypoints drive (is the control law able to keep the lane?);
 * ``expert``: the expert drives, the model only predicts (are the model's trajectories right on the expert's states?);
-* ``model``: the model drives (what happens on the states it visits itself).
+* ``model``: the model drives (what happens on the states it visits itself);
+* ``best_mode``: the model drives, but of its 20 modes the one nearest the oracle waypoints (mean distance) is
+  driven: the ceiling of any mode selection, learned or not;
+* ``on_route``: the model drives its highest-scored mode among those whose waypoints all lie on the route's lanes
+  (the world's privileged map; the model's own choice when none does): what a perfect drivable-area perception
+  would give as a mode filter.
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
@@ -79,6 +84,27 @@ def trace_line(world, agent, oracle: np.ndarray) -> str:
             f" | p̂ {np.round(np.asarray(probs).reshape(-1), 2) if probs is not None else '-'}")
 
 
+def to_world(world, points: np.ndarray) -> np.ndarray:
+    """Ego-frame points [..., 2] -> the world frame (the inverse of :func:`to_ego`)."""
+    h = float(world.ego.heading)
+    forward, left = np.array([math.cos(h), math.sin(h)]), np.array([math.sin(h), -math.cos(h)])
+    return np.asarray(world.ego.position) + points[..., :1] * forward + points[..., 1:2] * left
+
+
+def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
+    """The mode to drive in the ``best_mode`` / ``on_route`` diagnoses (see the module docstring)."""
+    modes = np.asarray(tick.modes)
+    if mode == "best_mode":
+        return modes[int(np.argmin(np.linalg.norm(modes - oracle[None], axis=-1).mean(-1)))]
+    raster = world.raster
+    on_route = raster.lookup(raster.route_lanes, to_world(world, modes).reshape(-1, 2)).reshape(len(modes), -1)
+    keep = on_route.all(axis=1)
+    if not keep.any():
+        return tick.trajectory
+    scores = np.where(keep, np.asarray(tick.mode_scores, dtype=np.float64), -np.inf)
+    return modes[int(np.argmax(scores))]
+
+
 def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int],
           trace: int | None = None, trace_every: int = 10) -> list[dict]:
     rows = []
@@ -97,6 +123,10 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                     control = Control(decision.steer, decision.throttle, decision.brake).clipped()
             else:
                 control = agent.step(obs, timestamp=obs.tick * world.tick_s)
+                if mode in ("best_mode", "on_route") and agent.last.modes is not None:
+                    agent.last.trajectory = select_mode(mode, world, agent.last, oracle)
+                    decision = controller.step(agent.last.trajectory, float(world.ego.speed))
+                    control = Control(decision.steer, decision.throttle, decision.brake).clipped()
                 if agent.last.trajectory is not None:
                     errors.append(float(agent.last.trajectory[aim].mean(0)[1] - oracle[aim].mean(0)[1]))
                     if index == trace and world.tick % trace_every == 0:
@@ -123,7 +153,7 @@ def main() -> None:
     parser.add_argument("--suite", default="tiny")
     parser.add_argument("--seed", type=int, default=42, help="the run's seed (routes and diffusion noise)")
     parser.add_argument("--modes", nargs="+", default=["oracle", "expert", "model"],
-                        choices=["oracle", "expert", "model"])
+                        choices=["oracle", "expert", "model", "best_mode", "on_route"])
     parser.add_argument("--trace", type=int, default=None, metavar="INDEX",
                         help="print every 10th tick of this route (index in the suite) in the model / expert modes")
     args = parser.parse_args()
