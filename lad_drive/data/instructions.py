@@ -18,7 +18,6 @@ import numpy as np
 from lad_drive.errors import ConfigError
 
 NUM_INSTRUCTIONS = 65
-FAMILIES = ("Turn", "Follow", "Notice", "Other")
 _PLACEHOLDER = re.compile(r"\[(x|y|side)\]")
 # LMDrive's own dictionary writes the side word literally; it becomes our [side] placeholder.
 _LMDRIVE_SIDE_TOKEN = "left/right"

@@ -10,7 +10,6 @@ from omegaconf import DictConfig, ListConfig
 from lad_drive.config import CONF_DIR, load_group
 from lad_drive.errors import ConfigError
 
-STUDY_DIR = CONF_DIR / "reproduce"
 BASE_NAME = "default"
 
 
