@@ -11,7 +11,9 @@ route sampled at the expert's target speed (the "oracle" waypoints):
   driven: the ceiling of any mode selection, learned or not;
 * ``on_route``: the model drives its highest-scored mode among those whose waypoints all lie on the route's lanes
   (the world's privileged map; the model's own choice when none does): what a perfect drivable-area perception
-  would give as a mode filter.
+  would give as a mode filter;
+* ``on_road``: the same with the drivable area (any road surface or junction, not only the route's lanes): what a
+  perception that cannot know the route could supply.
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
@@ -97,8 +99,8 @@ def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
     if mode == "best_mode":
         return modes[int(np.argmin(np.linalg.norm(modes - oracle[None], axis=-1).mean(-1)))]
     raster = world.raster
-    on_route = raster.lookup(raster.route_lanes, to_world(world, modes).reshape(-1, 2)).reshape(len(modes), -1)
-    keep = on_route.all(axis=1)
+    mask = raster.route_lanes if mode == "on_route" else raster.drivable
+    keep = raster.lookup(mask, to_world(world, modes).reshape(-1, 2)).reshape(len(modes), -1).all(axis=1)
     if not keep.any():
         return tick.trajectory
     scores = np.where(keep, np.asarray(tick.mode_scores, dtype=np.float64), -np.inf)
@@ -123,7 +125,7 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                     control = Control(decision.steer, decision.throttle, decision.brake).clipped()
             else:
                 control = agent.step(obs, timestamp=obs.tick * world.tick_s)
-                if mode in ("best_mode", "on_route") and agent.last.modes is not None:
+                if mode in ("best_mode", "on_route", "on_road") and agent.last.modes is not None:
                     agent.last.trajectory = select_mode(mode, world, agent.last, oracle)
                     decision = controller.step(agent.last.trajectory, float(world.ego.speed))
                     control = Control(decision.steer, decision.throttle, decision.brake).clipped()
@@ -153,7 +155,7 @@ def main() -> None:
     parser.add_argument("--suite", default="tiny")
     parser.add_argument("--seed", type=int, default=42, help="the run's seed (routes and diffusion noise)")
     parser.add_argument("--modes", nargs="+", default=["oracle", "expert", "model"],
-                        choices=["oracle", "expert", "model", "best_mode", "on_route"])
+                        choices=["oracle", "expert", "model", "best_mode", "on_route", "on_road"])
     parser.add_argument("--trace", type=int, default=None, metavar="INDEX",
                         help="print every 10th tick of this route (index in the suite) in the model / expert modes")
     args = parser.parse_args()

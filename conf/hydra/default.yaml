@@ -7,3 +7,8 @@ sweep:
 job:
   chdir: false
 output_subdir: hydra   # resolved config lands in ${paths.run_dir}/hydra/config.yaml
+# Third-party log lines (Lightning's "GPU available", ...) once on the console, from their own handler: Hydra's
+# console handler on the root logger printed each a second time. Everything still lands in the run's train.log.
+job_logging:
+  root:
+    handlers: [file]

@@ -6,6 +6,7 @@ stages (stage 1, stage 2, the combined ``train``) and the tests call :func:`fit`
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import warnings
 from pathlib import Path
@@ -103,6 +104,18 @@ def _lightning_weights_only(trainer: pl.Trainer) -> dict[str, Any]:
     return {"weights_only": True} if "weights_only" in inspect.signature(trainer.fit).parameters else {}
 
 
+@contextlib.contextmanager
+def known_lightning_warnings_silenced():
+    """Around ``trainer.fit``: the warnings Lightning prints on every fit that ask nothing of the user — the frozen
+    encoder and LLM stay in eval mode on purpose (LADDriveModel.train), and Lightning's own pytree helper uses a
+    torch class that torch >= 2.10 deprecates."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode", category=UserWarning)
+        warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+                                category=FutureWarning)
+        yield
+
+
 def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = None) -> dict[str, Any]:
     """Train (or continue from ``ckpt_path``) up to ``max_epochs``; returns checkpoint paths and final metrics.
 
@@ -129,9 +142,7 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     if trainer.is_global_zero:
         log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
     with damaged_shards_as_errors():
-        with warnings.catch_warnings():
-            # The frozen encoder and LLM stay in eval mode on purpose (LADDriveModel.train); Lightning warns about it.
-            warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode", category=UserWarning)
+        with known_lightning_warnings_silenced():
             trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1}

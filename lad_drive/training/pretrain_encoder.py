@@ -282,6 +282,7 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
 
     from lad_drive.data.datamodule import ClipDataModule
     from lad_drive.models.tokenizer import build_tokenizer
+    from lad_drive.training.fit import known_lightning_warnings_silenced
 
     pcfg = cfg.pretrain
     if bool(pcfg.get("heading_target", False)):
@@ -320,7 +321,8 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
                           check_val_every_n_epoch=max(1, int(pcfg.epochs)),
                           logger=CSVLogger(save_dir=str(run_dir), name="csv", version=""),
                           enable_checkpointing=False, callbacks=[])
-    trainer.fit(system, datamodule=datamodule)
+    with known_lightning_warnings_silenced():
+        trainer.fit(system, datamodule=datamodule)
     metrics = {k: round(float(v), 4) for k, v in trainer.callback_metrics.items()
                if k.startswith("pretrain_val/") and torch.is_tensor(v)}
     out = save_encoder(system.encoder, pretrained_encoder_path(cfg),
