@@ -25,7 +25,8 @@ NOTICE_LIST = "notice_instruction_list.json"
 DATASET_INDEX = "dataset_index.txt"
 ARCHIVE_SUFFIX = ".tar.zst"
 # Per-route folders the packer reads; anything else in a route (3d_bbs pickles, birdview, ...) is ignored.
-ROUTE_FOLDERS = ("rgb_full", "lidar", "lidar_odd", "measurements_full", "measurements", "scene_graph")
+ROUTE_FOLDERS = ("rgb_full", "lidar", "lidar_odd", "measurements_full", "measurements", "scene_graph",
+                 "road_bev")  # road_bev: the embedded world's drivable-area grids (optional)
 MEASUREMENTS_ALL = "measurements_all.json"
 _TOWN = re.compile(r"town(\d+)", re.IGNORECASE)
 _WEATHER = re.compile(r"_w(\d+)(?:_|$)")

@@ -20,7 +20,13 @@ from data_tools.actors import actors_to_ego, light_state
 from data_tools.clips import ClipSpec
 from data_tools.labeling import LabelingConfig, gt_command_labels, lateral_labels, longitudinal_labels
 from data_tools.lmdrive_source import RouteFiles, SourceError, frame_file
-from lad_drive.constants import CAMERA_VIEWS, ROUTE_AHEAD_M, SOURCE_FRAME_RATE_HZ, WAYPOINT_FRAME_OFFSETS
+from lad_drive.constants import (
+    CAMERA_VIEWS,
+    ROAD_BEV_CELLS,
+    ROUTE_AHEAD_M,
+    SOURCE_FRAME_RATE_HZ,
+    WAYPOINT_FRAME_OFFSETS,
+)
 from lad_drive.data.frames import gps_to_carla_world, gps_to_ego, relative_yaw
 from lad_drive.data.sensors import CameraSizes, merge_lidar, prepare_rgb_full
 from lad_drive.data.shards import npy_bytes
@@ -113,6 +119,18 @@ def perturbation_shaped(perturbed: np.ndarray, frames: np.ndarray) -> np.ndarray
     count = np.concatenate([[0], np.cumsum(perturbed)])
     ends = np.minimum(frames[:, None] + np.asarray(WAYPOINT_FRAME_OFFSETS)[None], len(perturbed))
     return (count[ends] - count[np.minimum(frames, len(perturbed))][:, None]) > 0
+
+
+def _road_bev(route: RouteFiles, frames) -> np.ndarray | None:
+    """uint8 [T, ROAD_BEV_CELLS, ROAD_BEV_CELLS]: the clip frames' drivable-area grids (``road_bev/%04d.png``, the
+    embedded world's), or None when the route lacks any of them (LMDrive's own data has none)."""
+    names = [frame_file("road_bev", t, "png") for t in frames]
+    if not all(route.exists(name) for name in names):
+        return None
+    grids = [cv2.imdecode(np.frombuffer(route.read(name), np.uint8), cv2.IMREAD_UNCHANGED) for name in names]
+    if any(g is None or g.shape != (ROAD_BEV_CELLS, ROAD_BEV_CELLS) for g in grids):
+        raise SkipClip("bad_road_bev", f"{route.name}: a road_bev grid is not a {ROAD_BEV_CELLS}² PNG")
+    return np.stack(grids).astype(np.uint8)
 
 
 def route_ahead(measurement: dict, gps: np.ndarray, theta: float) -> np.ndarray:
@@ -267,6 +285,7 @@ def build_sample(clip: ClipSpec, route: RouteFiles, arrays: RouteArrays, opts: S
         "route_ahead": np.stack([route_ahead(arrays.measurements[t], arrays.gps[t], arrays.theta[t])
                                  for t in frames]).astype(np.float32),
     }
+    road_bev = _road_bev(route, frames)
     meta = {
         "schema": SCHEMA,
         "route": clip.route,
@@ -285,6 +304,8 @@ def build_sample(clip: ClipSpec, route: RouteFiles, arrays: RouteArrays, opts: S
     }
     ordered = {"meta.json": json.dumps(meta, sort_keys=True).encode()}
     ordered.update({f"{name}.npy": npy_bytes(per_clip[name]) for name in PER_CLIP_ARRAYS})
+    if road_bev is not None:
+        ordered["road_bev.npy"] = npy_bytes(road_bev)
     ordered.update(members)
     notes = {"frames": T, "frames_without_actors": frames_without_actors, "lidar_points": lidar_points}
     return ordered, notes

@@ -44,6 +44,11 @@ CLIP_FRAME_INTERVAL = 2  # source frames between clip frames (0.2 s)
 MAX_CLIP_FRAMES = 40  # at most 40 clip frames = 8 s
 # Arc lengths (m) along the planned route, from the car's place on it, of the lane-layout points (route_ahead.npy).
 ROUTE_AHEAD_M: tuple[float, ...] = (0.0, 5.0, 10.0, 15.0, 20.0)
+# The drivable-area grid around the car (road_bev.npy, recorded by the embedded world): ROAD_BEV_CELLS² cells of
+# 1 m in the ego frame; row i covers x (forward) from ROAD_BEV_LO[0], column j covers y (left) from ROAD_BEV_LO[1].
+ROAD_BEV_LO: tuple[float, float] = (-8.0, -16.0)
+ROAD_BEV_HI: tuple[float, float] = (24.0, 16.0)
+ROAD_BEV_CELLS = 32
 
 # Camera views of the LMDrive rig, in the order the vision encoder consumes them.
 CAMERA_VIEWS: tuple[str, ...] = ("front", "left", "right", "rear", "center")

@@ -134,8 +134,10 @@ def _generate_routes(cfg: DictConfig) -> tuple[str, str | None]:
     if data.source == "synth":
         sim = _sim_config(cfg)
         suite = str(gen.get("synth_suite") or "train")
+        from lad_drive.sim.recorder import RECORDING_FORMAT
+
         recipe = {"source": "synth", "routes": int(gen.num_routes), "seed": int(gen.seed), "suite": suite,
-                  "sim": _plain(sim)}
+                  "sim": _plain(sim), "format": RECORDING_FORMAT}
     elif data.source == "testgen":
         recipe = {"source": "testgen", "routes": int(gen.num_routes), "seed": int(gen.seed),
                   "image_size": list(gen.testgen_image_size), "lidar_points": int(gen.testgen_lidar_points)}

@@ -80,6 +80,7 @@ def test_clip_matches_contract_c1(packed):
     assert clip["yaw"][0] == 0.0  # yaw is relative to the clip's first frame
     assert "[" not in clip["instruction"] and clip["instruction"]
     assert len(clip["scene_graph"]) == T and json.loads(clip["scene_graph"][0])["nodes"]
+    assert np.isnan(clip["road_bev"]).all()  # LMDrive data has no drivable-area grids: unknown
 
 
 def test_waypoints_on_a_straight_stretch_are_hand_computable(packed):

@@ -45,7 +45,8 @@ def test_route_folders_and_per_frame_files(dataset):
         n = int(n)
         assert ROUTE_NAME.match(name), name
         route = dataset / name
-        for folder, ext in (("rgb_full", "jpg"), ("lidar", "npy"), ("lidar_odd", "npy"), ("measurements_full", "json")):
+        for folder, ext in (("rgb_full", "jpg"), ("lidar", "npy"), ("lidar_odd", "npy"), ("measurements_full", "json"),
+                            ("road_bev", "png")):
             files = sorted(p.name for p in (route / folder).iterdir())
             assert files == [f"{t:04d}.{ext}" for t in range(n)], f"{name}/{folder}"
         rgb = cv2.imread(str(route / "rgb_full" / "0000.jpg"))
@@ -193,3 +194,24 @@ def test_bad_input_is_one_line_and_exit_code_2(dataset, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.count("lad-data synth: error:") == 5
     assert "sensors.cameras" in err, "the message names the config key to fix"
+
+
+def test_the_drivable_area_grids_travel_into_the_shards(dataset, tmp_path):
+    """road_bev/%04d.png (the embedded world's drivable area, not an LMDrive file) becomes each clip's road_bev
+    [T, C, C]; data without it (LMDrive's) reads as unknown (NaN) — tests/test_data_pack.py packs such data."""
+    import glob
+
+    from data_tools.packing import load_pack_config, pack_dataset
+    from lad_drive.constants import ROAD_BEV_CELLS
+    from lad_drive.data.reader import read_clips
+
+    pack_dataset(dataset, tmp_path / "shards", load_pack_config("embedded"), progress=False)
+    clips = list(read_clips(sorted(glob.glob(str(tmp_path / "shards" / "*.tar"))), decode=False))
+    assert clips
+    for clip in clips:
+        road = clip["road_bev"]
+        assert road.shape == (len(clip["frame_ids"]), ROAD_BEV_CELLS, ROAD_BEV_CELLS)
+        assert set(np.unique(road)) <= {0.0, 1.0} and 0.0 < road.mean() < 1.0
+        route = dataset / clip["route"]
+        first = cv2.imread(str(route / "road_bev" / f"{clip['frame_ids'][0]:04d}.png"), cv2.IMREAD_UNCHANGED)
+        assert np.array_equal(road[0], first)

@@ -100,6 +100,16 @@ road_head:                   # not in the paper (docs/model.md, "Road ahead"): t
   loss_weight: 1.0
   standardise_eps: 1.0e-5
 
+drivable_head:               # not in the paper (docs/model.md, "Drivable area"): the drivable area around the car
+                             # (the shards' road_bev grid) read from the frame's vision tokens; at inference a mode
+                             # with a waypoint on a cell it calls off-road loses its score
+  enabled: false
+  hidden_dim: 64
+  loss_weight: 1.0
+  filter_modes: true         # false: learn the grid, drive the decoder's own choice
+  threshold: 0.5             # a cell below this road probability is off-road
+  standardise_eps: 1.0e-5
+
 diffusion:
   d_model: 128
   bottleneck: mlp            # mlp (h_LLM -> d) | bypass (raw LLM state, d = LLM width; Table 4 "4096")

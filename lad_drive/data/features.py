@@ -17,7 +17,14 @@ import torch
 import torch.nn.functional as F
 
 from lad_drive.config import select
-from lad_drive.constants import CAMERA_VIEWS, IMAGENET_MEAN, IMAGENET_STD, NUM_WAYPOINTS, ROUTE_AHEAD_M
+from lad_drive.constants import (
+    CAMERA_VIEWS,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    NUM_WAYPOINTS,
+    ROAD_BEV_CELLS,
+    ROUTE_AHEAD_M,
+)
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
 from lad_drive.data.yaw_rotation import augment_poses, choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
@@ -271,7 +278,8 @@ class ClipFeatureBuilder:
 
     def targets(self, clip: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         """Supervision of one clip: waypoints, masks, actions, the end-of-instruction flag, the heading offset
-        of a yaw-rotated window (what ``model.heading_head`` learns) and the route ahead (``model.road_head``'s)."""
+        of a yaw-rotated window (what ``model.heading_head`` learns), the route ahead (``model.road_head``'s) and the
+        drivable area around the car (``model.drivable_head``'s)."""
         t = self.num_frames(clip)
         waypoints = np.asarray(clip["waypoints"][:t], dtype=np.float32).reshape(t, NUM_WAYPOINTS, 2)
         mask = np.asarray(clip.get("waypoint_mask", np.ones((t, NUM_WAYPOINTS), bool))[:t], dtype=bool)
@@ -284,6 +292,9 @@ class ClipFeatureBuilder:
         route = clip.get("route_ahead")
         route = np.full((t, len(ROUTE_AHEAD_M), 2), np.nan, np.float32) if route is None else \
             np.asarray(route[:t], dtype=np.float32).reshape(t, len(ROUTE_AHEAD_M), 2)
+        road = clip.get("road_bev")
+        road = np.full((t, ROAD_BEV_CELLS, ROAD_BEV_CELLS), np.nan, np.float32) if road is None else \
+            np.asarray(road[:t], dtype=np.float32)
         return {
             "waypoints": torch.from_numpy(np.ascontiguousarray(waypoints)),
             "waypoint_mask": torch.from_numpy(mask.reshape(t, NUM_WAYPOINTS)),
@@ -293,6 +304,7 @@ class ClipFeatureBuilder:
             "heading_offset": torch.from_numpy(heading_offset),  # the yaw augmentation's δ (rad), 0 when unrotated
             "lateral_offset": torch.from_numpy(lateral_offset),  # its sideways shift (m, + = left), 0 when unshifted
             "route_ahead": torch.from_numpy(np.ascontiguousarray(route)),  # the plan ahead (m, ego frame; NaN: unknown)
+            "road_bev": torch.from_numpy(np.ascontiguousarray(road)),  # drivable area (1 = road; NaN: unknown)
         }
 
     def sample(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, Any]:

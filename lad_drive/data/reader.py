@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lad_drive.constants import CAMERA_VIEWS, NUM_WAYPOINTS, ROUTE_AHEAD_M
+from lad_drive.constants import CAMERA_VIEWS, NUM_WAYPOINTS, ROAD_BEV_CELLS, ROUTE_AHEAD_M
 from lad_drive.errors import DamagedShardError
 
 PER_CLIP_ARRAYS = {
@@ -38,7 +38,9 @@ PER_CLIP_ARRAYS = {
 # Arrays added after the first shards were packed: absent in older shards, read as "unknown" (NaN).
 # Per-clip arrays older shards may lack: name -> (dtype, per-frame shape); a missing one reads as NaN.
 OPTIONAL_PER_CLIP_ARRAYS = {"junction_distance": (np.float32, ()),
-                            "route_ahead": (np.float32, (len(ROUTE_AHEAD_M), 2))}
+                            "route_ahead": (np.float32, (len(ROUTE_AHEAD_M), 2)),
+                            # the embedded world's drivable-area grids (1 = road; LMDrive's data has none)
+                            "road_bev": (np.float32, (ROAD_BEV_CELLS, ROAD_BEV_CELLS))}
 ACTOR_WIDTH = 7
 
 

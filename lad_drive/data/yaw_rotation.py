@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from lad_drive.config import select
+from lad_drive.constants import ROAD_BEV_HI, ROAD_BEV_LO
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.errors import ConfigError
 
@@ -73,6 +74,24 @@ def rotate_images(images: np.ndarray, delta_rad: float, focal_px: float) -> np.n
                                          borderMode=cv2.BORDER_REPLICATE) for frame in images])
 
 
+def move_grid(grids: np.ndarray, delta_rad: float, shift_m: float = 0.0) -> np.ndarray:
+    """Ego-frame grids [T, C, C] (ROAD_BEV_LO … ROAD_BEV_HI, row = x, column = y) seen from the car turned left by
+    ``delta_rad`` and moved ``shift_m`` to the left: each new cell takes the old cell under its centre (nearest);
+    cells whose centre falls outside the old grid are NaN (unknown)."""
+    grids = np.asarray(grids, dtype=np.float32)
+    cells = grids.shape[-1]
+    lo, hi = np.asarray(ROAD_BEV_LO), np.asarray(ROAD_BEV_HI)
+    size = (hi - lo) / cells
+    centres = lo + (np.stack(np.meshgrid(np.arange(cells), np.arange(cells), indexing="ij"), -1) + 0.5) * size
+    old = rotate_xy(centres, -delta_rad) + np.array([0.0, shift_m])  # where each new centre was (the inverse move)
+    index = np.floor((old - lo) / size).astype(np.int64)
+    inside = np.all((index >= 0) & (index < cells), axis=-1)
+    index = np.clip(index, 0, cells - 1)
+    out = grids[:, index[..., 0], index[..., 1]]
+    out[:, ~inside] = np.nan
+    return out
+
+
 def rotate_xy(array: np.ndarray, delta_rad: float) -> np.ndarray:
     """Points whose last axis starts with (x forward, y left) in the frame turned left by ``delta_rad``
     (R(−δ)·p); further columns are kept."""
@@ -113,6 +132,8 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = move(clip[name])
+    if clip.get("road_bev") is not None:
+        out["road_bev"] = move_grid(clip["road_bev"], delta_rad, shift_m)
     if clip.get("lidar") is not None:
         out["lidar"] = [move(points) for points in clip["lidar"]]
     if clip.get("actors") is not None:

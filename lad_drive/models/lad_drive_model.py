@@ -18,6 +18,7 @@ from lad_drive.errors import ConfigError
 from lad_drive.models import losses
 from lad_drive.models.checkpoints import load_vision_encoder_weights
 from lad_drive.models.diffusion_decoder import DiffusionDecoder
+from lad_drive.models.drivable_head import DrivableHead
 from lad_drive.models.frozen_weights import fully_frozen
 from lad_drive.models.heading_head import HeadingHead, move_points, unmove_points
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
@@ -76,6 +77,11 @@ class LADDriveModel(nn.Module):
                                   "model.kind=diffusion and model.diffusion.state_intent.use_ego")
             self.road_head = RoadHead(rcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
                                       int(cfg.vision_encoder.embed_dim), len(ROUTE_AHEAD_M))
+        self.drivable_head = None
+        dcfg = cfg.get("drivable_head")
+        if dcfg is not None and bool(dcfg.enabled):
+            self.drivable_head = DrivableHead(dcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
+                                              int(cfg.vision_encoder.embed_dim))
         if self.kind == "diffusion":
             self._build_diffusion(cfg.diffusion, anchors, box, hidden)
         else:
@@ -241,7 +247,8 @@ class LADDriveModel(nn.Module):
 
     def _with_tokens(self, features: dict) -> dict:
         """``features`` with the vision tokens computed once, for the paths that read them besides the Q-Former."""
-        if self.heading_head is None and self.vision_context is None and self.road_head is None:
+        if self.heading_head is None and self.vision_context is None and self.road_head is None \
+                and self.drivable_head is None:
             return features
         return {**features, "vision_tokens": self.encode_frames(features)}
 
@@ -278,6 +285,12 @@ class LADDriveModel(nn.Module):
                 route = unmove_points(route, offset, shift)
             out["loss_road"] = float(self.cfg.road_head.loss_weight) * self.road_head.loss(
                 features["vision_tokens"][valid], route)
+        if self.drivable_head is not None:
+            # The grid as the tokens see it: the moved car's (the augmentation moved the grid with the sensors).
+            if "road_bev" not in targets:
+                raise ValueError("model.drivable_head needs targets['road_bev'] (ClipFeatureBuilder.targets)")
+            out["loss_drivable"] = float(self.cfg.drivable_head.loss_weight) * self.drivable_head.loss(
+                features["vision_tokens"][valid], targets["road_bev"][valid])
         labels = targets["lateral_action"][valid]
         if self.kind == "diffusion":
             keep = wp_mask.any(dim=-1)
@@ -377,6 +390,12 @@ class LADDriveModel(nn.Module):
             rows["heading_correction"] = delta
             if shift is not None:
                 rows["lateral_correction"] = shift
+        if self.drivable_head is not None and self.drivable_head.filter_modes:
+            # After the heading move: the modes are then in the frame of the car the tokens see, as the grid is.
+            rows["mode_scores"] = self.drivable_head.filter(features["vision_tokens"][valid][pick], rows["modes"],
+                                                            rows["mode_scores"])
+            best = rows["mode_scores"].argmax(-1)
+            rows["trajectory"] = rows["modes"][torch.arange(best.shape[0], device=best.device), best]
         if last_frame_only:
             return {k: v[:, None] for k, v in rows.items()}
         return {k: _scatter_rows(v, valid) for k, v in rows.items()}

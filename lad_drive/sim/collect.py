@@ -71,7 +71,7 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
         if perturbation.enabled:
             steer, measurements["perturbed"] = perturbation.steer(control.steer, world.tick)
             control = Control(steer, control.throttle, control.brake).clipped()
-        recorder.add(obs, measurements, world.actors_data(), world.progress)
+        recorder.add(obs, measurements, world.actors_data(), world.progress, road_bev=world.road_bev())
         obs, done = world.step(control)
         driven.append(world.ego.position.copy())
         if done or world.tick >= max_ticks:

@@ -121,3 +121,17 @@ def build_raster(scene: Scene, world_cfg, camera_cfg, brightness: float = 1.0) -
                 colour = col("centre_marking" if kind == "centre" else "marking")
             cv2.polylines(raster.colour, [poly_px(p) for p in lines], False, colour, thickness, cv2.LINE_AA, shift=3)
     return raster
+
+
+def ego_grid(raster: MapRaster, mask: np.ndarray, position, heading: float, lo, hi, cells: int) -> np.ndarray:
+    """``mask`` sampled at the centres of a ``cells`` x ``cells`` grid in the ego frame of a car at ``position``
+    (world, y-down) heading ``heading`` (rad, the world's convention): uint8 [cells, cells], row i = x forward from
+    ``lo[0]``, column j = y left from ``lo[1]`` (the recorder's ``road_bev``, what model.drivable_head learns)."""
+    size = (np.asarray(hi, np.float64) - np.asarray(lo, np.float64)) / int(cells)
+    x = lo[0] + (np.arange(cells) + 0.5) * size[0]
+    y = lo[1] + (np.arange(cells) + 0.5) * size[1]
+    gx, gy = np.meshgrid(x, y, indexing="ij")
+    c, s = np.cos(heading), np.sin(heading)
+    # Ego x forward = (cos h, sin h) in the y-down world, ego y left = (sin h, -cos h).
+    world = np.stack([position[0] + gx * c + gy * s, position[1] + gx * s - gy * c], axis=-1)
+    return raster.lookup(mask, world.reshape(-1, 2)).reshape(cells, cells).astype(np.uint8)

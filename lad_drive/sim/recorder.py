@@ -1,5 +1,8 @@
 """Write one expert drive as an LMDrive route folder (rgb_full, lidar, lidar_odd, measurements_full, ...).
 
+Beside LMDrive's folders, ``road_bev/%04d.png`` holds the drivable area around the car (a privileged map view the
+embedded world knows exactly; LMDrive's own data has no such file and packs without it).
+
 ``lidar_odd/%04d`` of frame t is the intermediate tick *after* t, so a frame's files are completed when the next
 observation arrives; the last frame reuses its own intermediate sweep (the route ends there).
 """
@@ -20,7 +23,10 @@ from lad_drive.sim.cameras import stack_rgb_full
 from lad_drive.sim.navigation import NOTICE_BRAKING, NOTICE_LIGHT, Stretch, frame_segments
 from lad_drive.sim.types import Observation, RouteSpec
 
-FRAME_FOLDERS = ("rgb_full", "lidar", "lidar_odd", "measurements_full")
+FRAME_FOLDERS = ("rgb_full", "lidar", "lidar_odd", "measurements_full", "road_bev")
+# What a recorded route holds, part of the pipeline's data fingerprint: routes recorded by an older recorder are
+# made again (2: the road_bev grids).
+RECORDING_FORMAT = 2
 LENGTH_CLASSES = ((150.0, "tiny"), (500.0, "short"), (float("inf"), "long"))
 
 
@@ -66,8 +72,10 @@ class RouteRecorder:
     def _path(self, folder: str, frame: int, ext: str) -> Path:
         return self.dir / folder / f"{frame:04d}.{ext}"
 
-    def add(self, obs: Observation, measurements: dict, actors: dict, progress: float) -> None:
-        """Record frame ``len(self.measurements)`` (its odd sweep arrives with the next observation)."""
+    def add(self, obs: Observation, measurements: dict, actors: dict, progress: float,
+            road_bev: np.ndarray | None = None) -> None:
+        """Record frame ``len(self.measurements)`` (its odd sweep arrives with the next observation); ``road_bev``:
+        the frame's drivable-area grid (World.road_bev), written as a lossless PNG."""
         t = len(self.measurements)
         if self._pending_odd_for is not None:
             self._write_odd(self._pending_odd_for, obs.lidar_odd)
@@ -77,6 +85,11 @@ class RouteRecorder:
             raise RuntimeError(f"JPEG encoding failed for {self.name} frame {t}")
         self._path("rgb_full", t, "jpg").write_bytes(buf.tobytes())
         self._path("lidar", t, "npy").write_bytes(npy_bytes(obs.lidar.astype(np.float16)))
+        if road_bev is not None:
+            ok, png = cv2.imencode(".png", np.asarray(road_bev, np.uint8))
+            if not ok:
+                raise RuntimeError(f"PNG encoding failed for {self.name} frame {t}")
+            self._path("road_bev", t, "png").write_bytes(png.tobytes())
         full = dict(measurements)
         full["actors_data"] = actors
         full["stop_sign"] = None

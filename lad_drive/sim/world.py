@@ -12,6 +12,7 @@ import math
 import numpy as np
 from highway_env.road.road import Road
 
+from lad_drive.constants import ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO
 from lad_drive.data.frames import carla_world_to_gps, carla_yaw_to_compass
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
@@ -22,7 +23,7 @@ from lad_drive.sim.infractions import InfractionMonitor
 from lad_drive.sim.lidar import Lidar, barrier_segments
 from lad_drive.sim.lights import RED, LightController
 from lad_drive.sim.navigation import Stretch, misleading_instruction, plan_instructions, stretch_at
-from lad_drive.sim.raster import build_raster
+from lad_drive.sim.raster import build_raster, ego_grid
 from lad_drive.sim.scene import Scene, build_scene
 from lad_drive.sim.types import Control, Observation, RouteSpec
 from lad_drive.sim.vehicles import EgoVehicle, TrafficVehicle, as_box, spawn_traffic
@@ -236,6 +237,12 @@ class EmbeddedWorld:
             "weather": weather_parameters(self.spec.weather_id),
             "weather_id": int(self.spec.weather_id),
         }
+
+    def road_bev(self) -> np.ndarray:
+        """The drivable area around the car (uint8 [ROAD_BEV_CELLS]², 1 = road or junction surface) in its ego
+        frame: the recorder's ``road_bev/%04d.png``, the target of model.drivable_head."""
+        return ego_grid(self.raster, self.raster.drivable, self.ego.position, float(self.ego.heading),
+                        ROAD_BEV_LO, ROAD_BEV_HI, ROAD_BEV_CELLS)
 
     def actors_data(self) -> dict:
         """``{id: {loc, ori, box, vel, tpe}}`` in CARLA world coordinates for vehicles near the ego."""
