@@ -41,6 +41,8 @@ inference:
                                # the diffusion decoder's conditioning); bf16 pays off only with pack_weights
   decoder_dtype: float32       # float32 | bfloat16: the diffusion decoder's per-mode GEMMs (K anchors per frame)
   pack_weights: true           # keep Linear weights in oneDNN's blocked layout on CPU (no per-call reorder); no-op on GPU
+  drivable_filter: null        # null: the checkpoint's model.drivable_head.filter_modes; true / false: drop (or keep)
+                               # the modes its drivable-area grid calls off-road (an error without the head)
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

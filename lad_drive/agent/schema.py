@@ -58,6 +58,7 @@ class Inference:
     head_dtype: str = MISSING
     decoder_dtype: str = MISSING
     pack_weights: bool = MISSING
+    drivable_filter: bool | None = MISSING
     device: str = MISSING
     num_threads: int = MISSING
 

@@ -77,15 +77,15 @@ class LADDriveModel(nn.Module):
                                   "model.kind=diffusion and model.diffusion.state_intent.use_ego")
             self.road_head = RoadHead(rcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
                                       int(cfg.vision_encoder.embed_dim), len(ROUTE_AHEAD_M))
-        self.drivable_head = None
-        dcfg = cfg.get("drivable_head")
-        if dcfg is not None and bool(dcfg.enabled):
-            self.drivable_head = DrivableHead(dcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
-                                              int(cfg.vision_encoder.embed_dim))
         if self.kind == "diffusion":
             self._build_diffusion(cfg.diffusion, anchors, box, hidden)
         else:
             self.regression_heads = RegressionHeads(cfg.regression, hidden)
+        self.drivable_head = None  # built last: every other weight then starts as it would without the head
+        dcfg = cfg.get("drivable_head")
+        if dcfg is not None and bool(dcfg.enabled):
+            self.drivable_head = DrivableHead(dcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
+                                              int(cfg.vision_encoder.embed_dim))
         self.vision_encoder.requires_grad_(not cfg.vision_encoder.frozen)
         self.llm.requires_grad_(not cfg.llm.frozen)
         self.train()
