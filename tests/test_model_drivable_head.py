@@ -139,3 +139,46 @@ def test_the_encoder_pretraining_can_learn_the_drivable_share_of_its_bev_cells()
     plain, road = PerceptionHeads(16, 8, 2, 32, 0.02, 3), PerceptionHeads(16, 8, 2, 32, 0.02, 3, road=True)
     assert road.num_queries == plain.num_queries and "road" not in plain(torch.zeros(2, 7, 16))
     assert road(torch.zeros(2, 7, 16))["road"].shape == (2, 8, 8)
+
+
+def test_the_head_is_clipped_apart_so_the_planner_trains_as_without_it():
+    """Global-norm clipping over every weight let the head's large BCE gradients shrink the planner's updates (a
+    run with the head trained a different planner, docs/results.md §13): the system clips the head on its own."""
+    from types import SimpleNamespace
+
+    from lad_drive.training.system import LADDriveSystem
+
+    model = tiny_model(ON)
+    features, targets = random_batch(model)
+    targets["road_bev"] = _road_ahead(targets["end_flag"].shape)
+    model.training_loss(features, targets, lambda_action=1.0)["loss"].backward()
+    head = {id(p) for p in model.drivable_head.parameters()}
+    planner = [p for p in model.parameters() if p.grad is not None and id(p) not in head]
+    copies = [torch.nn.Parameter(p.detach().clone()) for p in planner]
+    for copy, p in zip(copies, planner):
+        copy.grad = p.grad.clone()
+    torch.nn.utils.clip_grad_norm_(copies, 0.3)  # what the planner's clipping does without a head
+    expected = [copy.grad for copy in copies]
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad])
+    LADDriveSystem.configure_gradient_clipping(SimpleNamespace(model=model), optimizer, 0.3, "norm")
+    assert all(torch.equal(p.grad, e) for p, e in zip(planner, expected))
+    head_grads = [p.grad for p in model.drivable_head.parameters() if p.grad is not None]
+    assert float(torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in head_grads]))) <= 0.3 + 1e-6
+
+
+def test_the_agent_can_switch_the_filter_and_its_threshold_per_run():
+    from omegaconf import OmegaConf
+
+    from lad_drive.agent.config import as_agent_config
+    from lad_drive.agent.loading import build_agent
+    from lad_drive.config import CONF_DIR
+    from lad_drive.errors import ConfigError
+
+    cameras = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras)
+    run = {"data": {"pack": {"cameras": cameras}, "features": {"max_frames": 40}}}
+    model = tiny_model(ON)
+    cfg = as_agent_config({"inference": {"drivable_filter": False, "drivable_threshold": 0.3}})
+    build_agent(model, cfg, run)
+    assert model.drivable_head.filter_modes is False and model.drivable_head.threshold == 0.3
+    with pytest.raises(ConfigError, match="drivable_head"):
+        build_agent(tiny_model(), cfg, run)

@@ -43,6 +43,8 @@ inference:
   pack_weights: true           # keep Linear weights in oneDNN's blocked layout on CPU (no per-call reorder); no-op on GPU
   drivable_filter: null        # null: the checkpoint's model.drivable_head.filter_modes; true / false: drop (or keep)
                                # the modes its drivable-area grid calls off-road (an error without the head)
+  drivable_threshold: null     # null: the checkpoint's model.drivable_head.threshold; else the road probability
+                               # below which a waypoint's cell is off-road
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

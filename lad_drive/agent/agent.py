@@ -78,7 +78,8 @@ class LADDriveAgent:
             head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
-            drivable_filter = inference.get("drivable_filter")
+            drivable = {"filter_modes": inference.get("drivable_filter"),
+                        "threshold": inference.get("drivable_threshold")}
             self.device = _device(str(inference["device"]))
             threads = int(inference["num_threads"])
         except KeyError as exc:
@@ -94,11 +95,14 @@ class LADDriveAgent:
                 f"agent.buffer.max_frames={self.buffer.max_frames} exceeds the model's data.features.max_frames="
                 f"{builder.max_frames}: the model never saw windows that long"
             )
-        if drivable_filter is not None:
+        for name, value in drivable.items():  # the checkpoint's drivable-area filter, overridden per run
+            if value is None:
+                continue
             head = getattr(self.model, "drivable_head", None)
             if head is None:
-                raise ConfigError("agent.inference.drivable_filter is set but the model has no model.drivable_head")
-            head.filter_modes = bool(drivable_filter)
+                raise ConfigError("agent.inference.drivable_filter / drivable_threshold is set but the model has no "
+                                  "model.drivable_head")
+            setattr(head, name, type(getattr(head, name))(value))
         self.model.to(self.device)
         # Heads only (benchmarks/decoder_latency.py times each combination); trajectories come back in float32.
         prepare_for_inference(self.model, head_dtype, decoder_dtype, pack_weights)

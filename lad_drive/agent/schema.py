@@ -59,6 +59,7 @@ class Inference:
     decoder_dtype: str = MISSING
     pack_weights: bool = MISSING
     drivable_filter: bool | None = MISSING
+    drivable_threshold: float | None = MISSING
     device: str = MISSING
     num_threads: int = MISSING
 

@@ -205,6 +205,22 @@ class LADDriveSystem(pl.LightningModule):
             steps = steps * planned / fitted
         return max(1, int(round(steps)))
 
+    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None) -> None:
+        """Lightning's clipping, except that a side perception head (model.drivable_head) is clipped on its own:
+        its loss reaches no other weight, and in the planner's norm budget its gradients shrank every other update
+        (a run with the head trained a different, worse planner: docs/results.md §13). Without the head, or without
+        clipping, this is Lightning's default, and the planner's clipping is unchanged by the head either way."""
+        head = getattr(self.model, "drivable_head", None)
+        if head is None or not gradient_clip_val:
+            super().configure_gradient_clipping(optimizer, gradient_clip_val, gradient_clip_algorithm)
+            return
+        own = {id(p) for p in head.parameters()}
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        clip = (torch.nn.utils.clip_grad_value_ if getattr(gradient_clip_algorithm, "value", gradient_clip_algorithm) == "value"
+                else torch.nn.utils.clip_grad_norm_)
+        for part in ([p for p in params if id(p) not in own], [p for p in params if id(p) in own]):
+            clip(part, float(gradient_clip_val))
+
     def configure_optimizers(self):
         cfg = OmegaConf.create(self.hparams.optim_cfg)
         optimizer = build_optimizer(parameter_groups(self.model, float(cfg.weight_decay)), cfg)
