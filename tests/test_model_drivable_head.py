@@ -32,6 +32,13 @@ def _road_ahead(frames, half_width_m: float = 2.0) -> torch.Tensor:
 
 def test_off_by_default_and_its_loss_trains_only_the_head():
     assert tiny_model().drivable_head is None
+    torch.manual_seed(3)
+    tiny_model(ON, seed=3)
+    after_with = torch.rand(1)
+    tiny_model(seed=3)
+    assert torch.equal(torch.rand(1), after_with), "the head's init draws nothing from the run's RNG stream"
+    plain, with_head = tiny_model(seed=5).state_dict(), tiny_model(ON, seed=5).state_dict()
+    assert all(torch.equal(plain[k], with_head[k]) for k in plain), "the planner starts as without the head"
     model = tiny_model(ON)
     features, targets = random_batch(model)
     targets["road_bev"] = _road_ahead(targets["end_flag"].shape)

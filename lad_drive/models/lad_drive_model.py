@@ -81,11 +81,14 @@ class LADDriveModel(nn.Module):
             self._build_diffusion(cfg.diffusion, anchors, box, hidden)
         else:
             self.regression_heads = RegressionHeads(cfg.regression, hidden)
-        self.drivable_head = None  # built last: every other weight then starts as it would without the head
+        self.drivable_head = None
         dcfg = cfg.get("drivable_head")
         if dcfg is not None and bool(dcfg.enabled):
-            self.drivable_head = DrivableHead(dcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
-                                              int(cfg.vision_encoder.embed_dim))
+            # Built last, on a forked RNG: every other weight, and every later random draw of the run (diffusion
+            # noise, timesteps), is what it would be without the head — its effect is its own, measurably.
+            with torch.random.fork_rng(devices=[]):
+                self.drivable_head = DrivableHead(dcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
+                                                  int(cfg.vision_encoder.embed_dim))
         self.vision_encoder.requires_grad_(not cfg.vision_encoder.frozen)
         self.llm.requires_grad_(not cfg.llm.frozen)
         self.train()
