@@ -34,6 +34,10 @@ model:
   heading_head:
     enabled: true           # the trajectory turned by δ̂ read from the vision tokens: the first change decided on the
                             # validation routes of three seeds (+11.3 DS [+1.5, +21.6], docs/results.md §10)
+  drivable_head:
+    enabled: true           # modes that leave the road (by the drivable area read from the vision tokens) lose their
+                            # score; the planner is unchanged: +3.1 DS [+1.0, +5.8] on the validation routes of four
+                            # seeds (docs/results.md §13)
   diffusion:
     intent_film: true       # z_si scales/shifts every mode (single-key attention only adds one vector to all modes)
   loss:

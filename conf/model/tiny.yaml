@@ -104,7 +104,7 @@ drivable_head:               # not in the paper (docs/model.md, "Drivable area")
                              # (the shards' road_bev grid) read from the frame's vision tokens; at inference a mode
                              # with a waypoint on a cell it calls off-road loses its score
   enabled: false
-  hidden_dim: 64
+  hidden_dim: 256            # 64 read the grid less well (road IoU 0.80 / 0.73 against 0.85 / 0.79, §13)
   loss_weight: 1.0
   filter_modes: true         # false: learn the grid, drive the decoder's own choice
   threshold: 0.5             # a cell below this road probability is off-road
