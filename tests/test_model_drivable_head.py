@@ -49,11 +49,19 @@ def test_off_by_default_and_its_loss_trains_only_the_head():
     (losses["loss"] - losses["loss_drivable"]).backward()
     grad = model.drivable_head.mlp[0].weight.grad
     assert grad is None or grad.abs().sum() == 0
+    assert float(model.drivable_head.cells_seen) == 2 * float(targets["road_bev"][features["frame_mask"]].numel())
     targets["road_bev"][:] = float("nan")
     assert float(model.training_loss(features, targets, lambda_action=1.0)["loss_drivable"].detach()) == 0.0
     del targets["road_bev"]
     with pytest.raises(ValueError, match="road_bev"):
         model.training_loss(features, targets, lambda_action=1.0)
+    from lad_drive.config import compose
+    from lad_drive.errors import ConfigError
+    from lad_drive.training.fit import check_drivable_head
+
+    check_drivable_head(compose(["experiment=tiny"]))
+    with pytest.raises(ConfigError, match="LMDrive"):
+        check_drivable_head(compose(["experiment=tiny", "data=lmdrive"]))
 
 
 def test_the_filter_drops_modes_that_leave_the_road_and_keeps_all_when_none_stays():
@@ -70,6 +78,8 @@ def test_the_filter_drops_modes_that_leave_the_road_and_keeps_all_when_none_stay
     modes = torch.stack([off, straight, far])[None]
     assert head.on_road(tokens, modes).tolist() == [[False, True, True]]
     scores = torch.tensor([[0.7, 0.2, 0.1]])
+    assert torch.equal(head.filter(tokens, modes, scores), scores), "a head that never saw a grid vetoes nothing"
+    head.cells_seen.fill_(1.0)
     filtered = head.filter(tokens, modes, scores)
     assert torch.allclose(filtered, torch.tensor([[0.0, 2 / 3, 1 / 3]]))
     only_off = torch.stack([off, off + torch.tensor([0.0, 1.0])])[None]
@@ -83,6 +93,7 @@ def test_predict_drives_the_best_mode_left_on_the_road():
     plain = tiny_model(ON)
     plain.load_state_dict(model.state_dict())
     plain.drivable_head.filter_modes = False
+    model.drivable_head.cells_seen.fill_(1.0)  # as after training on grids
     model.drivable_head.forward = lambda tokens: torch.full((tokens.shape[0], ROAD_BEV_CELLS, ROAD_BEV_CELLS),
                                                            -10.0)  # nowhere is road ...
     generator = torch.Generator().manual_seed(0)

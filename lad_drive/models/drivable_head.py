@@ -26,6 +26,9 @@ class DrivableHead(TokenReadout):
         super().__init__("model.drivable_head", cfg, num_tokens, vision_dim, outputs=ROAD_BEV_CELLS**2)
         self.filter_modes = bool(cfg.filter_modes)
         self.threshold = float(cfg.threshold)  # a waypoint's cell is off-road below this probability
+        # Grid cells the head has learnt from: 0 means it never saw a grid (data without road_bev, e.g. the data
+        # tools' generator), and such a head vetoes nothing.
+        self.register_buffer("cells_seen", torch.zeros((), dtype=torch.float64))
         self.register_buffer("lo", torch.tensor(ROAD_BEV_LO), persistent=False)
         self.register_buffer("cell", (torch.tensor(ROAD_BEV_HI) - torch.tensor(ROAD_BEV_LO)) / ROAD_BEV_CELLS,
                              persistent=False)
@@ -38,6 +41,8 @@ class DrivableHead(TokenReadout):
         or rotated out of view, carry no loss; 0 when none is known)."""
         logits = self(tokens)
         known = torch.isfinite(road)
+        if self.training:
+            self.cells_seen += known.sum()
         if not bool(known.any()):
             return logits.sum() * 0.0
         return nn.functional.binary_cross_entropy_with_logits(logits[known], road[known].float())
@@ -55,7 +60,10 @@ class DrivableHead(TokenReadout):
 
     def filter(self, tokens: torch.Tensor, modes: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
         """The mode scores [F, K] with the modes that leave the road zeroed and the rest renormalised; a frame
-        whose every mode leaves the road keeps its scores (the filter never leaves the car without a plan)."""
+        whose every mode leaves the road keeps its scores (the filter never leaves the car without a plan), and so
+        does every frame when the head never learnt a grid."""
+        if float(self.cells_seen) == 0.0:
+            return scores
         keep = self.on_road(tokens, modes)
         keep = keep | ~keep.any(-1, keepdim=True)
         kept = scores * keep

@@ -61,6 +61,14 @@ def check_heading_head(cfg: DictConfig) -> None:
             require_shifted_windows(cfg.data.features, "model.heading_head.lateral")
 
 
+def check_drivable_head(cfg: DictConfig) -> None:
+    """``model.drivable_head`` learns the embedded world's drivable-area grids; LMDrive's data has none."""
+    head = cfg.model.get("drivable_head")
+    if head is not None and bool(head.enabled) and str(cfg.data.get("source", "")) == "lmdrive":
+        raise ConfigError("model.drivable_head learns the embedded world's road_bev grids, which LMDrive data does "
+                          "not have: set model.drivable_head.enabled=false")
+
+
 def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dict | None = None):
     from lad_drive.training.system import LADDriveSystem
 
@@ -130,6 +138,7 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     if ckpt_path is not None:  # checked before anything is built (and before Lightning unpickles it)
         read_checkpoint(ckpt_path, RESUME_KEYS, RESUME_KEY)
     check_heading_head(cfg)
+    check_drivable_head(cfg)
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     system = build_system(cfg)
     if ckpt_path is None:
