@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from lad_drive.config import compose
-from lad_drive.constants import CAMERA_VIEWS
+from lad_drive.constants import CAMERA_VIEWS, ROAD_BEV_CELLS
 from lad_drive.models import WordTokenizer, build_model
 
 TEXTS = ["Turn left at the next intersection.", "Follow the lane.", "Go straight.", "Change lanes to the right."]
@@ -45,6 +45,7 @@ def random_batch(model, batch: int = 2, frames: int = 5, points: int = 256, imag
         longitudinal_action=torch.randint(0, 4, (batch, frames), generator=g),
         end_flag=torch.zeros(batch, frames, dtype=torch.long),
         heading_offset=torch.zeros(batch, frames),  # the yaw augmentation's angle (rad): 0 = an unrotated clip
+        road_bev=torch.full((batch, frames, ROAD_BEV_CELLS, ROAD_BEV_CELLS), float("nan")),  # drivable area: unknown
     )
     return features, targets
 
