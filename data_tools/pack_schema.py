@@ -16,8 +16,8 @@ from lad_drive.data.sensors import CameraSizes
 
 @dataclass
 class Split:
-    val_weathers: list[int] = field(default_factory=list)
-    val_towns: list[int] = field(default_factory=list)
+    val_weathers: list[int] | None = field(default_factory=list)  # null: none
+    val_towns: list[int] | None = field(default_factory=list)
 
 
 @dataclass

@@ -33,12 +33,13 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from data_tools.clips import ClipConfig, ClipSpec, PlanSkip, plan_clips
+from data_tools.clips import ClipSpec, PlanSkip, plan_clips
 from data_tools.labeling import LabelingConfig
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route, route_stamps
+from data_tools.pack_schema import PackConfig
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
 from lad_drive.atomic import tmp_name, write_json_atomic
-from lad_drive.config import compose_groups, is_group_entry, load_group, merge_checked
+from lad_drive.config import compose_groups, is_group_entry, load_group, merge_checked, typed
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp
@@ -105,10 +106,8 @@ def _fingerprint(cfg: dict, src: Path) -> str:
     return digest({"config": cfg, "source": str(src.resolve())})
 
 
-def _validate(cfg: dict) -> None:
-    from data_tools.pack_schema import PackConfig
-    from lad_drive.config import typed
-
+def _validate(cfg: dict) -> PackConfig:
+    """The resolved pack config typed (every key and type checked), with the checks a schema cannot make."""
     pack = typed(PackConfig, cfg, "pack")
     if pack.label_source not in LABEL_SOURCES:
         raise ConfigError(f"label_source={pack.label_source!r}; choose one of {LABEL_SOURCES}")
@@ -118,6 +117,7 @@ def _validate(cfg: dict) -> None:
         raise ConfigError(f"pack config: {exc}") from exc
     if pack.shards.clips_per_shard < 1:
         raise ConfigError("shards.clips_per_shard must be >= 1")
+    return pack
 
 
 # --- planning ---------------------------------------------------------------------------------------------
@@ -350,8 +350,8 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
         part = check_part(part)
     src, out = Path(src), Path(out)
     cfg = _resolve_config(config)
-    _validate(cfg)
-    seed = int(cfg["seed"])
+    pack = _validate(cfg)
+    seed = pack.seed
     root = DatasetRoot(src, allow_outside_root=allow_outside_root)
     fingerprint = _fingerprint(cfg, src)
     entries, malformed = root.navigation_entries()
@@ -363,10 +363,8 @@ def pack_dataset(src, out, config=None, workers: int = 1, progress: bool = True,
         table = InstructionTable.load(cfg.get("instruction_table"))
         notices = root.notices()
         lengths = root.dataset_index()
-        clip_cfg = ClipConfig.from_config(cfg.get("clips"))
-        split_cfg = cfg["split"]
-        specs, plan_skips = plan_clips(entries, notices, lengths, table, clip_cfg, seed,
-                                       set(split_cfg.get("val_weathers") or []), set(split_cfg.get("val_towns") or []))
+        specs, plan_skips = plan_clips(entries, notices, lengths, table, pack.clips, seed,
+                                       set(pack.split.val_weathers or []), set(pack.split.val_towns or []))
         locations, located = {}, []
         for spec in specs:
             if spec.route not in locations:

@@ -34,6 +34,7 @@ from lad_drive.agent.pid import WaypointController
 from lad_drive.constants import NUM_WAYPOINTS
 from lad_drive.eval.closed_loop import outcome_from_world_record, route_noise_seed, sim_config, suite_routes
 from lad_drive.eval.leaderboard import route_record
+from lad_drive.sim.raster import ego_points_to_world
 from lad_drive.sim.types import Control
 
 WAYPOINT_DT_S = 0.5
@@ -88,9 +89,7 @@ def trace_line(world, agent, oracle: np.ndarray) -> str:
 
 def to_world(world, points: np.ndarray) -> np.ndarray:
     """Ego-frame points [..., 2] -> the world frame (the inverse of :func:`to_ego`)."""
-    h = float(world.ego.heading)
-    forward, left = np.array([math.cos(h), math.sin(h)]), np.array([math.sin(h), -math.cos(h)])
-    return np.asarray(world.ego.position) + points[..., :1] * forward + points[..., 1:2] * left
+    return ego_points_to_world(world.ego.position, float(world.ego.heading), points)
 
 
 def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:

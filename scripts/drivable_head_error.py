@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 
 from lad_drive.constants import ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO
 from lad_drive.data.datamodule import ClipDataModule
+from lad_drive.data.frames import grid_centres
 from lad_drive.data.reader import read_clips
 from lad_drive.eval.openloop import eval_data_config
 from lad_drive.models.trained import load_model_from_checkpoint
@@ -59,7 +60,7 @@ def main() -> None:
             ours.append((probs >= model.drivable_head.threshold).numpy())
             truth.append(batch["targets"]["road_bev"][valid].numpy())
     ours, truth = np.concatenate(ours), np.concatenate(truth)
-    x = ROAD_BEV_LO[0] + (np.arange(ROAD_BEV_CELLS) + 0.5) * (ROAD_BEV_HI[0] - ROAD_BEV_LO[0]) / ROAD_BEV_CELLS
+    x = grid_centres(ROAD_BEV_LO, ROAD_BEV_HI, ROAD_BEV_CELLS)[:, 0, 0]  # each row's forward distance
     everywhere = np.ones((ROAD_BEV_CELLS, ROAD_BEV_CELLS), bool)
     near = ((x >= 0) & (x < args.near))[:, None] & everywhere
     constant = np.broadcast_to(majority, truth.shape)

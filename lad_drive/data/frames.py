@@ -60,6 +60,15 @@ def compass_to_yaw(theta: ArrayLike) -> ArrayLike:
     return wrap_angle(-np.asarray(theta, dtype=np.float64))
 
 
+def grid_centres(lo, hi, cells: int) -> np.ndarray:
+    """[cells, cells, 2] ego-frame centres (x, y) of a grid over ``lo`` … ``hi`` (metres): row i = x forward from
+    ``lo[0]``, column j = y left from ``lo[1]`` — the layout of the BEV targets and of ``road_bev``."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    size = (hi - lo) / int(cells)
+    index = np.stack(np.meshgrid(np.arange(cells), np.arange(cells), indexing="ij"), axis=-1)
+    return lo + (index + 0.5) * size
+
+
 # --- GNSS positions -> project ego frame ------------------------------------------------------------------
 
 

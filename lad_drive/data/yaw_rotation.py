@@ -29,6 +29,7 @@ import numpy as np
 
 from lad_drive.config import select
 from lad_drive.constants import ROAD_BEV_HI, ROAD_BEV_LO
+from lad_drive.data.frames import grid_centres
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.errors import ConfigError
 
@@ -82,7 +83,7 @@ def move_grid(grids: np.ndarray, delta_rad: float, shift_m: float = 0.0) -> np.n
     cells = grids.shape[-1]
     lo, hi = np.asarray(ROAD_BEV_LO), np.asarray(ROAD_BEV_HI)
     size = (hi - lo) / cells
-    centres = lo + (np.stack(np.meshgrid(np.arange(cells), np.arange(cells), indexing="ij"), -1) + 0.5) * size
+    centres = grid_centres(lo, hi, cells)
     old = rotate_xy(centres, -delta_rad) + np.array([0.0, shift_m])  # where each new centre was (the inverse move)
     index = np.floor((old - lo) / size).astype(np.int64)
     inside = np.all((index >= 0) & (index < cells), axis=-1)

@@ -381,8 +381,9 @@ class LADDriveModel(nn.Module):
         valid = features["frame_mask"]
         pick = _last_valid(valid)[valid] if last_frame_only else slice(None)  # one row per clip, or every valid row
         rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
+        tokens = features["vision_tokens"][valid][pick] if "vision_tokens" in features else None  # the heads' input
         if self.heading_head is not None:
-            delta, shift = self.heading_head.correction(features["vision_tokens"][valid][pick])
+            delta, shift = self.heading_head.correction(tokens)
             if self.heading_head.gate_turns:
                 # A junction turn: the road has no single heading to be turned from; apply the move as far as p̂
                 # says the car is not turning (1 − p̂(LEFT) − p̂(RIGHT)).
@@ -395,10 +396,8 @@ class LADDriveModel(nn.Module):
                 rows["lateral_correction"] = shift
         if self.drivable_head is not None and self.drivable_head.filter_modes:
             # After the heading move: the modes are then in the frame of the car the tokens see, as the grid is.
-            rows["mode_scores"] = self.drivable_head.filter(features["vision_tokens"][valid][pick], rows["modes"],
-                                                            rows["mode_scores"])
-            best = rows["mode_scores"].argmax(-1)
-            rows["trajectory"] = rows["modes"][torch.arange(best.shape[0], device=best.device), best]
+            rows["mode_scores"] = self.drivable_head.filter(tokens, rows["modes"], rows["mode_scores"])
+            rows["trajectory"] = _best_mode(rows["modes"], rows["mode_scores"])
         if last_frame_only:
             return {k: v[:, None] for k, v in rows.items()}
         return {k: _scatter_rows(v, valid) for k, v in rows.items()}
@@ -427,8 +426,7 @@ class LADDriveModel(nn.Module):
         else:
             rows["modes"] = self.regression_heads(readout)["waypoints"].float()[:, None]
             rows["mode_scores"] = rows["modes"].new_ones(rows["modes"].shape[:2])
-        best = rows["mode_scores"].argmax(-1)
-        rows["trajectory"] = rows["modes"][torch.arange(best.shape[0], device=best.device), best]
+        rows["trajectory"] = _best_mode(rows["modes"], rows["mode_scores"])
         return rows
 
     def _sample(self, context, state, generator):
@@ -458,6 +456,12 @@ class LADDriveModel(nn.Module):
 
 def _is_frozen(module: nn.Module) -> bool:
     return not any(p.requires_grad for p in module.parameters())
+
+
+def _best_mode(modes: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
+    """[N, T, 2]: each row's highest-scored mode of ``modes`` [N, K, T, 2] (``scores`` [N, K])."""
+    best = scores.argmax(-1)
+    return modes[torch.arange(best.shape[0], device=best.device), best]
 
 
 def _last_valid(valid: torch.Tensor) -> torch.Tensor:

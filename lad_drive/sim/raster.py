@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from lad_drive.data.frames import grid_centres
 from lad_drive.sim.scene import Scene, _border
 
 
@@ -127,11 +128,14 @@ def ego_grid(raster: MapRaster, mask: np.ndarray, position, heading: float, lo, 
     """``mask`` sampled at the centres of a ``cells`` x ``cells`` grid in the ego frame of a car at ``position``
     (world, y-down) heading ``heading`` (rad, the world's convention): uint8 [cells, cells], row i = x forward from
     ``lo[0]``, column j = y left from ``lo[1]`` (the recorder's ``road_bev``, what model.drivable_head learns)."""
-    size = (np.asarray(hi, np.float64) - np.asarray(lo, np.float64)) / int(cells)
-    x = lo[0] + (np.arange(cells) + 0.5) * size[0]
-    y = lo[1] + (np.arange(cells) + 0.5) * size[1]
-    gx, gy = np.meshgrid(x, y, indexing="ij")
-    c, s = np.cos(heading), np.sin(heading)
-    # Ego x forward = (cos h, sin h) in the y-down world, ego y left = (sin h, -cos h).
-    world = np.stack([position[0] + gx * c + gy * s, position[1] + gx * s - gy * c], axis=-1)
+    world = ego_points_to_world(position, heading, grid_centres(lo, hi, cells))
     return raster.lookup(mask, world.reshape(-1, 2)).reshape(cells, cells).astype(np.uint8)
+
+
+def ego_points_to_world(position, heading: float, points: np.ndarray) -> np.ndarray:
+    """Ego-frame points [..., 2] (x forward, y left) of a car at ``position`` heading ``heading`` -> the world frame
+    (y-down: ego x forward = (cos h, sin h), ego y left = (sin h, -cos h))."""
+    points = np.asarray(points, np.float64)
+    c, s = np.cos(heading), np.sin(heading)
+    x, y = points[..., 0], points[..., 1]
+    return np.stack([position[0] + x * c + y * s, position[1] + x * s - y * c], axis=-1)

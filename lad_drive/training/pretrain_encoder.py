@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from lad_drive.constants import NUM_WAYPOINTS, ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO, ROUTE_AHEAD_M
+from lad_drive.data.frames import grid_centres
 from lad_drive.errors import ConfigError
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
 
@@ -51,9 +52,11 @@ class PerceptionTargets:
         if self.cells < 1 or np.any(self.hi <= self.lo):
             raise ConfigError("pretrain.bev: need cells >= 1 and range_hi > range_lo")
         self.size = (self.hi - self.lo) / self.cells
-        gx = self.lo[0] + (np.arange(self.cells) + 0.5) * self.size[0]
-        gy = self.lo[1] + (np.arange(self.cells) + 0.5) * self.size[1]
-        self.centres = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1)  # [G,G,2]
+        self.centres = grid_centres(self.lo, self.hi, self.cells)  # [G,G,2]
+        if self.road and not (np.allclose(self.lo, ROAD_BEV_LO) and np.allclose(self.hi, ROAD_BEV_HI)
+                              and ROAD_BEV_CELLS % self.cells == 0):
+            raise ConfigError(f"pretrain.road_target needs pretrain.bev to cover {ROAD_BEV_LO}..{ROAD_BEV_HI} with "
+                              f"cells dividing {ROAD_BEV_CELLS}")
 
     def occupancy(self, actors: np.ndarray) -> np.ndarray:
         grid = np.zeros((self.cells, self.cells), dtype=np.float32)
@@ -70,11 +73,7 @@ class PerceptionTargets:
 
     def road_share(self, road_bev, num_frames: int) -> np.ndarray:
         """float [T, G, G]: the drivable share of each BEV cell, pooled from the clip's ``road_bev`` grids (NaN
-        where unknown); the BEV grid must cover the ROAD_BEV range in whole cells of it."""
-        if not (np.allclose(self.lo, ROAD_BEV_LO) and np.allclose(self.hi, ROAD_BEV_HI)
-                and ROAD_BEV_CELLS % self.cells == 0):
-            raise ConfigError(f"pretrain.road_target needs pretrain.bev to cover {ROAD_BEV_LO}..{ROAD_BEV_HI} with "
-                              f"cells dividing {ROAD_BEV_CELLS}")
+        where unknown); the BEV grid covers the ROAD_BEV range in whole cells of it (checked at construction)."""
         if road_bev is None:
             return np.full((num_frames, self.cells, self.cells), np.nan, np.float32)
         k = ROAD_BEV_CELLS // self.cells
