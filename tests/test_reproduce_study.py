@@ -91,13 +91,24 @@ def test_closed_loop_command_carries_the_rows_agent_settings(tmp_path):
                                  {"controller": {"turn_pid": {"k_p": 1.25, "window": 40}}})
     assert argv[:2] == ["lad-eval", "closed-loop"]
     assert argv[argv.index("--seed") + 1] == "2" and argv[argv.index("--suite") + 1] == "short"
-    assert argv[argv.index("--max-routes") + 1] == "1"  # closed_loop_routes.short
+    assert "--max-routes" not in argv  # every route of the suite: rows pair route by route
+    assert argv[argv.index("--workers") + 1] == "2"  # routes in parallel processes (results independent of it)
     assert argv[-3:-1] == ["controller.turn_pid.k_p=1.25", "controller.turn_pid.window=40"]
     # The study's per-route cut comes last, so a row's own agent section cannot undo it.
-    assert argv[-1] == "closed_loop.max_ticks=600"
+    assert argv[-1] == "closed_loop.max_ticks=2000"
+    first_two = P.closed_loop_command(load_study_config("default", ["closed_loop_routes={short: 2}"]), tmp_path, run,
+                                      "short")
+    assert first_two[first_two.index("--max-routes") + 1] == "2"
     uncut = P.closed_loop_command(load_study_config("default", ["closed_loop_max_ticks=null"]), tmp_path, run, "tiny")
     assert not any(a.startswith("closed_loop.max_ticks") for a in uncut)
     assert P.agent_overrides({"sensors": {"order": [1, 2]}}) == ["sensors.order=[1, 2]"]
+
+
+def test_table_4_drives_only_the_suites_it_names():
+    """The closed loop is the study's cost: Table 4's rows drive tiny only (``table_suites``), Table 3's every suite."""
+    cfg = load_study_config()
+    assert P.suites_for(cfg, "table3") == ["tiny", "short"] and P.suites_for(cfg, "table4") == ["tiny"]
+    assert P.suites_for(load_study_config("default", ["table_suites.table4=[short,tiny]"]), "table4") == ["tiny", "short"]
 
 
 def test_multirun_equivalent_sweeps_every_row_and_seed():
@@ -171,12 +182,15 @@ def test_the_shipped_results_page_is_a_fillable_template():
 def test_cli_dry_run_prints_every_step_and_bad_input_exits_2(tmp_path, capsys):
     assert reproduce_main(["--config", "quick", "--dry-run", "--study-dir", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    # data + feature cache + crossroads synth + pack, then per trained model (5 rows, table4_d128 shares
-    # table3_lat_ego's): train (on the cached encoder tokens), open loop, one closed-loop suite.
-    assert len(lines) == 4 + 4 * 3
+    # data + feature cache + the expert on the one (suite, seed) + crossroads synth + pack, then per trained model
+    # (5 rows, table4_d128 shares table3_lat_ego's): train (on the cached encoder tokens), open loop, intent, one
+    # closed-loop suite.
+    assert len(lines) == 5 + 4 * 4
     assert lines[0].startswith("lad-train experiment=tiny") and lines[1].startswith("lad-data cache-features")
-    assert lines[2].startswith("lad-data synth")
-    assert f"data.features_dir={tmp_path / 'data' / 'embedded' / 'features'}" in lines[4]
+    assert lines[2].startswith(f"lad-eval expert --suite tiny --seed 1 --out {tmp_path / 'expert' / 'tiny_seed1.json'}")
+    assert lines[3].startswith("lad-data synth")
+    assert f"data.features_dir={tmp_path / 'data' / 'embedded' / 'features'}" in lines[5]
+    assert "'pipeline.stages=[intent]'" in lines[7] and "run_name=table3_baseline_s1" in lines[7]
     assert reproduce_main(["--config", "nope"]) == 2
     assert "reproduce: error: study config 'nope' not found" in capsys.readouterr().err
 

@@ -27,12 +27,18 @@ same_as:
   table4_d128: table3_lat_ego
 seeds: [1, 2, 3]
 suites: [tiny, short]                # closed-loop suites of conf/sim/suites.yaml (long: 500-1000 m, see below)
-# Routes driven per suite (null: the whole suite). Closed loop is the main cost of the study: on 2 busy cores the
-# agent + world run ~10-25 ticks/s, and a slow agent drives until the LB1.0 timeout (0.8 s of game time per metre,
-# 6000 ticks on a 750 m route). So the study drives the first routes of tiny and short only, and cuts every route
-# after closed_loop_max_ticks world ticks (0.1 s each); a cut route scores the completion reached so far.
-closed_loop_routes: {tiny: 2, short: 1}
-closed_loop_max_ticks: 600           # 60 s of game time (the expert needs ~15-25 s on a tiny route); null: no cut
+# Which suites a table's rows drive (absent: every suite). Table 4 drives tiny only, to fit the budget: the closed
+# loop is the study's main cost (a short route takes ~30 s of a core, a tiny one ~10 s).
+table_suites: {table4: [tiny]}
+# Routes driven per suite (null or absent: the whole suite): every route, so rows pair route by route
+# (`lad-eval summarize --compare`) and the seeds (= the paper's three evaluation runs) add 8 routes each.
+closed_loop_routes: {}
+# A cut per route (0.1 s world ticks; null: until the world's LB1.0 timeout). 2000 ticks = 200 s of game time, 1.6x
+# what the expert needs on the longest short route (500 m at ~4 m/s): only a stuck or crawling agent is cut, and a
+# cut route scores the completion it reached.
+closed_loop_max_ticks: 2000
+closed_loop_workers: 2               # routes in parallel processes, one thread each (results independent of it)
+expert: true                         # the privileged expert on every (suite, seed): the ceiling row of each table
 openloop_max_batches: null           # null: every validation clip
 
 # One dataset for the whole study: built once by the data experiment, then reused by every run.
@@ -45,14 +51,12 @@ data:
 # every run on the feature shards (benchmarks/feature_cache.py; training refuses a cache of other encoder weights).
 feature_cache: true
 
-# Hydra overrides added to every `lad-train` call, then per-experiment ones (these win).
-# 4 epochs split equally (2 + 2) instead of the embedded default's 3 + 3, to fit 30 trainings in the time budget.
-train_overrides:
-  - trainer.max_epochs=4
-  - "training.curriculum.stages=[{name:spatial_grounding,start_epoch:0,lambda_action:0.0},{name:semantic_alignment,start_epoch:2,lambda_action:1.0}]"
-row_overrides:
-  table3_baseline:                   # LMDrive's recipe has no curriculum
-    - "training.curriculum.stages=[{name:regression,start_epoch:0,lambda_action:0.0}]"
+# Hydra overrides added to every `lad-train` call, then per-experiment ones (these win). None: every row trains on
+# the embedded default's own recipe (conf/experiment/tiny.yaml: 8 + 16 epochs, the action CE from the first epoch,
+# docs/results.md "Why the action head collapsed"); a row's experiment file says what it changes (the baseline:
+# LMDrive's recipe without a curriculum).
+train_overrides: []
+row_overrides: {}
 
 # Multimodal scenario family: crossroads triplets (same scene, instructed left / straight / right).
 multimodal:

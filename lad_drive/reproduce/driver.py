@@ -66,11 +66,13 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     suites = [str(s) for s in cfg.suites]
     mm_steps, mm_routes, mm_shards = S.crossroads_data_steps(cfg, study_dir)
     shared = [S.data_step(cfg, study_dir)] + ([S.cache_step(cfg, study_dir)] if cfg.feature_cache else [])
+    shared += S.expert_steps(cfg, study_dir)
     if dry_run:
         commands = [step.argv for step in shared] + ([step.argv for step in mm_steps] if cfg.multimodal.enabled else [])
         for run in runs:
-            commands += [P.train_command(cfg, study_dir, run), P.openloop_command(cfg, study_dir, run)]
-            commands += [P.closed_loop_command(cfg, study_dir, run, suite) for suite in suites]
+            commands += [P.train_command(cfg, study_dir, run), P.openloop_command(cfg, study_dir, run),
+                         P.intent_command(cfg, study_dir, run)]
+            commands += [P.closed_loop_command(cfg, study_dir, run, suite) for suite in P.suites_for(cfg, run.table)]
         lines = [P.shell_line(c) for c in commands]
         print("\n".join(lines))
         return {"runs": [r.name for r in runs], "dry_run": True, "commands": lines}
@@ -81,7 +83,8 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     commit = git_commit(REPO_ROOT)  # before the study rewrites results.md and its figures (tracked files)
     failures: list[str] = []
     per_run: dict[str, dict] = {}
-    total = len(shared) + (len(mm_steps) if cfg.multimodal.enabled else 0) + len(runs) * (2 + len(suites) + 1)
+    total = len(shared) + (len(mm_steps) if cfg.multimodal.enabled else 0) + \
+        sum(4 + len(P.suites_for(cfg, run.table)) for run in runs)
     with Progress(console=console) as progress:
         task = progress.add_task("reproduction study", total=total)
 
@@ -101,12 +104,14 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
         for run in runs:
             # Always called: training itself skips finished stages and resumes a run interrupted mid-training.
             trained = step(S.train_step(cfg, study_dir, run))
+            run_suites = P.suites_for(cfg, run.table)
             if trained:
                 step(S.openloop_step(cfg, study_dir, run))
-                for suite in suites:
+                step(S.intent_step(cfg, study_dir, run))
+                for suite in run_suites:
                     step(S.closed_loop_step(cfg, study_dir, run, suite, _agent_section(study_dir, run)))
             else:
-                progress.advance(task, 1 + len(suites))
+                progress.advance(task, 2 + len(run_suites))
             progress.update(task, description=f"crossroads {run.name}")
             if trained and mm_ready and not P.multimodal_path(study_dir, run).exists():
                 _crossroads(cfg, study_dir, run, mm_shards, mm_routes, failures)

@@ -16,6 +16,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 TRAIN_STAGES = "[pretrain_encoder,stage1,stage2]"  # pretrain_encoder is up to date: it only hands over the encoder
+INTENT_STAGES = "[intent]"  # the pipeline's counterfactual spread + instruction flip, on the trained run
 DATA_STAGES = "[data,pretrain_encoder]"
 DATA_RUN_NAME = "shared_data"
 
@@ -115,6 +116,12 @@ def train_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun) -> list
         *[str(o) for o in rows.get(run.source, [])]])]
 
 
+def intent_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun) -> list[str]:
+    """``lad-train`` argv of the run's ``intent`` stage alone (its own step: a failure there costs no other cell)."""
+    return [f"pipeline.stages={INTENT_STAGES}" if a.startswith("pipeline.stages=") else a
+            for a in train_command(cfg, study_dir, run)]
+
+
 def merge_overrides(overrides: list[str]) -> list[str]:
     """Keep one ``key=value`` per key, the last one winning (Hydra refuses a key given twice)."""
     merged: dict[str, str] = {}
@@ -168,6 +175,31 @@ def agent_overrides(agent_section: Mapping | None) -> list[str]:
     return flat
 
 
+def suites_for(cfg: DictConfig, table: str) -> list[str]:
+    """The closed-loop suites a table's rows drive: ``suites``, or the subset ``table_suites`` names for it."""
+    chosen = (cfg.get("table_suites") or {}).get(table)
+    return [str(s) for s in cfg.suites if chosen is None or str(s) in {str(c) for c in chosen}]
+
+
+def intent_path(study_dir: str | Path, run: StudyRun) -> Path:
+    """The run's counterfactual spread + instruction-flip file (the pipeline's ``intent`` stage)."""
+    return run_dir(study_dir, run) / "eval" / "intent.json"
+
+
+def expert_path(study_dir: str | Path, suite: str, seed: int) -> Path:
+    """The privileged expert's results on ``suite`` seeded as the runs of ``seed`` (the same routes)."""
+    return study_paths(study_dir)["root"] / "expert" / f"{suite}_seed{int(seed)}.json"
+
+
+def expert_command(cfg: DictConfig, study_dir: str | Path, suite: str, seed: int) -> list[str]:
+    """The expert on the routes every model of ``seed`` drives on ``suite`` (``lad-train``'s expert stage does
+    the same for one run)."""
+    argv = ["lad-eval", "expert", "--suite", suite, "--seed", str(int(seed)),
+            "--out", str(expert_path(study_dir, suite, seed))]
+    max_routes = closed_loop_max_routes(cfg, suite)
+    return argv + (["--max-routes", str(max_routes)] if max_routes is not None else [])
+
+
 def closed_loop_max_routes(cfg: DictConfig, suite: str) -> int | None:
     """How many routes of ``suite`` the study drives (None: every route)."""
     max_routes = (cfg.get("closed_loop_routes") or {}).get(suite)
@@ -187,6 +219,8 @@ def closed_loop_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun, s
     max_routes = closed_loop_max_routes(cfg, suite)
     if max_routes is not None:
         argv += ["--max-routes", str(max_routes)]
+    if int(cfg.get("closed_loop_workers") or 1) > 1:
+        argv += ["--workers", str(int(cfg.closed_loop_workers))]
     return argv + closed_loop_overrides(cfg, agent_section)  # last: the study's cap wins
 
 

@@ -54,7 +54,10 @@ class StudyConfig:
     seeds: list[int] = MISSING
     suites: list[str] = MISSING
     closed_loop_routes: dict[str, int | None] = field(default_factory=dict)
+    table_suites: dict[str, list[str]] = field(default_factory=dict)  # a table's rows drive only these suites
     closed_loop_max_ticks: int | None = MISSING
+    closed_loop_workers: int = 1  # routes driven in parallel processes (the same results for any count)
+    expert: bool = True  # the privileged expert on every (suite, seed): each table's ceiling row
     openloop_max_batches: int | None = MISSING
     data: StudyData = field(default_factory=StudyData)
     feature_cache: bool = MISSING

@@ -66,12 +66,19 @@ def _openloop(ckpt: Path, out: Path, max_batches: int | None) -> None:
     evaluate_checkpoint(str(ckpt), out_dir=out, max_batches=max_batches, progress=False)
 
 
-def _closed_loop(ckpt: Path, suite: str, seed: int, out: Path, max_routes: int | None, overrides: list[str]) -> None:
+def _closed_loop(ckpt: Path, suite: str, seed: int, out: Path, max_routes: int | None, overrides: list[str],
+                 workers: int = 1) -> None:
     from lad_drive.agent.config import load_agent_config
     from lad_drive.eval.closed_loop import run_suite
 
     run_suite(ckpt, suite=suite, seed=seed, out_path=out, cfg={"agent": load_agent_config("default", overrides)},
-              max_routes=max_routes)
+              max_routes=max_routes, workers=workers, progress=False)
+
+
+def _expert(suite: str, seed: int, out: Path, max_routes: int | None) -> None:
+    from lad_drive.eval.expert import run_expert_suite
+
+    run_expert_suite(suite, seed=seed, out_path=out, max_routes=max_routes, progress=False)
 
 
 def _synth(routes: Path, suite: str, num_routes: int, seed: int) -> None:
@@ -120,6 +127,12 @@ def train_step(cfg: DictConfig, study_dir: Path, run: P.StudyRun) -> Step:
                 P.run_dir(study_dir, run) / "logs" / "train.log")
 
 
+def intent_step(cfg: DictConfig, study_dir: Path, run: P.StudyRun) -> Step:
+    argv = P.intent_command(cfg, study_dir, run)
+    return Step(f"intent {run.name}", argv, partial(_train, argv[1:]), P.intent_path(study_dir, run),
+                P.run_dir(study_dir, run) / "logs" / "intent.log")
+
+
 def openloop_step(cfg: DictConfig, study_dir: Path, run: P.StudyRun) -> Step:
     max_batches = None if cfg.openloop_max_batches is None else int(cfg.openloop_max_batches)
     out = P.openloop_path(study_dir, run)
@@ -134,8 +147,21 @@ def closed_loop_step(cfg: DictConfig, study_dir: Path, run: P.StudyRun, suite: s
     max_routes = P.closed_loop_max_routes(cfg, suite)
     overrides = P.closed_loop_overrides(cfg, agent_section)
     return Step(f"closed loop {suite} {run.name}", P.closed_loop_command(cfg, study_dir, run, suite, agent_section),
-                partial(_closed_loop, P.checkpoint_path(study_dir, run), suite, run.seed, out, max_routes, overrides),
+                partial(_closed_loop, P.checkpoint_path(study_dir, run), suite, run.seed, out, max_routes, overrides,
+                        int(cfg.get("closed_loop_workers") or 1)),
                 out, P.run_dir(study_dir, run) / "logs" / f"closed_loop_{suite}.log")
+
+
+def expert_steps(cfg: DictConfig, study_dir: Path) -> list[Step]:
+    """The privileged expert on every (suite, seed) the models drive: the ceiling row of each table."""
+    if not cfg.get("expert"):
+        return []
+    root = P.study_paths(study_dir)["root"]
+    return [Step(f"expert {suite} seed {seed}", P.expert_command(cfg, study_dir, suite, seed),
+                 partial(_expert, suite, int(seed), P.expert_path(study_dir, suite, seed),
+                         P.closed_loop_max_routes(cfg, suite)),
+                 P.expert_path(study_dir, suite, seed), root / "logs" / f"expert_{suite}_seed{seed}.log")
+            for suite in (str(s) for s in cfg.suites) for seed in cfg.seeds]
 
 
 @contextlib.contextmanager
