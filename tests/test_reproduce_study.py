@@ -218,3 +218,56 @@ def test_the_langauto_study_drives_every_route_of_the_langauto_sized_tracks(tmp_
     argv = P.closed_loop_command(cfg, tmp_path, run, "langauto_tiny")
     assert argv[argv.index("--suite") + 1] == "langauto_tiny" and "--max-routes" not in argv
     assert cfg.output_subdir != default.output_subdir and cfg.results_doc != default.results_doc
+
+
+def _route_file(path: Path, completions: dict[str, float]) -> None:
+    from lad_drive.eval.leaderboard import RouteOutcome, results_document, route_record, write_results
+
+    records = [route_record(RouteOutcome(route, i, 100.0, rc, rc >= 100.0))
+               for i, (route, rc) in enumerate(completions.items())]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_results(path, results_document(records, total_routes=len(records)))
+
+
+def test_each_row_pairs_with_the_reference_over_every_seeds_routes_and_the_expert_is_the_ceiling(tmp_path):
+    """The closed loop decides by routes, not by seeds: a row's difference to LAD-Drive pools the routes of every
+    seed (each seed drives its own), with a bootstrap interval; the expert's row sits under the models'."""
+    cfg = load_study_config("quick", ["seeds=[1,2]", "paired_reference=table3_lat_ego"])
+    runs = P.plan_runs(cfg)
+    for run in runs:
+        # Every row completes 10 points more of each route than LAD-Drive, on 3 routes per seed.
+        bonus = 0.0 if run.source == "table3_lat_ego" else 10.0
+        _route_file(P.closed_loop_path(tmp_path, run, "tiny"),
+                    {f"tiny_{run.seed}_{k}": 50.0 + 10 * k + bonus for k in range(3)})
+        (P.intent_path(tmp_path, run).parent).mkdir(parents=True, exist_ok=True)
+        P.intent_path(tmp_path, run).write_text(json.dumps({"counterfactual_spread_m": 4.0,
+                                                            "instruction_flip_rate": 0.9}))
+    for seed in (1, 2):
+        _route_file(P.expert_path(tmp_path, "tiny", seed), {f"tiny_{seed}_{k}": 100.0 for k in range(3)})
+    per_run = {r.name: run_metrics(tmp_path, r, ["tiny"]) for r in runs}
+    tables = aggregate(cfg, runs, per_run, tmp_path)
+    rows = {row["experiment"]: row for row in tables["table3"]["rows"]}
+    assert rows["expert"]["cells"]["tiny DS"] == [100.0, 0.0, 2] and rows["expert"]["cells"]["ADE (m)"][2] == 0
+    assert rows["table3_lat_ego"]["cells"]["spread (m)"] == [4.0, 0.0, 2]
+    paired = {entry["experiment"]: entry for entry in tables["table3"]["paired"]}
+    assert set(paired) == {"table3_baseline", "table3_diffusion"}  # every row but the reference
+    baseline = paired["table3_baseline"]["suites"]["tiny"]
+    assert baseline["routes"] == 6 and baseline["RC"]["mean_difference"] == pytest.approx(10.0)
+    assert baseline["RC"]["ci95"] == pytest.approx([10.0, 10.0])
+    text = render_block(tables, {"study": "quick", "seeds": [1, 2], "suites": ["tiny"], "command": "c", "commit": "x",
+                                 "machine": {"platform": "p", "cpu_count": "2", "python": "3", "torch": "2"},
+                                 "finished": "now", "wall_minutes": 1.0}, {}, [])
+    assert "| Privileged expert (ceiling, same routes) | `expert` | 2 |" in text
+    assert "Paired against `table3_lat_ego`" in text and "| 6 | " in text and "**+10.0 [+10.0, +10.0]**" in text
+
+
+def test_a_row_without_lateral_conditioning_reports_no_metrics_of_its_unsupervised_action_head(tmp_path):
+    run = P.StudyRun("table3", "table3_diffusion", "Diffusion", 1)
+    _fake_results(tmp_path, run, ade=1.0, ds=None)
+    P.intent_path(tmp_path, run).write_text(json.dumps({"counterfactual_spread_m": 0.0,
+                                                        "instruction_flip_rate": 0.3}))
+    resolved = P.run_dir(tmp_path, run) / "resolved_config.yaml"
+    resolved.write_text("model:\n  kind: diffusion\n  diffusion:\n    state_intent: {use_lateral: false}\n"
+                        "training:\n  curriculum:\n    stages:\n    - {name: s, lambda_action: 1.0}\n")
+    metrics = run_metrics(tmp_path, run, [])
+    assert metrics["action acc"] is None and metrics["flip rate"] is None and metrics["spread (m)"] == 0.0

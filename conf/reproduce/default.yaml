@@ -39,6 +39,7 @@ closed_loop_routes: {}
 closed_loop_max_ticks: 2000
 closed_loop_workers: 2               # routes in parallel processes, one thread each (results independent of it)
 expert: true                         # the privileged expert on every (suite, seed): the ceiling row of each table
+paired_reference: table3_lat_ego     # every row's closed loop against LAD-Drive's, route by route (bootstrap 95 % CI)
 openloop_max_batches: null           # null: every validation clip
 
 # One dataset for the whole study: built once by the data experiment, then reused by every run.

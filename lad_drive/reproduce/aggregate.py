@@ -1,4 +1,5 @@
-"""Collect every run's evaluation files and aggregate them per table row as mean ± std over seeds."""
+"""Collect every run's evaluation files and aggregate them per table row as mean ± std over seeds, with the
+expert's ceiling row and each row's paired difference to the reference row (the routes decide, not the seeds)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,16 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.reproduce.plan import StudyRun, closed_loop_path, multimodal_path, openloop_path, run_dir
+from lad_drive.reproduce.plan import (
+    StudyRun,
+    closed_loop_path,
+    expert_path,
+    intent_path,
+    multimodal_path,
+    openloop_path,
+    run_dir,
+    suites_for,
+)
 
 # (column name, key in openloop.json "metrics", lower is better)
 OPENLOOP_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -20,18 +30,29 @@ CLOSED_LOOP_LABELS: tuple[tuple[str, str], ...] = (
     ("DS", "Avg. driving score"), ("RC", "Avg. route completion"), ("IS", "Avg. infraction penalty"),
 )
 MULTIMODAL_COLUMN = "mode-averaging rate"
+# (column name, key in the intent stage's intent.json): does the decoder follow p̂, does p̂ follow the instruction.
+INTENT_COLUMNS: tuple[tuple[str, str], ...] = (("spread (m)", "counterfactual_spread_m"),
+                                               ("flip rate", "instruction_flip_rate"))
 # Metrics of p̂: meaningless for a row whose action decoder never trains (every stage has λ_action = 0, e.g. the
-# regression baseline, which has no action head in LMDrive), so such rows show "–".
-ACTION_KEYS = frozenset({"action_accuracy", "ece"})
+# regression baseline, which has no action head in LMDrive; or a row without "Lat. Act.", whose decoder does not
+# read p̂ and whose action head is therefore not supervised), so such rows show "–".
+ACTION_KEYS = frozenset({"action_accuracy", "ece", "instruction_flip_rate"})
 
 
 def action_head_trained(study_dir: str | Path, run: StudyRun) -> bool:
-    """Whether any curriculum stage of the run's resolved config gives the action loss a weight (True if unknown)."""
+    """Whether the run's action head learns: some curriculum stage weighs the action loss and the model supervises
+    it (``model.action_decoder.supervised``, auto: a diffusion decoder conditioned on p̂); True if unknown."""
     resolved = run_dir(study_dir, run) / "resolved_config.yaml"
     if not resolved.is_file():
         return True
-    stages = OmegaConf.select(OmegaConf.load(resolved), "training.curriculum.stages") or []
-    return not stages or any(float(stage.get("lambda_action", 0.0)) > 0 for stage in stages)
+    cfg = OmegaConf.load(resolved)
+    stages = OmegaConf.select(cfg, "training.curriculum.stages") or []
+    weighted = not stages or any(float(stage.get("lambda_action", 0.0)) > 0 for stage in stages)
+    supervised = OmegaConf.select(cfg, "model.action_decoder.supervised", default="auto")
+    if supervised == "auto":
+        supervised = OmegaConf.select(cfg, "model.kind", default="diffusion") == "diffusion" and bool(
+            OmegaConf.select(cfg, "model.diffusion.state_intent.use_lateral", default=True))
+    return weighted and bool(supervised)
 
 
 def _read_json(path: Path) -> dict | None:
@@ -57,14 +78,20 @@ def run_metrics(study_dir: str | Path, run: StudyRun, suites: Sequence[str]) -> 
     untrained_action_head = not action_head_trained(study_dir, run)
     for column, key in OPENLOOP_COLUMNS:
         out[column] = None if untrained_action_head and key in ACTION_KEYS else _number(metrics.get(key))
+    intent = _read_json(intent_path(study_dir, run)) or {}
+    for column, key in INTENT_COLUMNS:
+        out[column] = None if untrained_action_head and key in ACTION_KEYS else _number(intent.get(key))
     for suite in suites:
-        document = _read_json(closed_loop_path(study_dir, run, suite)) or {}
-        values = dict(zip(document.get("labels", []), document.get("values", [])))
-        for short, label in CLOSED_LOOP_LABELS:
-            out[f"{suite} {short}"] = _number(values.get(label))
+        out.update(_closed_loop_cells(closed_loop_path(study_dir, run, suite), suite))
     mm = _read_json(multimodal_path(study_dir, run)) or {}
     out[MULTIMODAL_COLUMN] = _number(mm.get("mode_averaging_rate"))
     return out
+
+
+def _closed_loop_cells(path: Path, suite: str) -> dict[str, float | None]:
+    document = _read_json(path) or {}
+    values = dict(zip(document.get("labels", []), document.get("values", [])))
+    return {f"{suite} {short}": _number(values.get(label)) for short, label in CLOSED_LOOP_LABELS}
 
 
 def mean_std(values: Sequence[float | None]) -> tuple[float | None, float | None, int]:
@@ -86,22 +113,102 @@ def format_cell(mean: float | None, std: float | None, digits: int = 3, n: int =
     return f"{mean:.{digits}f}" if n < 2 else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def aggregate(cfg: DictConfig, runs: Sequence[StudyRun], per_run: Mapping[str, Mapping[str, float | None]]) -> dict:
-    """``{table: {"title", "columns", "rows": [{"experiment", "label", "seeds", "cells": {column: [mean, std, n]}}]}}``."""
-    suites = [str(s) for s in cfg.suites]
-    columns = [c for c, _ in OPENLOOP_COLUMNS] + [f"{s} {m}" for s in suites for m, _ in CLOSED_LOOP_LABELS]
-    if cfg.multimodal.enabled:
-        columns.append(MULTIMODAL_COLUMN)
+def aggregate(cfg: DictConfig, runs: Sequence[StudyRun], per_run: Mapping[str, Mapping[str, float | None]],
+              study_dir: str | Path | None = None) -> dict:
+    """``{table: {"title", "columns", "rows": [{"experiment", "label", "seeds", "cells": {column: [mean, std, n]}}],
+    "paired": [...]}}``; with ``study_dir``, the expert's ceiling row (when the study drove it) and each row's
+    paired closed-loop difference to ``paired_reference`` (:func:`paired_rows`)."""
     tables: dict = {}
     for table, spec in cfg.tables.items():
+        suites = suites_for(cfg, str(table))
+        columns = [c for c, _ in OPENLOOP_COLUMNS] + [c for c, _ in INTENT_COLUMNS] + \
+            [f"{s} {m}" for s in suites for m, _ in CLOSED_LOOP_LABELS]
+        if cfg.multimodal.enabled:
+            columns.append(MULTIMODAL_COLUMN)
         rows = []
         for experiment, label in spec.rows:
             mine = [r for r in runs if r.table == table and r.experiment == experiment]
             cells = {c: list(mean_std([per_run.get(r.name, {}).get(c) for r in mine])) for c in columns}
             rows.append({"experiment": str(experiment), "label": str(label), "seeds": [r.seed for r in mine],
                          "cells": cells})
-        tables[str(table)] = {"title": str(spec.title), "columns": columns, "rows": rows}
+        if study_dir is not None and cfg.get("expert"):
+            seeds = [int(s) for s in cfg.seeds]
+            per_seed = [{k: v for s in suites for k, v in _closed_loop_cells(expert_path(study_dir, s, seed), s).items()}
+                        for seed in seeds]
+            cells = {c: list(mean_std([cell.get(c) for cell in per_seed])) for c in columns}
+            rows.append({"experiment": "expert", "label": "Privileged expert (ceiling, same routes)", "seeds": seeds,
+                         "cells": cells})
+        tables[str(table)] = {"title": str(spec.title), "columns": columns, "rows": rows,
+                              "paired": paired_rows(cfg, str(table), runs, study_dir) if study_dir is not None else []}
     return tables
+
+
+def pooled_route_scores(study_dir: str | Path, runs: Sequence[StudyRun], suite: str) -> dict[str, dict[str, float]]:
+    """{route_id: {DS, RC, IS}} over the runs' (seeds') results files on ``suite``: each seed drives its own routes
+    (their ids carry the seed), so the seeds' routes pool into one sample."""
+    from lad_drive.eval.leaderboard import read_results
+    from lad_drive.eval.paired import route_scores
+
+    pooled: dict[str, dict[str, float]] = {}
+    for run in runs:
+        path = closed_loop_path(study_dir, run, suite)
+        if path.is_file():
+            pooled.update(route_scores(read_results(path)))
+    return pooled
+
+
+def paired_rows(cfg: DictConfig, table: str, runs: Sequence[StudyRun], study_dir: str | Path) -> list[dict]:
+    """Per row and suite: the mean closed-loop difference row − reference over the routes both drove (every seed's
+    routes pooled) with its 95 % bootstrap interval (lad_drive/eval/paired.py); ``[]`` without a reference row."""
+    from lad_drive.eval.paired import compare_route_scores
+
+    reference = str(cfg.get("paired_reference") or "")
+    spec = cfg.tables[table]
+    mine = {str(e): [r for r in runs if r.table == table and r.experiment == str(e)] for e, _ in spec.rows}
+    if reference not in mine:
+        return []
+    out = []
+    for experiment, label in spec.rows:
+        if str(experiment) == reference:
+            continue
+        entry: dict = {"experiment": str(experiment), "label": str(label), "reference": reference, "suites": {}}
+        for suite in suites_for(cfg, table):
+            a = pooled_route_scores(study_dir, mine[reference], suite)
+            b = pooled_route_scores(study_dir, mine[str(experiment)], suite)
+            if set(a) & set(b):
+                entry["suites"][suite] = compare_route_scores(a, b)
+        out.append(entry)
+    return out
+
+
+def paired_markdown(table: Mapping, metrics: Sequence[str] = ("DS", "RC", "IS")) -> str:
+    """Each row against the reference, route by route: ``mean difference [95 % CI]``, bold where the interval
+    excludes 0 (decided); empty when the table has no paired comparisons."""
+    from lad_drive.eval.paired import decided
+
+    entries = table.get("paired") or []
+    suites = list(dict.fromkeys(s for e in entries for s in e["suites"]))
+    if not suites:
+        return ""
+    header = [f"{s} Δ{m}" for s in suites for m in metrics]
+    lines = [f"Paired against `{entries[0]['reference']}` (row − reference over the routes both drove, every seed's "
+             "routes pooled; 95 % bootstrap interval over routes; **bold** = decided, the interval excludes 0):", "",
+             f"| row | experiment | routes ({' / '.join(suites)}) | " + " | ".join(header) + " |",
+             "|---|---|---|" + "---|" * len(header)]
+    for entry in entries:
+        cells, routes = [], []
+        for suite in suites:
+            comparison = entry["suites"].get(suite)
+            routes.append(str(comparison["routes"]) if comparison else "–")
+            for metric in metrics:
+                if comparison is None:
+                    cells.append("–")
+                    continue
+                e, digits = comparison[metric], 3 if metric == "IS" else 1
+                text = f"{e['mean_difference']:+.{digits}f} [{e['ci95'][0]:+.{digits}f}, {e['ci95'][1]:+.{digits}f}]"
+                cells.append(f"**{text}**" if decided(e) else text)
+        lines.append(f"| {entry['label']} | `{entry['experiment']}` | {' / '.join(routes)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown_table(table: Mapping, columns: Sequence[str] | None = None) -> str:

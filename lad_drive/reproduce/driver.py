@@ -117,7 +117,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
                 _crossroads(cfg, study_dir, run, mm_shards, mm_routes, failures)
             progress.advance(task)
             per_run[run.name] = run_metrics(study_dir, run, suites)
-    tables = aggregate(cfg, rows, per_run)
+    tables = aggregate(cfg, rows, per_run, study_dir)
     figures: dict[str, str] = {}
     for name, make in (("study figures", lambda: study_figures(cfg, study_dir, runs, per_run)),
                        ("counterfactual panel", lambda: _counterfactual_figure(

@@ -58,6 +58,7 @@ class StudyConfig:
     closed_loop_max_ticks: int | None = MISSING
     closed_loop_workers: int = 1  # routes driven in parallel processes (the same results for any count)
     expert: bool = True  # the privileged expert on every (suite, seed): each table's ceiling row
+    paired_reference: str = ""  # the row every other row is compared with, route by route ("": none)
     openloop_max_batches: int | None = MISSING
     data: StudyData = field(default_factory=StudyData)
     feature_cache: bool = MISSING
