@@ -1,8 +1,8 @@
 """Agent tick rate at the tiny config: preprocess + encode newest frame + model.predict on the window + PID.
 
 Run from the repo root: ``.venv/bin/python benchmarks/agent_tick.py [--ckpt CKPT] [--seconds 120]``.
-Without a checkpoint a random-initialised tiny model (conf/model/tiny.yaml) is built; weights do not change the
-cost. The window is filled to its steady state (40 frames) before timing, with observations of the embedded
+Without a checkpoint a random-initialised model of the embedded default (``experiment=tiny``: the tiny model with
+its heading and drivable-area heads, the filter armed) is built; weights do not change the cost. The window is filled to its steady state (40 frames) before timing, with observations of the embedded
 world's raw size. Settings are timed side by side in one run (same machine, same load): fp32 with and without
 packed head weights (``agent.inference.pack_weights``), each without and with the per-frame Q-Former cache
 (``agent.inference.cache_frame_queries``: before / after issue 13), and bf16 autocast with the cache. The last
@@ -122,12 +122,15 @@ def main() -> None:
     if args.ckpt:
         model, run_cfg, cameras = args.ckpt, None, None
     else:
+        from lad_drive.config import compose
         from lad_drive.models import build_model
 
-        model = build_model(OmegaConf.load(CONF_DIR / "model" / "tiny.yaml"))
-        data_cfg = OmegaConf.load(CONF_DIR / "data" / "embedded.yaml")
-        features = OmegaConf.to_container(data_cfg.features)
-        features.update({"max_frames": int(data_cfg.max_frames), "seed": 0})
+        composed = compose(["experiment=tiny"])  # what `make train` trains and its closed loop drives
+        model = build_model(composed.model)
+        if model.drivable_head is not None:  # an untrained head vetoes nothing; time the filter a trained one runs
+            model.drivable_head.cells_seen.fill_(1.0)
+        features = OmegaConf.to_container(composed.data.features, resolve=True)
+        features.update({"max_frames": int(composed.data.max_frames), "seed": 0})
         run_cfg = {"model": {"name": "lad_drive_tiny"}, "data": {"features": features}}
         cameras = OmegaConf.to_container(OmegaConf.merge(OmegaConf.load(CONF_DIR / "pack" / "default.yaml").cameras,
                                                          OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras))

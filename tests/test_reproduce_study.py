@@ -271,3 +271,22 @@ def test_a_row_without_lateral_conditioning_reports_no_metrics_of_its_unsupervis
                         "training:\n  curriculum:\n    stages:\n    - {name: s, lambda_action: 1.0}\n")
     metrics = run_metrics(tmp_path, run, [])
     assert metrics["action acc"] is None and metrics["flip rate"] is None and metrics["spread (m)"] == 0.0
+
+
+def test_report_only_aggregates_the_finished_runs_and_lists_the_others(tmp_path, monkeypatch):
+    """A study finished in several sittings: `--report-only` runs nothing, fills the page from what exists."""
+    from lad_drive.reproduce import steps as S
+    from lad_drive.reproduce.driver import run_study
+
+    monkeypatch.setattr(S, "run_step", lambda step: pytest.fail(f"report-only ran {step.what}"))
+    doc = tmp_path / "results.md"
+    cfg = load_study_config("quick", [f"results_doc={doc}", f"figures_subdir={tmp_path / 'figures'}"])
+    finished = P.plan_runs(cfg)[0]
+    _fake_results(tmp_path / "study", finished, ade=1.5, ds=40.0)
+    P.checkpoint_path(tmp_path / "study", finished).parent.mkdir(parents=True)
+    P.checkpoint_path(tmp_path / "study", finished).write_bytes(b"")
+    summary = run_study(cfg, study_dir=tmp_path / "study", report_only=True)
+    assert summary["tables"]["table3"]["rows"][0]["cells"]["ADE (m)"] == [1.5, 0.0, 1]
+    assert summary["tables"]["table3"]["rows"][1]["cells"]["ADE (m)"][2] == 0
+    assert any(f.startswith("not run yet") and "table3_diffusion_s1" in f for f in summary["failures"])
+    assert "`--report-only`" in doc.read_text()

@@ -14,6 +14,7 @@ tables:
 seeds: [1]
 suites: [tiny]
 closed_loop_routes: {tiny: 1}
+closed_loop_max_ticks: 600          # 60 s of game time: a 2-epoch model may crawl
 openloop_max_batches: 4
 data:
   overrides: [data.generate.num_routes=8, pretrain.epochs=1]

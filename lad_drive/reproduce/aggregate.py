@@ -146,14 +146,17 @@ def aggregate(cfg: DictConfig, runs: Sequence[StudyRun], per_run: Mapping[str, M
 def pooled_route_scores(study_dir: str | Path, runs: Sequence[StudyRun], suite: str) -> dict[str, dict[str, float]]:
     """{route_id: {DS, RC, IS}} over the runs' (seeds') results files on ``suite``: each seed drives its own routes
     (their ids carry the seed), so the seeds' routes pool into one sample."""
+    from lad_drive.errors import CommandError
     from lad_drive.eval.leaderboard import read_results
     from lad_drive.eval.paired import route_scores
 
     pooled: dict[str, dict[str, float]] = {}
     for run in runs:
         path = closed_loop_path(study_dir, run, suite)
-        if path.is_file():
+        try:
             pooled.update(route_scores(read_results(path)))
+        except CommandError:  # missing or unreadable (`lad-eval summarize FILE` names why): its routes are not paired
+            continue
     return pooled
 
 

@@ -57,8 +57,11 @@ def _agent_section(study_dir: Path, run: P.StudyRun) -> dict | None:
 
 
 def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = False,
-              console: Console | None = None) -> dict:
-    """Execute (or, with ``dry_run``, only print) the whole study; returns the summary it writes."""
+              console: Console | None = None, report_only: bool = False) -> dict:
+    """Execute (or, with ``dry_run``, only print) the whole study; returns the summary it writes.
+
+    ``report_only`` runs no step: it aggregates what the study folder already holds (a study finished in several
+    sittings reports its finished runs; the others' cells stay empty and the report lists them as not run)."""
     console = console or _terminal_console()
     study_dir = Path(study_dir or study_dir_for(cfg))
     rows = P.plan_runs(cfg)
@@ -80,6 +83,8 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     for key, value in STEP_ENVIRONMENT.items():
         os.environ.setdefault(key, value)
     t0 = time.perf_counter()
+    # A run without its checkpoint has not been trained (report_only: its steps are not run, only listed).
+    unfinished = {f"train {run.name}" for run in runs if not P.checkpoint_path(study_dir, run).is_file()}
     commit = git_commit(REPO_ROOT)  # before the study rewrites results.md and its figures (tracked files)
     failures: list[str] = []
     per_run: dict[str, dict] = {}
@@ -91,6 +96,10 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
         def step(item: S.Step) -> bool:
             progress.update(task, description=item.what)
             ok = True
+            if report_only:
+                done = item.output.exists() if item.output is not None else item.what not in unfinished
+                progress.advance(task)
+                return done
             if item.output is None or not item.output.exists():
                 ok = S.run_step(item)
                 if not ok:
@@ -113,7 +122,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
             else:
                 progress.advance(task, 2 + len(run_suites))
             progress.update(task, description=f"crossroads {run.name}")
-            if trained and mm_ready and not P.multimodal_path(study_dir, run).exists():
+            if trained and mm_ready and not report_only and not P.multimodal_path(study_dir, run).exists():
                 _crossroads(cfg, study_dir, run, mm_shards, mm_routes, failures)
             progress.advance(task)
             per_run[run.name] = run_metrics(study_dir, run, suites)
@@ -128,7 +137,9 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
             failures.append(f"{name}: {type(exc).__name__}: {exc}")
     meta = {"study": str(cfg.name), "seeds": list(cfg.seeds), "suites": suites, "command": str(cfg.command),
             "commit": commit, "machine": machine_info(), "finished": now_utc(),
-            "wall_minutes": (time.perf_counter() - t0) / 60.0}
+            "wall_minutes": None if report_only else (time.perf_counter() - t0) / 60.0}
+    if report_only and unfinished:
+        failures.append(f"not run yet (report of the finished steps only): {', '.join(sorted(unfinished))}")
     paths = P.study_paths(study_dir)
     summary = {"meta": meta, "tables": tables, "per_run": per_run, "failures": failures, "figures": figures}
     paths["summary"].parent.mkdir(parents=True, exist_ok=True)

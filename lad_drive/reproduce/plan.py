@@ -234,5 +234,5 @@ def multirun_command(cfg: DictConfig) -> str:
     seeds = ",".join(str(int(s)) for s in cfg.seeds)
     d = int(cfg.data.seed)
     return (f"lad-train -m experiment={experiments} seed={seeds} 'run_name=${{experiment_name}}_s${{seed}}' "
-            f"'pipeline.stages=[data,pretrain_encoder,stage1,stage2,openloop,closed_loop,summary]' "
+            f"'pipeline.stages=[data,pretrain_encoder,stage1,stage2,openloop,intent,closed_loop,expert,summary]' "
             f"data.generate.seed={d} data.pack.seed={d} data.anchors.seed={d}")

@@ -45,7 +45,8 @@ def render_block(tables: Mapping, meta: Mapping, figures: Mapping[str, str], fai
         f"* commit: `{meta['commit']}`",
         f"* machine: {meta['machine']['platform']}, {meta['machine']['cpu_count']} CPUs "
         f"(Python {meta['machine']['python']}, torch {meta['machine']['torch']})",
-        f"* finished: {meta['finished']} after {meta['wall_minutes']:.1f} min",
+        f"* finished: {meta['finished']} after {meta['wall_minutes']:.1f} min" if meta.get("wall_minutes") is not None
+        else f"* reported: {meta['finished']} from the finished steps in the study folder (`--report-only`)",
         "",
         "Cells are mean ± sample std over the seeds that produced the value (`n`); `–` = no result. Spread: the "
         "counterfactual endpoint spread over the six one-hot p̂; flip rate: the share of LEFT / RIGHT junction frames "

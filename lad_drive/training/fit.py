@@ -113,11 +113,15 @@ def _lightning_weights_only(trainer: pl.Trainer) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def known_lightning_warnings_silenced():
+def known_lightning_warnings_silenced(resuming: bool = False):
     """Around ``trainer.fit``: the warnings Lightning prints on every fit that ask nothing of the user — the frozen
     encoder and LLM stay in eval mode on purpose (LADDriveModel.train), and Lightning's own pytree helper uses a
-    torch class that torch >= 2.10 deprecates."""
+    torch class that torch >= 2.10 deprecates. ``resuming`` (a fit that continues a checkpoint, e.g. stage 2 after
+    stage 1) also silences "Checkpoint directory ... exists and is not empty": the folder holds the run's own
+    earlier checkpoints on purpose."""
     with warnings.catch_warnings():
+        if resuming:
+            warnings.filterwarnings("ignore", message=r"Checkpoint directory .* exists and is not empty")
         warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode", category=UserWarning)
         warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
                                 category=FutureWarning)
@@ -151,7 +155,7 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     if trainer.is_global_zero:
         log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
     with damaged_shards_as_errors():
-        with known_lightning_warnings_silenced():
+        with known_lightning_warnings_silenced(resuming=ckpt_path is not None):
             trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1}
