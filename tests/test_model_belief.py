@@ -50,7 +50,7 @@ def test_rows_without_lateral_action_never_train_the_action_head():
         assert not model.supervises_action_head
         features, targets = random_batch(model)
         out = model.training_loss(features, targets, lambda_action=1.0)
-        assert float(out["loss_action"]) == 0.0
+        assert float(out["loss_action"].detach()) == 0.0
         assert _action_head_grad(model, features, targets) == 0
     assert tiny_model().supervises_action_head
     assert tiny_model(["model.diffusion.state_intent.use_lateral=false", "model.action_decoder.supervised=true"]
