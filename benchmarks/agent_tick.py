@@ -2,11 +2,12 @@
 
 Run from the repo root: ``.venv/bin/python benchmarks/agent_tick.py [--ckpt CKPT] [--seconds 120]``.
 Without a checkpoint a random-initialised model of the embedded default (``experiment=tiny``: the tiny model with
-its heading and drivable-area heads, the filter armed) is built; weights do not change the cost. The window is filled to its steady state (40 frames) before timing, with observations of the embedded
-world's raw size. Settings are timed side by side in one run (same machine, same load): fp32 with and without
-packed head weights (``agent.inference.pack_weights``), each without and with the per-frame Q-Former cache
-(``agent.inference.cache_frame_queries``: before / after issue 13), and bf16 autocast with the cache. The last
-line reports the fastest setting: ``agent_tick: HZ Hz (target >= 20 Hz)``.
+its heading and drivable-area heads, the filter armed) is built; weights do not change the cost. The window is
+filled to its steady state (40 frames) before timing, with observations of the embedded world's raw size. Settings
+are timed side by side in one run (same machine, same load): fp32 with and without packed head weights
+(``agent.inference.pack_weights``), each without and with the per-frame Q-Former cache
+(``agent.inference.cache_frame_queries``: before / after issue 13), and bf16 autocast with the cache. The last line
+reports the fastest setting: ``agent_tick: HZ Hz (target >= 20 Hz)``.
 """
 
 from __future__ import annotations

@@ -254,6 +254,9 @@ def test_each_row_pairs_with_the_reference_over_every_seeds_routes_and_the_exper
     baseline = paired["table3_baseline"]["suites"]["tiny"]
     assert baseline["routes"] == 6 and baseline["RC"]["mean_difference"] == pytest.approx(10.0)
     assert baseline["RC"]["ci95"] == pytest.approx([10.0, 10.0])
+    # Table 4 shows LAD-Drive as its d = 128 row (same_as): it pairs against the same run, not with itself.
+    assert [entry["experiment"] for entry in tables["table4"]["paired"]] == ["table4_d4096_bypass"]
+    assert tables["table4"]["paired"][0]["suites"]["tiny"]["routes"] == 6
     text = render_block(tables, {"study": "quick", "seeds": [1, 2], "suites": ["tiny"], "command": "c", "commit": "x",
                                  "machine": {"platform": "p", "cpu_count": "2", "python": "3", "torch": "2"},
                                  "finished": "now", "wall_minutes": 1.0}, {}, [])
@@ -290,3 +293,37 @@ def test_report_only_aggregates_the_finished_runs_and_lists_the_others(tmp_path,
     assert summary["tables"]["table3"]["rows"][1]["cells"]["ADE (m)"][2] == 0
     assert any(f.startswith("not run yet") and "table3_diffusion_s1" in f for f in summary["failures"])
     assert "`--report-only`" in doc.read_text()
+
+
+def test_a_sitting_runs_some_tables_and_keeps_the_others_from_an_earlier_summary(tmp_path, monkeypatch):
+    """The study in sittings: `only_tables=[table4] previous_summary=...` trains and reports Table 4 (its d = 128
+    row still trains LAD-Drive's run, which Table 3 shows) and keeps Table 3, labelled with its own sitting."""
+    from lad_drive.reproduce import steps as S
+    from lad_drive.reproduce.driver import run_study
+
+    monkeypatch.setattr(S, "run_step", lambda step: pytest.fail(f"report-only ran {step.what}"))
+    earlier = {"meta": {"commit": "abc123", "finished": "yesterday", "wall_minutes": 95.0,
+                        "machine": {"cpu_count": "2", "platform": "Linux"}},
+               "tables": {"table3": {"title": "Table 3 (earlier)", "columns": ["ADE (m)"],
+                                     "rows": [{"experiment": "table3_baseline", "label": "Baseline", "seeds": [1],
+                                               "cells": {"ADE (m)": [2.0, 0.0, 1]}}], "paired": []}},
+               "per_run": {"table3_baseline_s1": {"ADE (m)": 2.0}},
+               "failures": ["not run yet (report of the finished steps only): train table4_d4096_bypass_s1",
+                            "closed loop short table3_baseline_s1 (log: x)"],
+               "figures": {}}
+    (tmp_path / "earlier.json").write_text(json.dumps(earlier))
+    doc = tmp_path / "results.md"
+    cfg = load_study_config("quick", [f"results_doc={doc}", f"figures_subdir={tmp_path / 'figures'}",
+                                      "only_tables=[table4]", f"previous_summary={tmp_path / 'earlier.json'}"])
+    assert {run.name for run in P.unique_runs(P.plan_runs(cfg))} == {"table3_lat_ego_s1", "table4_d4096_bypass_s1"}
+    summary = run_study(cfg, study_dir=tmp_path / "study", report_only=True)
+    assert list(summary["tables"]) == ["table3", "table4"] and summary["kept_tables"] == ["table3"]
+    assert summary["tables"]["table3"]["provenance"]["commit"] == "abc123"
+    assert summary["per_run"]["table3_baseline_s1"] == {"ADE (m)": 2.0}
+    assert "(earlier sitting) closed loop short table3_baseline_s1 (log: x)" in summary["failures"]
+    assert not any("train table4_d4096_bypass_s1" in f and "earlier" in f for f in summary["failures"])
+    text = doc.read_text()
+    assert "Kept from an earlier sitting (`previous_summary`): commit `abc123`" in text and "95.0 min" in text
+    assert text.index("Table 3 (earlier)") < text.index("### Table 4")
+    with pytest.raises(ConfigError, match="only_tables names \\['table9'\\]"):
+        P.plan_runs(load_study_config("quick", ["only_tables=[table9]"]))

@@ -339,12 +339,8 @@ class LADDriveModel(nn.Module):
 
     @property
     def supervises_action_head(self) -> bool:
-        """Whether the action CE trains the action decoder: ``model.action_decoder.supervised`` (auto: only where
-        p̂ conditions the decoder; a row without "Lat. Act." has no use for it and must not train it)."""
-        setting = self.cfg.action_decoder.get("supervised", "auto")
-        if setting == "auto":
-            return self.kind == "diffusion" and bool(self.cfg.diffusion.state_intent.use_lateral)
-        return bool(setting)
+        """Whether the action CE trains the action decoder (:func:`supervises_action_head`)."""
+        return supervises_action_head(self.cfg)
 
     @property
     def action_class_weights(self) -> torch.Tensor | None:
@@ -452,6 +448,17 @@ class LADDriveModel(nn.Module):
         """What a checkpoint needs to rebuild this model: the resolved model config and the tokenizer JSON."""
         return {"model_cfg": OmegaConf.to_container(self.cfg, resolve=True),
                 "tokenizer": self.tokenizer.to_json_dict() if self.tokenizer is not None else None}
+
+
+def supervises_action_head(model_cfg) -> bool:
+    """Whether the action CE trains the action decoder: ``model.action_decoder.supervised`` (auto: only where
+    p̂ conditions the decoder; a row without "Lat. Act." has no use for it and must not train it). A function of
+    the model config alone, so a study reads it from a run's resolved config without building the model."""
+    setting = OmegaConf.select(model_cfg, "action_decoder.supervised", default="auto")
+    if setting == "auto":
+        return OmegaConf.select(model_cfg, "kind", default="diffusion") == "diffusion" and bool(
+            OmegaConf.select(model_cfg, "diffusion.state_intent.use_lateral", default=True))
+    return bool(setting)
 
 
 def _is_frozen(module: nn.Module) -> bool:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from lad_drive.models.lad_drive_model import supervises_action_head
 from lad_drive.reproduce.plan import (
     StudyRun,
     closed_loop_path,
@@ -18,7 +19,9 @@ from lad_drive.reproduce.plan import (
     multimodal_path,
     openloop_path,
     run_dir,
+    sitting_tables,
     suites_for,
+    unique_runs,
 )
 
 # (column name, key in openloop.json "metrics", lower is better)
@@ -48,11 +51,7 @@ def action_head_trained(study_dir: str | Path, run: StudyRun) -> bool:
     cfg = OmegaConf.load(resolved)
     stages = OmegaConf.select(cfg, "training.curriculum.stages") or []
     weighted = not stages or any(float(stage.get("lambda_action", 0.0)) > 0 for stage in stages)
-    supervised = OmegaConf.select(cfg, "model.action_decoder.supervised", default="auto")
-    if supervised == "auto":
-        supervised = OmegaConf.select(cfg, "model.kind", default="diffusion") == "diffusion" and bool(
-            OmegaConf.select(cfg, "model.diffusion.state_intent.use_lateral", default=True))
-    return weighted and bool(supervised)
+    return weighted and supervises_action_head(OmegaConf.select(cfg, "model") or OmegaConf.create({}))
 
 
 def _read_json(path: Path) -> dict | None:
@@ -116,11 +115,13 @@ def format_cell(mean: float | None, std: float | None, digits: int = 3, n: int =
 def aggregate(cfg: DictConfig, runs: Sequence[StudyRun], per_run: Mapping[str, Mapping[str, float | None]],
               study_dir: str | Path | None = None) -> dict:
     """``{table: {"title", "columns", "rows": [{"experiment", "label", "seeds", "cells": {column: [mean, std, n]}}],
-    "paired": [...]}}``; with ``study_dir``, the expert's ceiling row (when the study drove it) and each row's
-    paired closed-loop difference to ``paired_reference`` (:func:`paired_rows`)."""
+    "paired": [...]}}`` of this sitting's tables (``only_tables``); with ``study_dir``, the expert's ceiling row
+    (when the study drove it) and each row's paired closed-loop difference to ``paired_reference``
+    (:func:`paired_rows`)."""
     tables: dict = {}
-    for table, spec in cfg.tables.items():
-        suites = suites_for(cfg, str(table))
+    for table in sitting_tables(cfg):
+        spec = cfg.tables[table]
+        suites = suites_for(cfg, table)
         columns = [c for c, _ in OPENLOOP_COLUMNS] + [c for c, _ in INTENT_COLUMNS] + \
             [f"{s} {m}" for s in suites for m, _ in CLOSED_LOOP_LABELS]
         if cfg.multimodal.enabled:
@@ -138,8 +139,8 @@ def aggregate(cfg: DictConfig, runs: Sequence[StudyRun], per_run: Mapping[str, M
             cells = {c: list(mean_std([cell.get(c) for cell in per_seed])) for c in columns}
             rows.append({"experiment": "expert", "label": "Privileged expert (ceiling, same routes)", "seeds": seeds,
                          "cells": cells})
-        tables[str(table)] = {"title": str(spec.title), "columns": columns, "rows": rows,
-                              "paired": paired_rows(cfg, str(table), runs, study_dir) if study_dir is not None else []}
+        tables[table] = {"title": str(spec.title), "columns": columns, "rows": rows,
+                         "paired": paired_rows(cfg, table, runs, study_dir) if study_dir is not None else []}
     return tables
 
 
@@ -162,24 +163,30 @@ def pooled_route_scores(study_dir: str | Path, runs: Sequence[StudyRun], suite: 
 
 def paired_rows(cfg: DictConfig, table: str, runs: Sequence[StudyRun], study_dir: str | Path) -> list[dict]:
     """Per row and suite: the mean closed-loop difference row − reference over the routes both drove (every seed's
-    routes pooled) with its 95 % bootstrap interval (lad_drive/eval/paired.py); ``[]`` without a reference row."""
+    routes pooled) with its 95 % bootstrap interval (lad_drive/eval/paired.py); ``[]`` without a reference run.
+
+    The reference is the trained model ``paired_reference`` names, wherever it appears: a table that shows it under
+    another row name (``same_as``, e.g. Table 4's d = 128 row) pairs against it too, and that row is not paired
+    with itself."""
     from lad_drive.eval.paired import compare_route_scores
 
     reference = str(cfg.get("paired_reference") or "")
+    references = [r for r in runs if r.source == reference]
     spec = cfg.tables[table]
     mine = {str(e): [r for r in runs if r.table == table and r.experiment == str(e)] for e, _ in spec.rows}
-    if reference not in mine:
+    if not reference or not references:
         return []
+    suites = suites_for(cfg, table)
+    pooled_reference = {suite: pooled_route_scores(study_dir, list(unique_runs(references)), suite) for suite in suites}
     out = []
     for experiment, label in spec.rows:
-        if str(experiment) == reference:
+        if any(r.source == reference for r in mine[str(experiment)]):
             continue
         entry: dict = {"experiment": str(experiment), "label": str(label), "reference": reference, "suites": {}}
-        for suite in suites_for(cfg, table):
-            a = pooled_route_scores(study_dir, mine[reference], suite)
+        for suite in suites:
             b = pooled_route_scores(study_dir, mine[str(experiment)], suite)
-            if set(a) & set(b):
-                entry["suites"][suite] = compare_route_scores(a, b)
+            if set(pooled_reference[suite]) & set(b):
+                entry["suites"][suite] = compare_route_scores(pooled_reference[suite], b)
         out.append(entry)
     return out
 

@@ -26,6 +26,7 @@ from lad_drive.reproduce import plan as P
 from lad_drive.reproduce import steps as S
 from lad_drive.reproduce.aggregate import aggregate, run_metrics
 from lad_drive.reproduce.report import git_commit, machine_info, now_utc, render_block, write_results_doc
+from lad_drive.reproduce.sittings import kept_figures, merge_sittings, previous_summary, runs_every_table
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 STEP_ENVIRONMENT = {"SDL_VIDEODRIVER": "offscreen", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
@@ -61,9 +62,12 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     """Execute (or, with ``dry_run``, only print) the whole study; returns the summary it writes.
 
     ``report_only`` runs no step: it aggregates what the study folder already holds (a study finished in several
-    sittings reports its finished runs; the others' cells stay empty and the report lists them as not run)."""
+    sittings reports its finished runs; the others' cells stay empty and the report lists them as not run).
+    ``only_tables`` runs some tables, ``previous_summary`` keeps the others from an earlier sitting
+    (``lad_drive/reproduce/sittings.py``)."""
     console = console or _terminal_console()
     study_dir = Path(study_dir or study_dir_for(cfg))
+    previous = previous_summary(cfg, REPO_ROOT)  # the tables this sitting does not run (``only_tables``)
     rows = P.plan_runs(cfg)
     runs = P.unique_runs(rows)  # what is trained; `rows` is what the tables show
     suites = [str(s) for s in cfg.suites]
@@ -128,25 +132,29 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
             per_run[run.name] = run_metrics(study_dir, run, suites)
     tables = aggregate(cfg, rows, per_run, study_dir)
     figures: dict[str, str] = {}
-    for name, make in (("study figures", lambda: study_figures(cfg, study_dir, runs, per_run)),
-                       ("counterfactual panel", lambda: _counterfactual_figure(
-                           cfg, study_dir, runs, mm_shards if cfg.multimodal.enabled else None))):
-        try:
-            figures.update(make())
-        except Exception as exc:  # a figure must not cost the tables; the report lists it
-            failures.append(f"{name}: {type(exc).__name__}: {exc}")
+    if runs_every_table(cfg) or previous is None:
+        for name, make in (("study figures", lambda: study_figures(cfg, study_dir, runs, per_run)),
+                           ("counterfactual panel", lambda: _counterfactual_figure(
+                               cfg, study_dir, runs, mm_shards if cfg.multimodal.enabled else None))):
+            try:
+                figures.update(make())
+            except Exception as exc:  # a figure must not cost the tables; the report lists it
+                failures.append(f"{name}: {type(exc).__name__}: {exc}")
+    else:
+        figures = kept_figures(previous, REPO_ROOT / str(cfg.figures_subdir))
     meta = {"study": str(cfg.name), "seeds": list(cfg.seeds), "suites": suites, "command": str(cfg.command),
             "commit": commit, "machine": machine_info(), "finished": now_utc(),
             "wall_minutes": None if report_only else (time.perf_counter() - t0) / 60.0}
     if report_only and unfinished:
         failures.append(f"not run yet (report of the finished steps only): {', '.join(sorted(unfinished))}")
     paths = P.study_paths(study_dir)
-    summary = {"meta": meta, "tables": tables, "per_run": per_run, "failures": failures, "figures": figures}
+    summary = merge_sittings(cfg, {"meta": meta, "tables": tables, "per_run": per_run, "failures": failures,
+                                   "figures": figures}, previous)
     paths["summary"].parent.mkdir(parents=True, exist_ok=True)
     paths["summary"].write_text(json.dumps(summary, indent=1, allow_nan=True))
     doc = REPO_ROOT / str(cfg.results_doc)
     doc_figures = {name: os.path.relpath(path, doc.parent) for name, path in figures.items()}
-    write_results_doc(doc, render_block(tables, meta, doc_figures, failures))
+    write_results_doc(doc, render_block(summary["tables"], meta, doc_figures, summary["failures"]))
     console.print(f"[reproduce] {len(runs)} runs, {len(failures)} failed step(s); tables in {doc}; "
                   f"summary {paths['summary']}")
     return summary

@@ -15,6 +15,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
+from lad_drive.errors import ConfigError
+
 TRAIN_STAGES = "[pretrain_encoder,stage1,stage2]"  # pretrain_encoder is up to date: it only hands over the encoder
 INTENT_STAGES = "[intent]"  # the pipeline's counterfactual spread + instruction flip, on the trained run
 DATA_STAGES = "[data,pretrain_encoder]"
@@ -40,12 +42,25 @@ class StudyRun:
         return f"{self.source}_s{self.seed}"
 
 
+def sitting_tables(cfg: DictConfig) -> list[str]:
+    """The tables this sitting runs: ``only_tables`` (null: every table of the study), in the study's order."""
+    chosen = cfg.get("only_tables")
+    names = [str(t) for t in cfg.tables]
+    if chosen is None:
+        return names
+    unknown = sorted({str(t) for t in chosen} - set(names))
+    if unknown:
+        raise ConfigError(f"only_tables names {unknown}, not tables of the study (it has {names})")
+    return [t for t in names if t in {str(c) for c in chosen}]
+
+
 def plan_runs(cfg: DictConfig) -> list[StudyRun]:
-    """Every (table row, seed), table by table, row order kept. A row named in ``same_as`` is the same model as
-    another row's experiment: it shares that run (trained and evaluated once) instead of training a copy."""
+    """Every (table row, seed) of this sitting's tables, table by table, row order kept. A row named in
+    ``same_as`` is the same model as another row's experiment: it shares that run (trained and evaluated once)
+    instead of training a copy, also when that row's own table is not run this sitting."""
     same_as = cfg.get("same_as") or {}
-    return [StudyRun(str(table), str(row[0]), str(row[1]), int(seed), str(same_as.get(str(row[0]), "")))
-            for table, spec in cfg.tables.items() for row in spec.rows for seed in cfg.seeds]
+    return [StudyRun(table, str(row[0]), str(row[1]), int(seed), str(same_as.get(str(row[0]), "")))
+            for table in sitting_tables(cfg) for row in cfg.tables[table].rows for seed in cfg.seeds]
 
 
 def unique_runs(runs: list[StudyRun]) -> list[StudyRun]:
@@ -181,6 +196,12 @@ def suites_for(cfg: DictConfig, table: str) -> list[str]:
     return [str(s) for s in cfg.suites if chosen is None or str(s) in {str(c) for c in chosen}]
 
 
+def sitting_suites(cfg: DictConfig) -> list[str]:
+    """The suites some table of this sitting drives (the expert drives only these)."""
+    used = {s for t in sitting_tables(cfg) for s in suites_for(cfg, t)}
+    return [str(s) for s in cfg.suites if str(s) in used]
+
+
 def intent_path(study_dir: str | Path, run: StudyRun) -> Path:
     """The run's counterfactual spread + instruction-flip file (the pipeline's ``intent`` stage)."""
     return run_dir(study_dir, run) / "eval" / "intent.json"
@@ -219,7 +240,7 @@ def closed_loop_command(cfg: DictConfig, study_dir: str | Path, run: StudyRun, s
     max_routes = closed_loop_max_routes(cfg, suite)
     if max_routes is not None:
         argv += ["--max-routes", str(max_routes)]
-    if int(cfg.get("closed_loop_workers") or 1) > 1:
+    if int(cfg.closed_loop_workers) > 1:
         argv += ["--workers", str(int(cfg.closed_loop_workers))]
     return argv + closed_loop_overrides(cfg, agent_section)  # last: the study's cap wins
 
@@ -230,7 +251,7 @@ def shell_line(argv: list[str]) -> str:
 
 def multirun_command(cfg: DictConfig) -> str:
     """The equivalent Hydra multirun of the training part (one sweep over every row and seed)."""
-    experiments = ",".join(dict.fromkeys(str(row[0]) for spec in cfg.tables.values() for row in spec.rows))
+    experiments = ",".join(dict.fromkeys(str(row[0]) for t in sitting_tables(cfg) for row in cfg.tables[t].rows))
     seeds = ",".join(str(int(s)) for s in cfg.seeds)
     d = int(cfg.data.seed)
     return (f"lad-train -m experiment={experiments} seed={seeds} 'run_name=${{experiment_name}}_s${{seed}}' "

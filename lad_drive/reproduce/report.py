@@ -54,7 +54,11 @@ def render_block(tables: Mapping, meta: Mapping, figures: Mapping[str, str], fai
         "",
     ]
     for table in tables.values():
-        lines += [f"### {table['title']}", "", markdown_table(table), ""]
+        lines += [f"### {table['title']}", ""]
+        earlier = table.get("provenance")
+        if earlier and (earlier.get("commit"), earlier.get("finished")) != (meta["commit"], meta["finished"]):
+            lines += [f"*Kept from an earlier sitting (`previous_summary`): {_sitting_line(earlier)}.*", ""]
+        lines += [markdown_table(table), ""]
         paired = paired_markdown(table)
         if paired:
             lines += [paired, ""]
@@ -67,6 +71,14 @@ def render_block(tables: Mapping, meta: Mapping, figures: Mapping[str, str], fai
         lines += [f"* {f}" for f in failures]
         lines.append("")
     return "\n".join(lines)
+
+
+def _sitting_line(provenance: Mapping) -> str:
+    machine = provenance.get("machine") or {}
+    minutes = provenance.get("wall_minutes")
+    took = f" after {minutes:.1f} min" if minutes is not None else " (reported from its finished steps)"
+    return (f"commit `{provenance.get('commit')}`, {machine.get('cpu_count', '?')} CPUs "
+            f"({machine.get('platform', '?')}), finished {provenance.get('finished')}{took}")
 
 
 def write_results_doc(path: str | Path, block: str) -> Path:

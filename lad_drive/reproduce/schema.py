@@ -59,6 +59,8 @@ class StudyConfig:
     closed_loop_workers: int = 1  # routes driven in parallel processes (the same results for any count)
     expert: bool = True  # the privileged expert on every (suite, seed): each table's ceiling row
     paired_reference: str = ""  # the row every other row is compared with, route by route ("": none)
+    only_tables: list[str] | None = None  # this sitting runs only these tables (None: every table)
+    previous_summary: str | None = None  # a summary.json whose tables this sitting does not run are kept
     openloop_max_batches: int | None = MISSING
     data: StudyData = field(default_factory=StudyData)
     feature_cache: bool = MISSING

@@ -148,7 +148,7 @@ def closed_loop_step(cfg: DictConfig, study_dir: Path, run: P.StudyRun, suite: s
     overrides = P.closed_loop_overrides(cfg, agent_section)
     return Step(f"closed loop {suite} {run.name}", P.closed_loop_command(cfg, study_dir, run, suite, agent_section),
                 partial(_closed_loop, P.checkpoint_path(study_dir, run), suite, run.seed, out, max_routes, overrides,
-                        int(cfg.get("closed_loop_workers") or 1)),
+                        int(cfg.closed_loop_workers)),
                 out, P.run_dir(study_dir, run) / "logs" / f"closed_loop_{suite}.log")
 
 
@@ -161,7 +161,7 @@ def expert_steps(cfg: DictConfig, study_dir: Path) -> list[Step]:
                  partial(_expert, suite, int(seed), P.expert_path(study_dir, suite, seed),
                          P.closed_loop_max_routes(cfg, suite)),
                  P.expert_path(study_dir, suite, seed), root / "logs" / f"expert_{suite}_seed{seed}.log")
-            for suite in (str(s) for s in cfg.suites) for seed in cfg.seeds]
+            for suite in P.sitting_suites(cfg) for seed in cfg.seeds]
 
 
 @contextlib.contextmanager
