@@ -26,6 +26,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from lad_drive.config import merge_onto_schema
 from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import clear_stamp, digest, is_current, sha256_file, write_stamp
 
@@ -86,12 +87,22 @@ def _plain(node) -> Any:
 
 
 def _write_config(cfg: DictConfig, state: PipelineState) -> str:
-    """Write the fully resolved config next to the run (Hydra also keeps the unresolved one)."""
+    """Check the typed sections, then write the fully resolved config next to the run (Hydra also keeps the
+    unresolved one)."""
+    check_typed_sections(cfg)
     run_dir = Path(cfg.paths.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "resolved_config.yaml"
     path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     return str(path)
+
+
+def check_typed_sections(cfg: DictConfig) -> None:
+    """The resolved ``data`` section against lad_drive/data/schema.py: a wrong type or an unknown key (a user's
+    dataset file) is a ConfigError naming the key before any stage runs."""
+    from lad_drive.data.schema import DataConfig
+
+    merge_onto_schema(DataConfig, OmegaConf.to_container(cfg.data, resolve=True), "data")
 
 
 # --- data ------------------------------------------------------------------------------------------------

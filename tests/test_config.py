@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 
 from lad_drive.config import CONF_DIR, compose, experiment_names, select
 from lad_drive.errors import ConfigError
+from lad_drive.pipeline import check_typed_sections
 
 EXPERIMENTS = experiment_names()
 
@@ -28,6 +29,7 @@ def test_experiment_composes_and_resolves(experiment, lad_env):
     assert resolved["paths"]["run_dir"].startswith(str(lad_env / "outputs"))
     for key in ("data", "model", "trainer", "logger", "callbacks"):
         assert key in resolved
+    check_typed_sections(cfg)  # every dataset section matches lad_drive/data/schema.py
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -173,3 +175,15 @@ def test_the_embedded_default_pins_its_thread_count(monkeypatch, lad_env):
         assert torch.get_num_threads() == 3
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_data_section_is_typed_a_wrong_type_or_a_user_files_unknown_key_names_the_key(lad_env):
+    """lad-train's config stage checks the resolved ``data`` section (lad_drive/data/schema.py) before any stage:
+    Hydra's struct mode stops an override of an unknown key, the schema also a wrong type or a key that a user's
+    own dataset file adds."""
+    with pytest.raises(ConfigError, match=r"data config: .*could not be converted to Integer \(key batch_size\)"):
+        check_typed_sections(compose(["experiment=tiny", "data.batch_size=four"]))
+    cfg = compose(["experiment=tiny"])
+    OmegaConf.update(cfg, "data.features.augment.yaw_probability", 0.5, force_add=True)
+    with pytest.raises(ConfigError, match="yaw_probability"):
+        check_typed_sections(cfg)

@@ -132,3 +132,22 @@ def test_same_route_same_seed_gives_identical_observations():
     (a, ma), (b, mb) = runs
     assert np.array_equal(a.lidar, b.lidar) and np.array_equal(a.cameras["front"], b.cameras["front"])
     assert ma == mb
+
+
+def test_the_world_config_is_typed_a_misspelt_or_mistyped_key_names_itself():
+    """conf/sim is merged onto lad_drive/sim/schema.py: a wrong key fails at load time, not routes into a suite;
+    a plain dict tree (a composed config, a worker's copy) is checked the same way when a world is built."""
+    from omegaconf import OmegaConf
+
+    from lad_drive.errors import ConfigError
+    from lad_drive.sim.config import as_sim_config
+
+    with pytest.raises(ConfigError, match=r"Key 'widht' not in 'Cameras' \(key sensors.cameras.widht\)"):
+        load_sim_config(["sensors.cameras.widht=96"])
+    with pytest.raises(ConfigError, match=r"could not be converted to Integer \(key sensors.cameras.width\)"):
+        load_sim_config(["sensors.cameras.width=wide"])
+    tree = OmegaConf.to_container(load_sim_config())
+    tree["world"]["ego"]["max_sped_mps"] = 30.0
+    with pytest.raises(ConfigError, match="max_sped_mps"):
+        EmbeddedWorld(tree)
+    assert as_sim_config({"sim": OmegaConf.to_container(load_sim_config(SMALL))}) == load_sim_config(SMALL)

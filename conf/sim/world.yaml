@@ -31,9 +31,9 @@ traffic:
   speed_range_mps: [4.0, 8.0]
   despawn_distance_m: 120.0   # vehicles farther than this from the ego are removed
   lane_drop_despawn_m: 12.0   # vehicles leave a dropped lane this far before its end (no merging logic)
-  stuck_despawn_s: 10.0
+  stuck_despawn_s: 10.0       # IDM has no junction logic; vehicles standing this long (gridlock) are removed
   dead_end_overrun_m: 5.0     # vehicles are removed this far past the end of a lane that leads nowhere
-  off_lane_widths: 2.0        # ... or when this many lane widths away from their lane       # IDM has no junction logic; vehicles standing this long (gridlock) are removed
+  off_lane_widths: 2.0        # ... or when this many lane widths away from their lane
   max_vehicles: 24
   lane_changes: true          # MOBIL lane changes of the IDM vehicles
   length_m: 4.6

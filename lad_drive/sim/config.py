@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import load_group, merge_dotlist
+from lad_drive.config import load_group, merge_dotlist, merge_onto_schema
 from lad_drive.errors import ConfigError
 
 SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder")
@@ -15,7 +15,17 @@ SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder"
 def load_sim_config(overrides: Sequence[str] | None = None) -> DictConfig:
     """``{world, sensors, expert, suites, recorder}`` from ``conf/sim/*.yaml`` with dotlist overrides (``sensors.cameras.width=96``)."""
     parts = {name: load_group("sim", name, base=None, what="embedded world") for name in SIM_PARTS}
-    return merge_dotlist(OmegaConf.create(parts), overrides, "embedded world")
+    return merge_dotlist(typed_sim_config(OmegaConf.create(parts)), overrides, "embedded world")
+
+
+def typed_sim_config(cfg: DictConfig) -> DictConfig:
+    """``cfg`` (the five parts) merged onto the schema (``lad_drive/sim/schema.py``): an unknown key or a wrong
+    type is a ConfigError naming the key; an override merged onto the result is checked the same way."""
+    from lad_drive.sim.schema import SimConfig
+
+    if OmegaConf.get_type(cfg) is SimConfig:  # checked already (a world is built per route: ~50 ms saved each)
+        return cfg
+    return merge_onto_schema(SimConfig, cfg, "embedded world")
 
 
 class AttrDict(dict):
@@ -56,4 +66,4 @@ def as_sim_config(cfg: DictConfig | dict | None) -> DictConfig:
     missing = [p for p in SIM_PARTS if p not in cfg]
     if missing:
         raise ConfigError(f"embedded world config lacks sim.{missing[0]} (compose with sim=default)")
-    return cfg
+    return typed_sim_config(cfg)
