@@ -98,11 +98,14 @@ def _write_config(cfg: DictConfig, state: PipelineState) -> str:
 
 
 def check_typed_sections(cfg: DictConfig) -> None:
-    """The resolved ``data`` section against lad_drive/data/schema.py: a wrong type or an unknown key (a user's
-    dataset file) is a ConfigError naming the key before any stage runs."""
+    """The resolved ``data`` and ``model`` sections against their schemas (lad_drive/data/schema.py,
+    lad_drive/models/schema.py): a wrong type or an unknown key (a user's dataset or model file) is a
+    ConfigError naming the key before any stage runs."""
     from lad_drive.data.schema import DataConfig
+    from lad_drive.models.schema import ModelConfig
 
-    merge_onto_schema(DataConfig, OmegaConf.to_container(cfg.data, resolve=True), "data")
+    for section, schema in (("data", DataConfig), ("model", ModelConfig)):
+        merge_onto_schema(schema, OmegaConf.to_container(cfg[section], resolve=True), section)
 
 
 # --- data ------------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ def test_experiment_composes_and_resolves(experiment, lad_env):
     assert resolved["paths"]["run_dir"].startswith(str(lad_env / "outputs"))
     for key in ("data", "model", "trainer", "logger", "callbacks"):
         assert key in resolved
-    check_typed_sections(cfg)  # every dataset section matches lad_drive/data/schema.py
+    check_typed_sections(cfg)  # its data and model sections match their schemas
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -187,3 +187,12 @@ def test_the_data_section_is_typed_a_wrong_type_or_a_user_files_unknown_key_name
     OmegaConf.update(cfg, "data.features.augment.yaw_probability", 0.5, force_add=True)
     with pytest.raises(ConfigError, match="yaw_probability"):
         check_typed_sections(cfg)
+
+
+def test_the_model_section_is_typed_too(lad_env):
+    """The same check for ``model`` (lad_drive/models/schema.py): every model file (tiny, smol, paper) and every
+    experiment's changes fit it (test_experiment_composes_and_resolves), a wrong type does not."""
+    with pytest.raises(ConfigError, match=r"model config: .*could not be converted to Integer \(key diffusion.d_model\)"):
+        check_typed_sections(compose(["experiment=tiny", "model.diffusion.d_model=big"]))
+    for model in ("paper", "smol"):
+        check_typed_sections(compose([f"model={model}"]))

@@ -1,0 +1,258 @@
+"""The typed shape of a model config (``conf/model/``: tiny, smol, paper): every section and key with its type.
+
+``lad-train`` checks its resolved ``model`` section against :class:`ModelConfig` at the config stage
+(``lad_drive/pipeline.py``), so ``model.diffusion.d_model=big`` or a misspelt key in a user's model file fails
+before any stage runs. A checkpoint's own model config is *not* merged onto it: checkpoints carry the config they
+were trained with, and the code reads keys added since with their defaults. The vision encoder's section is the
+union of both encoders' keys (``kind: small`` for the embedded default, ``kind: lmdrive`` for the paper's).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from omegaconf import MISSING
+
+
+@dataclass
+class Pillars:
+    range_lo: list[float] = MISSING
+    range_hi: list[float] = MISSING
+    pixels_per_meter: float = MISSING
+    point_features: list[int] = MISSING
+
+
+@dataclass
+class LidarBranch:
+    pillars: Pillars = field(default_factory=Pillars)
+    bn_eps: float = MISSING  # small encoder
+    bn_momentum: float = MISSING
+    stages: list[Any] = MISSING  # LMDrive's encoder: [[width, blocks], ...]
+    upsample_width: int = MISSING
+
+
+@dataclass
+class VisionEncoder:
+    kind: str = MISSING  # small | lmdrive
+    checkpoint: str | None = MISSING
+    require_checkpoint: bool = MISSING
+    frozen: bool = MISSING
+    chunk_size: int = MISSING
+    embed_dim: int = MISSING
+    views: list[str] = MISSING
+    num_heads: int = MISSING
+    ffn_dim: int = MISSING
+    dropout: float = MISSING
+    lidar: LidarBranch = field(default_factory=LidarBranch)
+    # kind: small
+    camera_grids: dict[str, int] = field(default_factory=dict)
+    camera_widths: list[int] = MISSING
+    coord_channels: bool = MISSING
+    camera_kernels_strides: list[Any] = MISSING  # [[kernel, stride], ...]
+    lidar_grid: int = MISSING
+    init_std: float = MISSING
+    # kind: lmdrive
+    rgb_backbone: str = MISSING
+    rgb_feature_index: int = MISSING
+    bev_crop: list[int] = MISSING
+    bev_pool: int = MISSING
+    num_queries: int = MISSING
+    position_temperature: float = MISSING
+    encoder_layers: int = MISSING
+    decoder_layers: int = MISSING
+    waypoint_gru_hidden: int = MISSING
+    traffic_head_extra: int = MISSING
+    traffic_head_hidden: int = MISSING
+
+
+@dataclass
+class QFormer:
+    hidden_size: int = MISSING
+    num_layers: int = MISSING
+    num_heads: int = MISSING
+    intermediate_size: int = MISSING
+    cross_attention_frequency: int = MISSING
+    max_position_embeddings: int = MISSING
+    num_queries: int = MISSING
+    standardise_vision_tokens: bool = MISSING
+    standardise_momentum: float = MISSING
+    dropout: float = MISSING
+    init_std: float = MISSING
+
+
+@dataclass
+class LLMArchitecture:
+    hidden_size: int = MISSING
+    intermediate_size: int = MISSING
+    num_hidden_layers: int = MISSING
+    num_attention_heads: int = MISSING
+    num_key_value_heads: int = MISSING
+    rms_norm_eps: float = MISSING
+    max_position_embeddings: int = MISSING
+    rope_theta: float = MISSING  # absent: the LLaMA default
+
+
+@dataclass
+class LLM:
+    source: str = MISSING  # random | pretrained
+    path: str | None = MISSING
+    fetch: str | None = MISSING
+    frozen: bool = MISSING
+    dtype: str = MISSING
+    attn_implementation: str = MISSING
+    architecture: LLMArchitecture = field(default_factory=LLMArchitecture)
+
+
+@dataclass
+class Tokenizer:
+    kind: str = MISSING  # word | llama
+    max_length: int = MISSING
+    vocab_size: int | None = MISSING
+    pad_id: int = MISSING
+
+
+@dataclass
+class ActionDecoder:
+    hidden_dim: int | None = MISSING
+    longitudinal: bool = MISSING
+    supervised: Any = MISSING  # auto | true | false
+
+
+@dataclass
+class Regression:
+    hidden_dim: int | None = MISSING
+
+
+@dataclass
+class HeadingHead:
+    enabled: bool = MISSING
+    hidden_dim: int = MISSING
+    scale_deg: float = MISSING
+    max_correction_deg: float = MISSING
+    lateral: bool = MISSING
+    lateral_scale_m: float = MISSING
+    max_lateral_m: float = MISSING
+    gate_turns: bool = MISSING
+    loss_weight: float = MISSING
+    standardise_eps: float = MISSING
+
+
+@dataclass
+class RoadHead:
+    enabled: bool = MISSING
+    hidden_dim: int = MISSING
+    scale_m: float = MISSING
+    loss_weight: float = MISSING
+    standardise_eps: float = MISSING
+
+
+@dataclass
+class DrivableHead:
+    enabled: bool = MISSING
+    hidden_dim: int = MISSING
+    loss_weight: float = MISSING
+    filter_modes: bool = MISSING
+    threshold: float = MISSING
+    standardise_eps: float = MISSING
+
+
+@dataclass
+class StateIntent:
+    use_ego: bool = MISSING
+    use_lateral: bool = MISSING
+    use_longitudinal: bool = MISSING
+
+
+@dataclass
+class AnchorEncoder:
+    point_embed_dim: int = MISSING
+    sine_scale: float = MISSING
+    sine_temperature: float = MISSING
+
+
+@dataclass
+class Box:
+    low: list[float] = MISSING
+    high: list[float] = MISSING
+
+
+@dataclass
+class PlaceholderAnchors:
+    max_speed: float = MISSING
+    max_curvature: float = MISSING
+    box_margin: float = MISSING
+
+
+@dataclass
+class Schedule:
+    num_train_timesteps: int = MISSING
+    beta_schedule: str = MISSING
+    beta_start: float = MISSING
+    beta_end: float = MISSING
+    clip_sample: bool = MISSING
+    clip_sample_range: float = MISSING
+    set_alpha_to_one: bool = MISSING
+    t_trunc: int = MISSING
+    parity_scheduler_steps: int = MISSING
+
+
+@dataclass
+class Diffusion:
+    d_model: int = MISSING
+    bottleneck: str = MISSING  # mlp | bypass
+    context: str = MISSING  # single | query_tokens
+    num_layers: int = MISSING
+    num_heads: int = MISSING
+    ffn_dim: int = MISSING
+    dropout: float = MISSING
+    time_hidden: int | None = MISSING
+    time_max_period: float = MISSING
+    confidence_prior: float = MISSING
+    ego_dim: int = MISSING
+    num_modes: int = MISSING
+    intent_film: bool = MISSING
+    vision_context: bool = MISSING
+    vision_context_dropout: float = MISSING
+    context_film: bool = MISSING
+    upstream_parity: bool = MISSING
+    deterministic: bool = MISSING
+    inference_seed: int = MISSING
+    state_intent: StateIntent = field(default_factory=StateIntent)
+    anchor_encoder: AnchorEncoder = field(default_factory=AnchorEncoder)
+    parity_box: Box = field(default_factory=Box)
+    placeholder_anchors: PlaceholderAnchors = field(default_factory=PlaceholderAnchors)
+    schedule: Schedule = field(default_factory=Schedule)
+
+
+@dataclass
+class Loss:
+    lambda_wp: float = MISSING
+    lambda_cls: float = MISSING
+    focal: bool = MISSING
+    focal_gamma: float = MISSING
+    focal_alpha: float = MISSING
+    regression_lambda_wp: float = MISSING
+    regression_lambda_end: float = MISSING
+    cls_reduction: str = MISSING
+    action_class_weights: list[float] | None = MISSING
+    detach_belief: bool = MISSING
+    belief_teacher_forcing: float = MISSING
+
+
+@dataclass
+class ModelConfig:
+    name: str = MISSING
+    kind: str = MISSING  # diffusion (LAD-Drive) | regression (LMDrive's heads)
+    init_from: str | None = MISSING
+    vision_encoder: VisionEncoder = field(default_factory=VisionEncoder)
+    qformer: QFormer = field(default_factory=QFormer)
+    llm: LLM = field(default_factory=LLM)
+    tokenizer: Tokenizer = field(default_factory=Tokenizer)
+    action_decoder: ActionDecoder = field(default_factory=ActionDecoder)
+    regression: Regression = field(default_factory=Regression)
+    heading_head: HeadingHead = field(default_factory=HeadingHead)
+    road_head: RoadHead = field(default_factory=RoadHead)
+    drivable_head: DrivableHead = field(default_factory=DrivableHead)
+    diffusion: Diffusion = field(default_factory=Diffusion)
+    loss: Loss = field(default_factory=Loss)
