@@ -10,7 +10,6 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.models.lad_drive_model import supervises_action_head
 from lad_drive.reproduce.plan import (
     StudyRun,
     closed_loop_path,
@@ -45,6 +44,8 @@ ACTION_KEYS = frozenset({"action_accuracy", "ece", "instruction_flip_rate"})
 def action_head_trained(study_dir: str | Path, run: StudyRun) -> bool:
     """Whether the run's action head learns: some curriculum stage weighs the action loss and the model supervises
     it (``model.action_decoder.supervised``, auto: a diffusion decoder conditioned on p̂); True if unknown."""
+    from lad_drive.models.lad_drive_model import supervises_action_head  # the model's own rule (torch: lazily)
+
     resolved = run_dir(study_dir, run) / "resolved_config.yaml"
     if not resolved.is_file():
         return True
@@ -171,13 +172,13 @@ def paired_rows(cfg: DictConfig, table: str, runs: Sequence[StudyRun], study_dir
     from lad_drive.eval.paired import compare_route_scores
 
     reference = str(cfg.get("paired_reference") or "")
-    references = [r for r in runs if r.source == reference]
+    references = unique_runs([r for r in runs if r.source == reference])
     spec = cfg.tables[table]
     mine = {str(e): [r for r in runs if r.table == table and r.experiment == str(e)] for e, _ in spec.rows}
     if not reference or not references:
         return []
     suites = suites_for(cfg, table)
-    pooled_reference = {suite: pooled_route_scores(study_dir, list(unique_runs(references)), suite) for suite in suites}
+    pooled_reference = {suite: pooled_route_scores(study_dir, references, suite) for suite in suites}
     out = []
     for experiment, label in spec.rows:
         if any(r.source == reference for r in mine[str(experiment)]):

@@ -48,10 +48,10 @@ def sitting_tables(cfg: DictConfig) -> list[str]:
     names = [str(t) for t in cfg.tables]
     if chosen is None:
         return names
-    unknown = sorted({str(t) for t in chosen} - set(names))
-    if unknown:
+    wanted = {str(t) for t in chosen}
+    if unknown := sorted(wanted - set(names)):
         raise ConfigError(f"only_tables names {unknown}, not tables of the study (it has {names})")
-    return [t for t in names if t in {str(c) for c in chosen}]
+    return [t for t in names if t in wanted]
 
 
 def plan_runs(cfg: DictConfig) -> list[StudyRun]:

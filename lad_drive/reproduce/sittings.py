@@ -1,6 +1,6 @@
 """A study in several sittings: a sitting runs some tables (``only_tables``) and keeps the others from an earlier
 sitting's summary (``previous_summary``), each table labelled with the sitting (commit, machine, time) that
-produced it — the full study is ~2.5 h on 2 cores, and a lost study folder should not cost the tables already run.
+produced it — the full study is ~3.3 h on 2 cores, and a lost study folder should not cost the tables already run.
 """
 
 from __future__ import annotations
@@ -62,13 +62,12 @@ def merge_sittings(cfg: DictConfig, summary: Mapping, previous: Mapping | None) 
             kept = dict(previous["tables"][name])
             kept.setdefault("provenance", earlier)
             merged[name] = kept
-    sitting = set(sitting_tables(cfg))
     carried = [f for f in previous.get("failures", []) if not f.startswith(NOT_RUN_PREFIX)]
     per_run = {**previous.get("per_run", {}), **summary["per_run"]}
     return {**summary, "tables": merged, "per_run": per_run,
             "failures": list(summary["failures"]) + [f"(earlier sitting) {f}" if not f.startswith("(earlier")
                                                      else f for f in carried],
-            "kept_tables": sorted(set(merged) - sitting)}
+            "kept_tables": sorted(set(merged) - set(tables))}
 
 
 def kept_figures(previous: Mapping | None, figures_dir: Path) -> dict[str, str]:
