@@ -135,6 +135,9 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
             out[name] = move(clip[name])
     if clip.get("road_bev") is not None:
         out["road_bev"] = move_grid(clip["road_bev"], delta_rad, shift_m)
+    if clip.get("scan_bev") is not None:  # [T, channels, C, C]: each channel moved like the road grid
+        grids = np.asarray(clip["scan_bev"])
+        out["scan_bev"] = move_grid(grids.reshape(-1, *grids.shape[-2:]), delta_rad, shift_m).reshape(grids.shape)
     if clip.get("lidar") is not None:
         out["lidar"] = [move(points) for points in clip["lidar"]]
     if clip.get("actors") is not None:

@@ -24,6 +24,7 @@ from lad_drive.data.feature_cache import (
     write_cache_manifest,
 )
 from lad_drive.data.mirror import mirror_clip
+from lad_drive.data.scan_bev import SCAN_BEV
 from lad_drive.data.shards import ShardWriter, npy_bytes
 from lad_drive.data.yaw_rotation import augment_poses, camera_sizes_of_shards, lateral_shifts, rotate_clip, yaw_offsets
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
@@ -54,7 +55,7 @@ def cache_shard(
 
     ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them),
     ``poses`` those of the sensors turned by each (δ degrees, shift metres) of the yaw augmentation (``focal_px``
-    per view), in that order."""
+    per view), in that order; with ``data.features.scan_bev`` the clip's LiDAR BEV grids too (``scan_bev.npy``)."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
@@ -66,6 +67,8 @@ def cache_shard(
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
             kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
+            if builder.scan_bev.enabled:  # the LiDAR's BEV grid outlives its clouds (the augmentations move it)
+                kept[f"{SCAN_BEV}.npy"] = npy_bytes(builder.scan_bev.grids(clip["lidar"]).astype(np.float16))
             if mirrored:
                 kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
                     encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
