@@ -156,6 +156,7 @@ class DrivableHead:
     threshold: float = MISSING
     standardise_eps: float = MISSING
     scan_input: bool = MISSING
+    margin_m: float = MISSING
 
 
 @dataclass
