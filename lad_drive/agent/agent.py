@@ -11,7 +11,7 @@ highest-confidence trajectory of the newest frame and turn it into a control wit
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -20,6 +20,7 @@ import torch
 from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
 from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
+from lad_drive.agent.safety_brake import SafetyBrake
 from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
 from lad_drive.models.inference import prepare_for_inference, resolve_dtype
@@ -46,6 +47,7 @@ class TickInfo:
     lateral_correction: float | None = None  # m, its sideways move (None without model.heading_head.lateral)
     decision: ControlDecision | None = None
     control: Control | None = None
+    safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
 
 
 def _device(name: str) -> torch.device:
@@ -66,6 +68,8 @@ class LADDriveAgent:
         try:
             buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
             self.controller = WaypointController(agent_cfg["controller"])
+            self.safety_brake = SafetyBrake.from_config(agent_cfg.get("safety_brake"))
+            self.brake_value = float(agent_cfg["controller"]["brake_value"])
             self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
             self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
             self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
@@ -229,6 +233,9 @@ class LADDriveAgent:
             if key in prediction:
                 setattr(info, key, float(prediction[key]))
         info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
+        if self.safety_brake.obstacle_ahead(frame.get("lidar"), info.trajectory, float(frame["speed"])):
+            info.safety_brake = True
+            info.decision = replace(info.decision, throttle=0.0, brake=self.brake_value, braking=True)
         info.control = Control(info.decision.steer, info.decision.throttle, info.decision.brake).clipped()
         self.last = info
         return info.control

@@ -86,10 +86,24 @@ class Expect:
 
 
 @dataclass
+class SafetyBrake:
+    enabled: bool = MISSING
+    half_width_m: float = MISSING
+    min_distance_m: float = MISSING
+    headway_s: float = MISSING
+    min_height_m: float = MISSING
+    max_height_m: float = MISSING
+    min_points: int = MISSING
+    sensor_height_m: float = MISSING
+    sensor_x_m: float = MISSING
+
+
+@dataclass
 class AgentConfig:
     controller: Controller = field(default_factory=Controller)
     buffer: Buffer = field(default_factory=Buffer)
     inference: Inference = field(default_factory=Inference)
+    safety_brake: SafetyBrake = field(default_factory=SafetyBrake)
     closed_loop: ClosedLoop = field(default_factory=ClosedLoop)
     preprocess: Preprocess = field(default_factory=Preprocess)
     expect: Expect = field(default_factory=Expect)
