@@ -153,19 +153,27 @@ def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_pat
     assert worst < 1e-5, f"resumed weights differ by up to {worst}"
 
 
+
+def _with_saved_encoder(root, tmp_path, overrides=()):
+    """The micro config with a freshly initialised (seed 0) encoder saved to a file and named as the frozen
+    encoder, one epoch: what the feature-cache tests build a cache from."""
+    from lad_drive.models.vision import build_vision_encoder
+    from lad_drive.training.pretrain_encoder import save_encoder
+
+    torch.manual_seed(0)
+    encoder = build_vision_encoder(micro_config(root).model.vision_encoder)
+    encoder_path = save_encoder(encoder, tmp_path / "enc.pt", {})
+    return micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1",
+                               *overrides])
+
+
 def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, tmp_path, lad_roots):
     from lad_drive.data.feature_cache import read_cache_manifest
     from lad_drive.training.feature_cache import build_feature_cache
-    from lad_drive.training.pretrain_encoder import save_encoder
 
     root, _, _ = trained
     lad_roots(root, tmp_path / "outputs")
-    from lad_drive.models.vision import build_vision_encoder
-
-    cfg = micro_config(root)
-    torch.manual_seed(0)
-    encoder_path = save_encoder(build_vision_encoder(cfg.model.vision_encoder), tmp_path / "enc.pt", {})
-    cfg = micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1"])
+    cfg = _with_saved_encoder(root, tmp_path)
     cache = tmp_path / "features"
     build_feature_cache(cfg, cache, progress=False)
     manifest = read_cache_manifest(cache)
@@ -212,17 +220,11 @@ def test_mirror_augmentation_caches_the_mirrored_tokens_and_trains_on_them(train
     from lad_drive.data.reader import decode_clip
     from lad_drive.models.checkpoints import build_encoder
     from lad_drive.models.tokenizer import build_tokenizer
-    from lad_drive.models.vision import build_vision_encoder
     from lad_drive.training.feature_cache import ALL_FRAMES, EncoderOnly, build_feature_cache, encode_clip_tokens
-    from lad_drive.training.pretrain_encoder import save_encoder
 
     root, _, _ = trained
     lad_roots(root, tmp_path / "outputs")
-    cfg = micro_config(root)
-    torch.manual_seed(0)
-    encoder_path = save_encoder(build_vision_encoder(cfg.model.vision_encoder), tmp_path / "enc.pt", {})
-    cfg = micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1",
-                              "data.features.augment.mirror_probability=0.5"])
+    cfg = _with_saved_encoder(root, tmp_path, ["data.features.augment.mirror_probability=0.5"])
     cache = tmp_path / "features"
     build_feature_cache(cfg, cache, progress=False)
     manifest = read_cache_manifest(cache)
@@ -252,18 +254,12 @@ def test_the_scan_grid_is_cached_beside_the_tokens_and_the_drivable_head_trains_
     from lad_drive.data.feature_cache import decode_feature_clip, read_cache_manifest
     from lad_drive.data.reader import decode_clip
     from lad_drive.data.scan_bev import ScanBevSpec
-    from lad_drive.models.vision import build_vision_encoder
     from lad_drive.training.feature_cache import build_feature_cache
-    from lad_drive.training.pretrain_encoder import save_encoder
 
     root, _, _ = trained
     lad_roots(root, tmp_path / "outputs")
-    cfg = micro_config(root)
-    torch.manual_seed(0)
-    encoder_path = save_encoder(build_vision_encoder(cfg.model.vision_encoder), tmp_path / "enc.pt", {})
-    cfg = micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1",
-                              "data.features.scan_bev.enabled=true", "model.drivable_head.enabled=true",
-                              "model.drivable_head.scan_input=true"])
+    cfg = _with_saved_encoder(root, tmp_path, ["data.features.scan_bev.enabled=true",
+                                               "model.drivable_head.enabled=true", "model.drivable_head.scan_input=true"])
     cache = tmp_path / "features"
     build_feature_cache(cfg, cache, progress=False)
     entry = read_cache_manifest(cache)["shards"][0]
@@ -295,9 +291,7 @@ def test_yaw_augmentation_caches_the_rotated_tokens_and_trains_on_them(trained, 
     from lad_drive.data.yaw_rotation import YAW_TOKENS, rotate_clip, view_focal_lengths
     from lad_drive.models.checkpoints import build_encoder
     from lad_drive.models.tokenizer import build_tokenizer
-    from lad_drive.models.vision import build_vision_encoder
     from lad_drive.training.feature_cache import ALL_FRAMES, EncoderOnly, build_feature_cache, encode_clip_tokens
-    from lad_drive.training.pretrain_encoder import save_encoder
 
     root, _, _ = trained
     lad_roots(root, tmp_path / "outputs")
@@ -308,10 +302,8 @@ def test_yaw_augmentation_caches_the_rotated_tokens_and_trains_on_them(trained, 
              "center_fraction": 0.25, "center_size": 32}
     manifest.config = {**manifest.config, "cameras": sizes}  # what `lad-data pack` records; the rotation needs it
     manifest.save(shards)
-    torch.manual_seed(0)
-    encoder_path = save_encoder(build_vision_encoder(cfg.model.vision_encoder), tmp_path / "enc.pt", {})
-    cfg = micro_config(root, [f"model.vision_encoder.checkpoint={encoder_path}", "trainer.max_epochs=1",
-                              "data.features.augment.yaw.probability=0.5", "data.features.augment.yaw.offsets_deg=[-6.0,6.0]"])
+    cfg = _with_saved_encoder(root, tmp_path, ["data.features.augment.yaw.probability=0.5",
+                                               "data.features.augment.yaw.offsets_deg=[-6.0,6.0]"])
     cache = tmp_path / "features"
     build_feature_cache(cfg, cache, progress=False)
     written = read_cache_manifest(cache)
