@@ -69,7 +69,6 @@ class LADDriveAgent:
             buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
             self.controller = WaypointController(agent_cfg["controller"])
             self.safety_brake = SafetyBrake.from_config(agent_cfg.get("safety_brake"))
-            self.brake_value = float(agent_cfg["controller"]["brake_value"])
             self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
             self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
             self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
@@ -235,7 +234,8 @@ class LADDriveAgent:
         info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
         if self.safety_brake.obstacle_ahead(frame.get("lidar"), info.trajectory, float(frame["speed"])):
             info.safety_brake = True
-            info.decision = replace(info.decision, throttle=0.0, brake=self.brake_value, braking=True)
+            info.decision = replace(info.decision, throttle=0.0, brake=self.controller.brake_value,
+                                    braking=True)
         info.control = Control(info.decision.steer, info.decision.throttle, info.decision.brake).clipped()
         self.last = info
         return info.control

@@ -69,6 +69,14 @@ def grid_centres(lo, hi, cells: int) -> np.ndarray:
     return lo + (index + 0.5) * size
 
 
+def grid_cells(xy: np.ndarray, lo, hi, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(int64 [..., 2] (row, column) of the cell under each ego-frame point ``xy`` [..., 2] of the grid of
+    :func:`grid_centres`, bool [...] whether it lies inside the grid); outside points get an out-of-range index."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    index = np.floor((np.asarray(xy, np.float64) - lo) / ((hi - lo) / int(cells))).astype(np.int64)
+    return index, np.all((index >= 0) & (index < int(cells)), axis=-1)
+
+
 # --- GNSS positions -> project ego frame ------------------------------------------------------------------
 
 

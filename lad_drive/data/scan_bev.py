@@ -18,6 +18,7 @@ import numpy as np
 
 from lad_drive.config import select
 from lad_drive.constants import ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO
+from lad_drive.data.frames import grid_cells
 from lad_drive.errors import ConfigError
 
 SCAN_BEV = "scan_bev"  # the clip / feature key, [T, SCAN_BEV_CHANNELS, ROAD_BEV_CELLS, ROAD_BEV_CELLS]
@@ -49,9 +50,7 @@ class ScanBevSpec:
         counts the returns within ``obstacle_min_height_m`` of the ground, channel 1 those above, both as
         log(1 + count); points outside the grid are left out."""
         points = np.asarray(cloud, dtype=np.float64).reshape(-1, 4)  # (x, y, z, intensity), as every cloud here
-        lo, hi = np.asarray(ROAD_BEV_LO), np.asarray(ROAD_BEV_HI)
-        index = np.floor((points[:, :2] - lo) / ((hi - lo) / ROAD_BEV_CELLS)).astype(np.int64)
-        inside = np.all((index >= 0) & (index < ROAD_BEV_CELLS), axis=1)
+        index, inside = grid_cells(points[:, :2], ROAD_BEV_LO, ROAD_BEV_HI, ROAD_BEV_CELLS)
         standing = points[:, 2] + self.sensor_height_m >= self.obstacle_min_height_m
         flat = (standing.astype(np.int64) * ROAD_BEV_CELLS + index[:, 0]) * ROAD_BEV_CELLS + index[:, 1]
         counts = np.bincount(flat[inside], minlength=SCAN_BEV_CHANNELS * ROAD_BEV_CELLS**2)

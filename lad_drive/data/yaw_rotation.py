@@ -29,7 +29,7 @@ import numpy as np
 
 from lad_drive.config import select
 from lad_drive.constants import ROAD_BEV_HI, ROAD_BEV_LO
-from lad_drive.data.frames import grid_centres
+from lad_drive.data.frames import grid_cells, grid_centres
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.errors import ConfigError
 
@@ -76,20 +76,18 @@ def rotate_images(images: np.ndarray, delta_rad: float, focal_px: float) -> np.n
 
 
 def move_grid(grids: np.ndarray, delta_rad: float, shift_m: float = 0.0) -> np.ndarray:
-    """Ego-frame grids [T, C, C] (ROAD_BEV_LO … ROAD_BEV_HI, row = x, column = y) seen from the car turned left by
-    ``delta_rad`` and moved ``shift_m`` to the left: each new cell takes the old cell under its centre (nearest);
-    cells whose centre falls outside the old grid are NaN (unknown)."""
+    """Ego-frame grids [..., C, C] (ROAD_BEV_LO … ROAD_BEV_HI, row = x, column = y; e.g. [T, C, C] road grids or
+    [T, channels, C, C] scan grids) seen from the car turned left by ``delta_rad`` and moved ``shift_m`` to the
+    left: each new cell takes the old cell under its centre (nearest); cells whose centre falls outside the old grid
+    are NaN (unknown)."""
     grids = np.asarray(grids, dtype=np.float32)
     cells = grids.shape[-1]
-    lo, hi = np.asarray(ROAD_BEV_LO), np.asarray(ROAD_BEV_HI)
-    size = (hi - lo) / cells
-    centres = grid_centres(lo, hi, cells)
+    centres = grid_centres(ROAD_BEV_LO, ROAD_BEV_HI, cells)
     old = rotate_xy(centres, -delta_rad) + np.array([0.0, shift_m])  # where each new centre was (the inverse move)
-    index = np.floor((old - lo) / size).astype(np.int64)
-    inside = np.all((index >= 0) & (index < cells), axis=-1)
+    index, inside = grid_cells(old, ROAD_BEV_LO, ROAD_BEV_HI, cells)
     index = np.clip(index, 0, cells - 1)
-    out = grids[:, index[..., 0], index[..., 1]]
-    out[:, ~inside] = np.nan
+    out = grids[..., index[..., 0], index[..., 1]]
+    out[..., ~inside] = np.nan
     return out
 
 
@@ -133,11 +131,9 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = move(clip[name])
-    if clip.get("road_bev") is not None:
-        out["road_bev"] = move_grid(clip["road_bev"], delta_rad, shift_m)
-    if clip.get("scan_bev") is not None:  # [T, channels, C, C]: each channel moved like the road grid
-        grids = np.asarray(clip["scan_bev"])
-        out["scan_bev"] = move_grid(grids.reshape(-1, *grids.shape[-2:]), delta_rad, shift_m).reshape(grids.shape)
+    for name in ("road_bev", "scan_bev"):  # the drivable-area grids [T, C, C] and the LiDAR's [T, channels, C, C]
+        if clip.get(name) is not None:
+            out[name] = move_grid(clip[name], delta_rad, shift_m)
     if clip.get("lidar") is not None:
         out["lidar"] = [move(points) for points in clip["lidar"]]
     if clip.get("actors") is not None:

@@ -33,12 +33,16 @@ ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
 
 
 @torch.no_grad()
-def encode_clip_tokens(model: nn.Module, builder, clip: dict) -> np.ndarray:
-    """Encoder tokens [T, N, C] of one clip, through exactly the features the model would see (C2)."""
+def encode_features(model: nn.Module, features: dict, pad_token_id: int) -> np.ndarray:
+    """Encoder tokens [T, N, C] of one clip's features (``ClipFeatureBuilder.features``, unbatched)."""
     from lad_drive.data.collate import collate_features
 
-    features = collate_features([builder.features(clip)], builder.pad_token_id)
-    return model.encode_frames(features)[0].float().numpy()
+    return model.encode_frames(collate_features([features], pad_token_id))[0].float().numpy()
+
+
+def encode_clip_tokens(model: nn.Module, builder, clip: dict) -> np.ndarray:
+    """Encoder tokens [T, N, C] of one clip, through exactly the features the model would see (C2)."""
+    return encode_features(model, builder.features(clip), builder.pad_token_id)
 
 
 def cache_shard(
@@ -63,12 +67,13 @@ def cache_shard(
     with ShardWriter(out_path) as writer:
         for raw in wds.WebDataset([url], shardshuffle=False, empty_check=False):
             clip = decode_clip(raw)
-            tokens = encode_clip_tokens(model, builder, clip)
+            features = builder.features(clip)
+            tokens = encode_features(model, features, builder.pad_token_id)
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
             kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
-            if builder.scan_bev.enabled:  # the LiDAR's BEV grid outlives its clouds (the augmentations move it)
-                kept[f"{SCAN_BEV}.npy"] = npy_bytes(builder.scan_bev.grids(clip["lidar"]).astype(np.float16))
+            if SCAN_BEV in features:  # the LiDAR's BEV grid outlives its clouds (the augmentations move it)
+                kept[f"{SCAN_BEV}.npy"] = npy_bytes(features[SCAN_BEV].numpy().astype(np.float16))
             if mirrored:
                 kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
                     encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
