@@ -106,6 +106,8 @@ class _SampleStage:
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
+                # The paraphrase first: it reads the placeholders back from the id's own (unmirrored) wording.
+                window = self.builder.maybe_paraphrase(window, gen)
                 mirrored = self.builder.maybe_mirror(window, gen)
                 # Either mirrored or yaw-rotated, never both: a feature cache holds tokens of each alone.
                 window = mirrored if mirrored is not window else self.builder.maybe_rotate(window, gen)

@@ -27,6 +27,7 @@ from lad_drive.constants import (
 )
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
+from lad_drive.data.paraphrase import Paraphraser, paraphrase_probability
 from lad_drive.data.scan_bev import SCAN_BEV, ScanBevSpec
 from lad_drive.data.yaw_rotation import augment_poses, choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
@@ -141,6 +142,8 @@ class ClipFeatureBuilder:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
             self.scale_jitter = (lo, hi)
         self.mirror_probability = mirror_probability(cfg)
+        self.paraphrase_probability = paraphrase_probability(cfg)
+        self._paraphraser = Paraphraser() if train and self.paraphrase_probability > 0.0 else None
         self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
         self.yaw_offsets = yaw_offsets(cfg)
         self.poses = augment_poses(cfg)  # (δ degrees, shift metres) of every augmented view, the cache's order
@@ -191,6 +194,13 @@ class ClipFeatureBuilder:
         turn into samples)."""
         for start, end in self.windows(clip, generator):
             yield start, window_clip(clip, start, end)
+
+    def maybe_paraphrase(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
+        """In training, with probability ``augment.paraphrase_probability``, the clip's instruction re-drawn from
+        its id's paraphrases (lad_drive.data.paraphrase); validation and the agent keep the text they are given."""
+        if self._paraphraser is None or float(torch.rand((), generator=generator)) >= self.paraphrase_probability:
+            return clip
+        return self._paraphraser(clip, generator)
 
     def maybe_mirror(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
         """In training, the left-right mirrored clip with probability ``augment.mirror_probability``

@@ -42,6 +42,7 @@ class Augment:
     scale_jitter: list[float] = MISSING
     mirror_probability: float = MISSING
     mirror_trajectories: bool = MISSING
+    paraphrase_probability: float = MISSING
     yaw: Yaw = field(default_factory=Yaw)
 
 
