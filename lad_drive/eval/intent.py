@@ -7,7 +7,8 @@
 * **Instruction-flip rate**: at frames labelled LEFT or RIGHT under an instruction for a junction where both turns
   exist (4-way intersections and T-junctions), the instruction is replaced by its mirror (left <-> right, same
   template) and the share of frames whose argmax p̂ becomes the opposite turn is counted. It says whether the
-  direction in the instruction reaches p̂.
+  direction in the instruction reaches p̂; ``instruction_flip_by_wording`` splits it by instruction text (an
+  unseen wording is where a small data set fails it, docs/results.md §16).
 
 Both use the same windows, features and diffusion seeds as the open-loop evaluation.
 """
@@ -51,7 +52,8 @@ def _batches(data_cfg, builder, batch_size: int, table) -> Iterator[tuple[dict, 
         for _, window in builder.window_clips(clip):
             mirrored = dict(window, instruction=mirror_instruction(str(window["instruction"])))
             samples.append((builder.sample(window), builder.sample(mirrored)))
-            infos.append({"rule": rule, "junction_distance": np.asarray(window["junction_distance"], np.float64)})
+            infos.append({"rule": rule, "junction_distance": np.asarray(window["junction_distance"], np.float64),
+                          "instruction": str(window["instruction"]), "mirrored": mirrored["instruction"]})
             if len(samples) == batch_size:
                 yield _collate(samples, builder, collate_clips), infos
                 samples, infos = [], []
@@ -76,6 +78,7 @@ def intent_metrics(model, data_cfg, seed: int = 0, junction_radius_m: float = 20
     table = InstructionTable.load()
     spreads: list[float] = []
     flips = flip_frames = 0
+    by_wording: dict[str, dict[str, Any]] = {}  # the flip test per instruction text: which wordings fail
     for b, (batch, infos) in enumerate(_batches(data_cfg, builder, batch_size, table)):
         if max_batches is not None and b >= int(max_batches):
             break
@@ -107,8 +110,16 @@ def intent_metrics(model, data_cfg, seed: int = 0, junction_radius_m: float = 20
             probs = model.action_decoder(readout)["lateral_logits"].argmax(-1)
             opposite = torch.where(labels[valid] == LEFT, RIGHT, LEFT)
             chosen = turn[valid]
-            flips += int((probs[chosen] == opposite[chosen]).sum())
+            flipped = probs == opposite
+            flips += int(flipped[chosen].sum())
             flip_frames += int(chosen.sum())
+            sample = torch.arange(valid.shape[0])[:, None].expand_as(valid)[valid]
+            for i in sample[chosen].unique().tolist():
+                frames = chosen & (sample == i)
+                entry = by_wording.setdefault(infos[i]["instruction"], {"mirrored": infos[i]["mirrored"],
+                                                                       "frames": 0, "flips": 0})
+                entry["frames"] += int(frames.sum())
+                entry["flips"] += int(flipped[frames].sum())
     if not spreads and not flip_frames and model.kind == "diffusion":
         raise ConfigError(f"no validation frame within {junction_radius_m} m of a junction in {data_cfg.val_urls}")
     return {
@@ -116,6 +127,7 @@ def intent_metrics(model, data_cfg, seed: int = 0, junction_radius_m: float = 20
         "counterfactual_frames": len(spreads),
         "instruction_flip_rate": flips / flip_frames if flip_frames else float("nan"),
         "instruction_flip_frames": flip_frames,
+        "instruction_flip_by_wording": dict(sorted(by_wording.items())),
         "junction_radius_m": float(junction_radius_m),
     }
 
