@@ -36,6 +36,19 @@ def endpoint_spread(endpoints: torch.Tensor) -> torch.Tensor:
     return torch.cdist(endpoints, endpoints).flatten(1).max(dim=1).values
 
 
+def tally_by_wording(by_wording: dict, infos: list[dict], valid: torch.Tensor, chosen: torch.Tensor,
+                     flipped: torch.Tensor) -> None:
+    """Add one batch's flip-test frames to ``by_wording`` (instruction text -> mirrored text, frames, flips).
+    ``valid``: [B, T] frame mask; ``chosen`` / ``flipped``: one bool per valid frame (row-major, as ``x[valid]``)."""
+    sample = torch.arange(valid.shape[0])[:, None].expand_as(valid)[valid]
+    for i in sample[chosen].unique().tolist():
+        frames = chosen & (sample == i)
+        entry = by_wording.setdefault(infos[i]["instruction"], {"mirrored": infos[i]["mirrored"], "frames": 0,
+                                                               "flips": 0})
+        entry["frames"] += int(frames.sum())
+        entry["flips"] += int(flipped[frames].sum())
+
+
 def _batches(data_cfg, builder, batch_size: int, table) -> Iterator[tuple[dict, list[dict]]]:
     """(collated batch, per-sample info) over the validation windows, with the mirrored instruction per sample."""
     import webdataset as wds
@@ -113,13 +126,7 @@ def intent_metrics(model, data_cfg, seed: int = 0, junction_radius_m: float = 20
             flipped = probs == opposite
             flips += int(flipped[chosen].sum())
             flip_frames += int(chosen.sum())
-            sample = torch.arange(valid.shape[0])[:, None].expand_as(valid)[valid]
-            for i in sample[chosen].unique().tolist():
-                frames = chosen & (sample == i)
-                entry = by_wording.setdefault(infos[i]["instruction"], {"mirrored": infos[i]["mirrored"],
-                                                                       "frames": 0, "flips": 0})
-                entry["frames"] += int(frames.sum())
-                entry["flips"] += int(flipped[frames].sum())
+            tally_by_wording(by_wording, infos, valid, chosen, flipped)
     if not spreads and not flip_frames and model.kind == "diffusion":
         raise ConfigError(f"no validation frame within {junction_radius_m} m of a junction in {data_cfg.val_urls}")
     return {
