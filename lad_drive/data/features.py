@@ -27,7 +27,7 @@ from lad_drive.constants import (
 )
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
-from lad_drive.data.paraphrase import Paraphraser, paraphrase_probability
+from lad_drive.data.paraphrase import Paraphraser
 from lad_drive.data.scan_bev import SCAN_BEV, ScanBevSpec
 from lad_drive.data.yaw_rotation import augment_poses, choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
@@ -42,14 +42,20 @@ WINDOW_POLICIES = ("head", "random_end", "chunks")
 EGO_YAW_POLICIES = ("window", "none")  # Δyaw from the window's first frame | no yaw (speed only, Δyaw := 0)
 
 
-def mirror_probability(features_cfg: Any) -> float:
-    """``augment.mirror_probability`` of a ``data.features`` node (0 = no mirror augmentation), checked to be in
-    [0, 1]; the feature cache reads it too (it must then hold the mirrored tokens)."""
+def augment_probability(features_cfg: Any, key: str) -> float:
+    """``augment.<key>`` of a ``data.features`` node (0 when unset = that augmentation off), checked to be in
+    [0, 1]."""
     augment = select(features_cfg, "augment", {}) or {}
-    p = float(select(augment, "mirror_probability", 0.0) or 0.0)
+    p = float(select(augment, key, 0.0) or 0.0)
     if not 0.0 <= p <= 1.0:
-        raise ConfigError(f"data.features.augment.mirror_probability must be in [0, 1], got {p}")
+        raise ConfigError(f"data.features.augment.{key} must be in [0, 1], got {p}")
     return p
+
+
+def mirror_probability(features_cfg: Any) -> float:
+    """``augment.mirror_probability`` (0 = no mirror augmentation); the feature cache reads it too (it must then
+    hold the mirrored tokens)."""
+    return augment_probability(features_cfg, "mirror_probability")
 
 
 def checked_ego_yaw(policy: str) -> str:
@@ -142,7 +148,7 @@ class ClipFeatureBuilder:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
             self.scale_jitter = (lo, hi)
         self.mirror_probability = mirror_probability(cfg)
-        self.paraphrase_probability = paraphrase_probability(cfg)
+        self.paraphrase_probability = augment_probability(cfg, "paraphrase_probability")
         self._paraphraser = Paraphraser() if train and self.paraphrase_probability > 0.0 else None
         self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
         self.yaw_offsets = yaw_offsets(cfg)

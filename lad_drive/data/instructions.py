@@ -18,7 +18,7 @@ import numpy as np
 from lad_drive.errors import ConfigError
 
 NUM_INSTRUCTIONS = 65
-_PLACEHOLDER = re.compile(r"\[(x|y|side)\]")
+PLACEHOLDER = re.compile(r"\[(x|y|side)\]")
 # LMDrive's own dictionary writes the side word literally; it becomes our [side] placeholder.
 _LMDRIVE_SIDE_TOKEN = "left/right"
 
@@ -51,6 +51,16 @@ def _numeric_args(args) -> list[float]:
 
 def _format_metres(value: float) -> str:
     return str(int(round(abs(value))))
+
+
+def eligible_paraphrases(paraphrases, fill: dict[str, str]) -> list[str]:
+    """The paraphrases whose placeholders ``fill`` (``{"x", "y", "side"}`` values) can all fill."""
+    return [t for t in paraphrases if set(PLACEHOLDER.findall(t)) <= set(fill)]
+
+
+def fill_placeholders(paraphrase: str, fill: dict[str, str]) -> str:
+    """``paraphrase`` with its ``[x]`` / ``[y]`` / ``[side]`` replaced by ``fill``'s values."""
+    return PLACEHOLDER.sub(lambda m: fill[m.group(1)], paraphrase)
 
 
 class InstructionTable:
@@ -153,10 +163,9 @@ class InstructionTable:
             fill["y"] = _format_metres(values[1])
             positive_is_right = self.side_positive == "right"
             fill["side"] = "right" if (values[1] >= 0) == positive_is_right else "left"
-        eligible = [t for t in entry.paraphrases if set(_PLACEHOLDER.findall(t)) <= set(fill)]
+        eligible = eligible_paraphrases(entry.paraphrases, fill)
         if not eligible:
             raise InstructionError(
-                f"instruction {instruction_id} ({entry.rule}) needs arguments {sorted(set(_PLACEHOLDER.findall(entry.paraphrases[0])))}, got {list(args or [])}"
+                f"instruction {instruction_id} ({entry.rule}) needs arguments {sorted(set(PLACEHOLDER.findall(entry.paraphrases[0])))}, got {list(args or [])}"
             )
-        text = eligible[int(rng.integers(len(eligible)))]
-        return _PLACEHOLDER.sub(lambda m: fill[m.group(1)], text)
+        return fill_placeholders(eligible[int(rng.integers(len(eligible)))], fill)

@@ -17,22 +17,10 @@ from typing import Any
 
 import torch
 
-from lad_drive.config import select
-from lad_drive.data.instructions import InstructionTable
-from lad_drive.errors import ConfigError
+from lad_drive.data.instructions import InstructionTable, eligible_paraphrases, fill_placeholders
 
 _SLOT = re.compile(r"\\\[(x|y|side)\\\]")  # a placeholder as re.escape writes it
 _SLOT_PATTERNS = {"x": r"(?P<x>\d+)", "y": r"(?P<y>\d+)", "side": r"(?P<side>left|right)"}
-_PLACEHOLDER = re.compile(r"\[(x|y|side)\]")
-
-
-def paraphrase_probability(features_cfg: Any) -> float:
-    """``augment.paraphrase_probability`` of a ``data.features`` node (0 = off), checked to be in [0, 1]."""
-    augment = select(features_cfg, "augment", {}) or {}
-    p = float(select(augment, "paraphrase_probability", 0.0) or 0.0)
-    if not 0.0 <= p <= 1.0:
-        raise ConfigError(f"data.features.augment.paraphrase_probability must be in [0, 1], got {p}")
-    return p
 
 
 def _pattern(paraphrase: str) -> re.Pattern:
@@ -44,11 +32,11 @@ class Paraphraser:
 
     def __init__(self, table: InstructionTable | None = None):
         self.table = table or InstructionTable.load()
-        self._patterns = {i: [(_pattern(t), t) for t in e.paraphrases] for i, e in self.table.entries.items()}
+        self._patterns = {i: [_pattern(t) for t in e.paraphrases] for i, e in self.table.entries.items()}
 
     def fills(self, instruction_id: int, text: str) -> dict[str, str] | None:
         """The placeholder values that render ``text`` from one of the id's paraphrases (None: it matches none)."""
-        for pattern, _ in self._patterns.get(int(instruction_id), []):
+        for pattern in self._patterns.get(int(instruction_id), []):
             match = pattern.fullmatch(text)
             if match:
                 return match.groupdict()
@@ -58,9 +46,8 @@ class Paraphraser:
         fill = self.fills(instruction_id, text)
         if fill is None:
             return text
-        eligible = [t for _, t in self._patterns[int(instruction_id)] if set(_PLACEHOLDER.findall(t)) <= set(fill)]
-        choice = eligible[int(torch.randint(len(eligible), (), generator=generator))]
-        return _PLACEHOLDER.sub(lambda m: fill[m.group(1)], choice)
+        eligible = eligible_paraphrases(self.table.entries[int(instruction_id)].paraphrases, fill)
+        return fill_placeholders(eligible[int(torch.randint(len(eligible), (), generator=generator))], fill)
 
     def __call__(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> Mapping[str, Any]:
         """The clip with its instruction re-drawn (the clip itself when it has no known instruction id)."""
