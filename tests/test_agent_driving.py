@@ -233,3 +233,30 @@ def test_the_safety_brake_stops_the_car_and_leaves_the_steer_to_the_plan(tiny_mo
         plain, braked = free.step(_observation(t)), guarded.step(_observation(t))
     assert guarded.last.safety_brake and not free.last.safety_brake
     assert braked.brake == 1.0 and braked.throttle == 0.0 and braked.steer == pytest.approx(plain.steer)
+
+
+def test_consensus_picks_the_mode_nearest_the_weighted_others_among_those_kept():
+    """``inference.selection: consensus``: the mode with the least score-weighted mean waypoint distance to the
+    modes (minimum Bayes risk), never one the drivable filter zeroed."""
+    from lad_drive.agent.agent import consensus_mode
+
+    line = np.stack([np.linspace(2.0, 10.0, 5), np.zeros(5)], axis=-1)
+    modes = np.stack([line + [0.0, 3.0], line + [0.0, 0.5], line, line + [0.0, -0.5]])  # a lone mode 3 m left
+    scores = np.array([0.4, 0.2, 0.2, 0.2])  # the argmax is the lone one; the three others agree
+    # risk of mode 1 = 0.4·2.5 + 0.2·0.5 + 0.2·1.0 = 1.3; of mode 2 = 0.4·3 + 0.2·0.5 + 0.2·0.5 = 1.4
+    assert consensus_mode(modes, scores) == 1
+    assert consensus_mode(modes, np.array([0.4, 0.0, 0.3, 0.3])) == 2  # mode 1 zeroed: 2 (risk 1.35) wins
+    assert consensus_mode(modes, np.array([1.0, 0.0, 0.0, 0.0])) == 0  # one mode left: it is the choice
+
+
+def test_consensus_selection_drives_the_consensus_mode(tiny_model):
+    from lad_drive.agent.agent import consensus_mode
+
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0,
+                                                  "inference.selection": "consensus"}), RUN_CFG)
+    for t in range(3):
+        agent.step(_observation(t))
+        modes, scores = agent.last.modes, np.asarray(agent.last.mode_scores, dtype=np.float64)
+        np.testing.assert_array_equal(agent.last.trajectory, modes[consensus_mode(modes, scores)])
+    with pytest.raises(ConfigError, match="selection"):
+        build_agent(tiny_model, _agent_cfg(**{"inference.selection": "vote"}), RUN_CFG)

@@ -47,6 +47,8 @@ inference:
                                # tokens depend only on it and the instruction); false recomputes the window every tick
   score_smoothing: 0.0          # drive the mode whose confidence, averaged over ticks (s = a*s_prev + (1-a)*score,
                                # per anchor), is highest; 0 = the paper's per-tick argmax (docs/results.md §8)
+  selection: confidence        # confidence: the highest-scoring mode (the paper); consensus: the mode nearest the others
+                               # weighted by their scores (minimum Bayes risk; lad_drive/agent/agent.py consensus_mode)
   fixed_noise: false           # reseed the diffusion noise with the route's seed every tick (the same draw each tick)
   # Precision of the heads (backbone untouched), lad_drive/models/inference.py; benchmarks/decoder_latency.py
   # times every combination at paper size.
@@ -60,6 +62,8 @@ inference:
                                # below which a waypoint's cell is off-road
   drivable_margin_m: null      # null: the checkpoint's model.drivable_head.margin_m; else the clearance (m) preferred
                                # between a mode's waypoints and the off-road cells
+  heading_gain: null           # null: the checkpoint's model.heading_head.correction_gain; else the factor on δ̂
+                               # (an error without the head)
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

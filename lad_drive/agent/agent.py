@@ -50,6 +50,26 @@ class TickInfo:
     safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
 
 
+# The checkpoint's inference knobs of its heads that a run may override (agent.inference key -> head, attribute).
+HEAD_OVERRIDES = {"drivable_filter": ("drivable_head", "filter_modes"),
+                  "drivable_threshold": ("drivable_head", "threshold"),
+                  "drivable_margin_m": ("drivable_head", "margin_m"),
+                  "heading_gain": ("heading_head", "correction_gain")}
+
+
+SELECTIONS = ("confidence", "consensus")  # agent.inference.selection
+
+
+def consensus_mode(modes: np.ndarray, scores: np.ndarray) -> int:
+    """Index of the mode [K, T, 2] with the least score-weighted mean waypoint distance to all modes (a minimum
+    Bayes-risk choice), among the modes with a positive score (the drivable filter zeroes the ones off the road).
+    Why: the argmax can be a lone plan the others disagree with; a peaked score distribution gives the argmax."""
+    distance = np.linalg.norm(modes[:, None] - modes[None], axis=-1).mean(-1)  # [K, K] mean over waypoints
+    risk = distance @ scores
+    risk = np.where(scores > 0.0, risk, np.inf)
+    return int(np.argmin(risk))
+
+
 def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -77,13 +97,12 @@ class LADDriveAgent:
             self.autocast_bf16 = bool(inference["autocast_bf16"])
             self.cache_frame_queries = bool(inference["cache_frame_queries"])
             self.score_smoothing = float(inference.get("score_smoothing", 0.0))
+            self.selection = str(inference.get("selection", "confidence"))
             self.fixed_noise = bool(inference.get("fixed_noise", False))
             head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
-            drivable = {"filter_modes": inference.get("drivable_filter"),
-                        "threshold": inference.get("drivable_threshold"),
-                        "margin_m": inference.get("drivable_margin_m")}
+            head_overrides = {key: inference.get(key) for key in HEAD_OVERRIDES}
             self.device = _device(str(inference["device"]))
             threads = int(inference["num_threads"])
         except KeyError as exc:
@@ -92,6 +111,8 @@ class LADDriveAgent:
             raise ConfigError(f"agent.inference.tick_s must be > 0, got {self.tick_s}")
         if not 0.0 <= self.score_smoothing < 1.0:
             raise ConfigError(f"agent.inference.score_smoothing must be in [0, 1), got {self.score_smoothing}")
+        if self.selection not in SELECTIONS:
+            raise ConfigError(f"agent.inference.selection must be one of {SELECTIONS}, got {self.selection!r}")
         if threads > 0:
             torch.set_num_threads(threads)
         if self.buffer.max_frames > builder.max_frames:
@@ -99,13 +120,13 @@ class LADDriveAgent:
                 f"agent.buffer.max_frames={self.buffer.max_frames} exceeds the model's data.features.max_frames="
                 f"{builder.max_frames}: the model never saw windows that long"
             )
-        for name, value in drivable.items():  # the checkpoint's drivable-area filter, overridden per run
+        for key, value in head_overrides.items():
             if value is None:
                 continue
-            head = getattr(self.model, "drivable_head", None)
+            head_name, name = HEAD_OVERRIDES[key]
+            head = getattr(self.model, head_name, None)
             if head is None:
-                raise ConfigError("agent.inference.drivable_filter / drivable_threshold / drivable_margin_m is set "
-                                  "but the model has no model.drivable_head")
+                raise ConfigError(f"agent.inference.{key} is set but the model has no model.{head_name}")
             setattr(head, name, type(getattr(head, name))(value))
         self.model.to(self.device)
         # Heads only (benchmarks/decoder_latency.py times each combination); trajectories come back in float32.
@@ -178,19 +199,28 @@ class LADDriveAgent:
         return result
 
     def _select(self, prediction: dict) -> np.ndarray:
-        """The trajectory to drive: the model's highest-confidence mode, or with ``inference.score_smoothing`` = a
-        the highest of the scores averaged over ticks (s_t = a·s_{t-1} + (1 − a)·score_t, per anchor). Mode k of
-        every tick refines anchor k, so a mode keeps its identity across ticks; near-even scores otherwise flip the
-        choice tick to tick between a straight mode and a turn (docs/results.md §8)."""
+        """The trajectory to drive: the model's highest-confidence mode (the paper's rule), where the scores are
+        with ``inference.score_smoothing`` = a averaged over ticks (s_t = a·s_{t-1} + (1 − a)·score_t, per
+        anchor; mode k of every tick refines anchor k, so a mode keeps its identity across ticks; near-even scores
+        otherwise flip the choice tick to tick between a straight mode and a turn, docs/results.md §8), and with
+        ``inference.selection: consensus`` the mode nearest the others weighted by their scores instead
+        (:func:`consensus_mode`)."""
         scores = prediction.get("mode_scores")
-        if self.score_smoothing == 0.0 or scores is None or prediction.get("modes") is None:
+        if scores is None or prediction.get("modes") is None:
+            return prediction["trajectory"]
+        if self.score_smoothing == 0.0 and self.selection == "confidence":
             return prediction["trajectory"]
         scores = np.asarray(scores, dtype=np.float64)
-        if self._smoothed_scores is None or self._smoothed_scores.shape != scores.shape:
-            self._smoothed_scores = scores
-        else:
-            self._smoothed_scores = self.score_smoothing * self._smoothed_scores + (1.0 - self.score_smoothing) * scores
-        return np.asarray(prediction["modes"][int(np.argmax(self._smoothed_scores))])
+        if self.score_smoothing > 0.0:
+            if self._smoothed_scores is None or self._smoothed_scores.shape != scores.shape:
+                self._smoothed_scores = scores
+            else:
+                self._smoothed_scores = (self.score_smoothing * self._smoothed_scores
+                                         + (1.0 - self.score_smoothing) * scores)
+            scores = self._smoothed_scores
+        modes = np.asarray(prediction["modes"])
+        index = consensus_mode(modes, scores) if self.selection == "consensus" else int(np.argmax(scores))
+        return modes[index]
 
     def step(self, obs: Any, timestamp: float | None = None) -> Control:
         """Drive one tick. ``timestamp`` (s) defaults to ``obs.tick * inference.tick_s``."""

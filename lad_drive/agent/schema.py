@@ -54,6 +54,7 @@ class Inference:
     autocast_bf16: bool = MISSING
     cache_frame_queries: bool = MISSING
     score_smoothing: float = MISSING
+    selection: str = MISSING
     fixed_noise: bool = MISSING
     head_dtype: str = MISSING
     decoder_dtype: str = MISSING
@@ -61,6 +62,7 @@ class Inference:
     drivable_filter: bool | None = MISSING
     drivable_threshold: float | None = MISSING
     drivable_margin_m: float | None = MISSING
+    heading_gain: float | None = MISSING
     device: str = MISSING
     num_threads: int = MISSING
 
