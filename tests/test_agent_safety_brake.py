@@ -48,7 +48,7 @@ def test_the_corridor_follows_the_trajectory_round_a_bend():
 
 def test_its_config_is_checked():
     assert SafetyBrake.from_config({"enabled": True, "half_width_m": 1.0}).half_width_m == 1.0
-    with pytest.raises(ConfigError, match="unknown"):
+    with pytest.raises(ConfigError, match="Key 'enable' not in 'SafetyBrake'"):
         SafetyBrake.from_config({"enable": True})
     with pytest.raises(ConfigError, match="min_height_m"):
         SafetyBrake.from_config({"min_height_m": 3.0})

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from lad_drive.config import typed
 from lad_drive.errors import ConfigError
 
 
@@ -37,11 +38,8 @@ class SafetyBrake:
 
     @classmethod
     def from_config(cls, cfg: Any) -> SafetyBrake:
-        values = {} if cfg is None else {k: cfg[k] for k in cfg}
-        unknown = set(values) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ConfigError(f"agent.safety_brake: unknown key(s) {sorted(unknown)}")
-        brake = cls(**{k: type(getattr(cls, k))(v) for k, v in values.items()})
+        """``agent.safety_brake`` (a mapping; None: the defaults) checked: unknown keys, types and ranges."""
+        brake = typed(cls, cfg, "agent.safety_brake")
         if brake.half_width_m <= 0 or brake.min_distance_m <= 0 or brake.headway_s < 0 or brake.min_points < 1:
             raise ConfigError("agent.safety_brake: half_width_m and min_distance_m must be > 0, headway_s >= 0, "
                               "min_points >= 1")

@@ -12,6 +12,8 @@ from typing import Any
 
 from omegaconf import MISSING
 
+from lad_drive.agent.safety_brake import SafetyBrake  # its own dataclass is the section's schema (one field list)
+
 
 @dataclass
 class PID:
@@ -85,19 +87,6 @@ class Preprocess:
 @dataclass
 class Expect:
     model_name: str | None = MISSING
-
-
-@dataclass
-class SafetyBrake:
-    enabled: bool = MISSING
-    half_width_m: float = MISSING
-    min_distance_m: float = MISSING
-    headway_s: float = MISSING
-    min_height_m: float = MISSING
-    max_height_m: float = MISSING
-    min_points: int = MISSING
-    sensor_height_m: float = MISSING
-    sensor_x_m: float = MISSING
 
 
 @dataclass
