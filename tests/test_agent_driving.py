@@ -260,3 +260,23 @@ def test_consensus_selection_drives_the_consensus_mode(tiny_model):
         np.testing.assert_array_equal(agent.last.trajectory, modes[consensus_mode(modes, scores)])
     with pytest.raises(ConfigError, match="selection"):
         build_agent(tiny_model, _agent_cfg(**{"inference.selection": "vote"}), RUN_CFG)
+
+
+def test_the_kerb_guard_drives_its_choice_of_mode(tiny_model):
+    """``agent.kerb_guard`` (off by default): the driven mode is the guard's choice among the tick's modes, given
+    the model's own choice; the tick records whether it switched."""
+    from lad_drive.agent.kerb_guard import KerbGuard
+
+    class FirstOther(KerbGuard):  # a guard that always sees the chosen corridor blocked and the next one clear
+        def choose(self, cloud, modes, scores, chosen):
+            return (chosen + 1) % len(modes)
+
+    guarded = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0,
+                                                    "kerb_guard.enabled": True}), RUN_CFG)
+    assert guarded.kerb_guard.enabled and not build_agent(tiny_model, _agent_cfg(), RUN_CFG).kerb_guard.enabled
+    guarded.kerb_guard = FirstOther(enabled=True)
+    for t in range(3):
+        guarded.step(_observation(t))
+        chosen = int(np.argmax(guarded.last.mode_scores))
+        np.testing.assert_array_equal(guarded.last.trajectory, guarded.last.modes[(chosen + 1) % len(guarded.last.modes)])
+        assert guarded.last.kerb_guard

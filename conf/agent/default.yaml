@@ -32,6 +32,20 @@ safety_brake:
   sensor_height_m: 2.5         # the LiDAR's height above the ground (its clouds' origin; LMDrive's rig)
   sensor_x_m: 1.3              # the LiDAR's mount ahead of the vehicle origin (conf/sim/sensors.yaml)
 
+# A LiDAR kerb guard over the mode choice (lad_drive/agent/kerb_guard.py; not in the paper): when the chosen mode's
+# corridor (car -> waypoints, the car's width) holds road-edge wall returns, drive the best-scoring clear mode.
+kerb_guard:
+  enabled: false
+  half_width_m: 1.0            # the car's half width (it is 2.1 m wide)
+  min_height_m: 0.15           # wall returns: this high above the ground ...
+  max_height_m: 1.05           # ... up to this (the embedded kerbs are 1 m walls)
+  tall_height_m: 1.2           # a 0.5 m ground cell with a return above this is a vehicle's, not a wall
+  cell_m: 0.5
+  min_points: 3                # this many wall returns in a corridor block it
+  min_relative_score: 0.05     # a replacement mode needs this fraction of the chosen mode's score
+  sensor_height_m: 2.5         # the LiDAR's height above the ground (its clouds' origin; LMDrive's rig)
+  sensor_x_m: 1.3              # the LiDAR's mount ahead of the vehicle origin (conf/sim/sensors.yaml)
+
 # History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
 buffer:
   max_frames: null             # frames in the window; null = the checkpoint's training window (data.max_frames, 40 = 8 s at paper scale)

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
+from lad_drive.agent.kerb_guard import KerbGuard
 from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
 from lad_drive.agent.safety_brake import SafetyBrake
@@ -48,6 +49,7 @@ class TickInfo:
     decision: ControlDecision | None = None
     control: Control | None = None
     safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
+    kerb_guard: bool = False  # the kerb guard drove another mode than the chosen one this tick (agent.kerb_guard)
 
 
 # The checkpoint's inference knobs of its heads that a run may override (agent.inference key -> head, attribute).
@@ -89,6 +91,7 @@ class LADDriveAgent:
             buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
             self.controller = WaypointController(agent_cfg["controller"])
             self.safety_brake = SafetyBrake.from_config(agent_cfg.get("safety_brake"))
+            self.kerb_guard = KerbGuard.from_config(agent_cfg.get("kerb_guard"))
             self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
             self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
             self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
@@ -198,17 +201,19 @@ class LADDriveAgent:
                 result[key] = out[key][0, -1].float().cpu().numpy()
         return result
 
-    def _select(self, prediction: dict) -> np.ndarray:
+    def _select(self, prediction: dict, cloud: np.ndarray | None) -> np.ndarray:
         """The trajectory to drive: the model's highest-confidence mode (the paper's rule), where the scores are
         with ``inference.score_smoothing`` = a averaged over ticks (s_t = a·s_{t-1} + (1 − a)·score_t, per
         anchor; mode k of every tick refines anchor k, so a mode keeps its identity across ticks; near-even scores
         otherwise flip the choice tick to tick between a straight mode and a turn, docs/results.md §8), and with
         ``inference.selection: consensus`` the mode nearest the others weighted by their scores instead
-        (:func:`consensus_mode`)."""
+        (:func:`consensus_mode`); then, with ``kerb_guard.enabled``, another mode where the LiDAR sees the chosen
+        one run into a wall (lad_drive/agent/kerb_guard.py)."""
         scores = prediction.get("mode_scores")
         if scores is None or prediction.get("modes") is None:
             return prediction["trajectory"]
-        if self.score_smoothing == 0.0 and self.selection == "confidence":
+        plain = self.score_smoothing == 0.0 and self.selection == "confidence"
+        if plain and not self.kerb_guard.enabled:
             return prediction["trajectory"]
         scores = np.asarray(scores, dtype=np.float64)
         if self.score_smoothing > 0.0:
@@ -220,7 +225,9 @@ class LADDriveAgent:
             scores = self._smoothed_scores
         modes = np.asarray(prediction["modes"])
         index = consensus_mode(modes, scores) if self.selection == "consensus" else int(np.argmax(scores))
-        return modes[index]
+        guarded = self.kerb_guard.choose(cloud, modes, scores, index)
+        self._kerb_switch = guarded != index
+        return modes[guarded]
 
     def step(self, obs: Any, timestamp: float | None = None) -> Control:
         """Drive one tick. ``timestamp`` (s) defaults to ``obs.tick * inference.tick_s``."""
@@ -254,7 +261,9 @@ class LADDriveAgent:
             return info.control
 
         prediction = self.predict(instruction)
-        info.trajectory = self._select(prediction)
+        self._kerb_switch = False
+        info.trajectory = self._select(prediction, frame.get("lidar"))
+        info.kerb_guard = self._kerb_switch
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
         info.action_probs = prediction.get("action_probs")

@@ -12,7 +12,8 @@ from typing import Any
 
 from omegaconf import MISSING
 
-from lad_drive.agent.safety_brake import SafetyBrake  # its own dataclass is the section's schema (one field list)
+from lad_drive.agent.kerb_guard import KerbGuard  # the guards' own dataclasses are their sections' schemas
+from lad_drive.agent.safety_brake import SafetyBrake
 
 
 @dataclass
@@ -95,6 +96,7 @@ class AgentConfig:
     buffer: Buffer = field(default_factory=Buffer)
     inference: Inference = field(default_factory=Inference)
     safety_brake: SafetyBrake = field(default_factory=SafetyBrake)
+    kerb_guard: KerbGuard = field(default_factory=KerbGuard)
     closed_loop: ClosedLoop = field(default_factory=ClosedLoop)
     preprocess: Preprocess = field(default_factory=Preprocess)
     expect: Expect = field(default_factory=Expect)
