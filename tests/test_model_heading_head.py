@@ -191,30 +191,3 @@ def test_gate_turns_scales_the_move_by_the_probability_of_not_turning():
     probs = out["action_probs"][valid]
     turning = probs[:, LATERAL_ACTION_INDEX["LEFT"]] + probs[:, LATERAL_ACTION_INDEX["RIGHT"]]
     assert torch.allclose(out["heading_correction"][valid], math.radians(10.0) * (1 - turning), atol=1e-6)
-
-
-def test_the_correction_gain_multiplies_the_turn_before_the_clamp():
-    model = tiny_model([*ON, "model.heading_head.correction_gain=1.5", "model.heading_head.max_correction_deg=12.0"])
-    model.eval()
-    tokens = torch.randn(4, model.heading_head.standardiser.mean.numel(), 1)  # [F, N, C]: the head reads N·C values
-    with torch.no_grad():
-        model.heading_head.mlp[2].weight.zero_()
-        model.heading_head.mlp[2].bias.fill_(math.radians(4.0) / model.heading_head.scale)  # δ̂ = 4° every frame
-        assert torch.allclose(model.heading_head.correction(tokens)[0], torch.full((4,), math.radians(6.0)))
-        model.heading_head.mlp[2].bias.fill_(math.radians(10.0) / model.heading_head.scale)  # 15° → clamped to 12°
-        assert torch.allclose(model.heading_head.correction(tokens)[0], torch.full((4,), math.radians(12.0)))
-
-
-def test_a_run_overrides_the_checkpoints_correction_gain():
-    from lad_drive.agent.config import as_agent_config
-    from lad_drive.agent.loading import build_agent
-    from lad_drive.config import CONF_DIR
-
-    cameras = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras)
-    run = {"data": {"pack": {"cameras": cameras}, "features": {"max_frames": 40}}}
-    model = tiny_model(ON)
-    assert model.heading_head.correction_gain == 1.0  # the paper-free default: δ̂ as read
-    build_agent(model, as_agent_config({"inference": {"heading_gain": 1.5}}), run)
-    assert model.heading_head.correction_gain == 1.5
-    with pytest.raises(ConfigError, match="heading_gain is set but the model has no model.heading_head"):
-        build_agent(tiny_model(), as_agent_config({"inference": {"heading_gain": 1.5}}), run)

@@ -32,20 +32,6 @@ safety_brake:
   sensor_height_m: 2.5         # the LiDAR's height above the ground (its clouds' origin; LMDrive's rig)
   sensor_x_m: 1.3              # the LiDAR's mount ahead of the vehicle origin (conf/sim/sensors.yaml)
 
-# A LiDAR kerb guard over the mode choice (lad_drive/agent/kerb_guard.py; not in the paper): when the chosen mode's
-# corridor (car -> waypoints, the car's width) holds road-edge wall returns, drive the best-scoring clear mode.
-kerb_guard:
-  enabled: false
-  half_width_m: 1.0            # the car's half width (it is 2.1 m wide)
-  min_height_m: 0.15           # wall returns: this high above the ground ...
-  max_height_m: 1.05           # ... up to this (the embedded kerbs are 1 m walls)
-  tall_height_m: 1.2           # a 0.5 m ground cell with a return above this is a vehicle's, not a wall
-  cell_m: 0.5
-  min_points: 3                # this many wall returns in a corridor block it
-  min_relative_score: 0.05     # a replacement mode needs this fraction of the chosen mode's score
-  sensor_height_m: 2.5         # the LiDAR's height above the ground (its clouds' origin; LMDrive's rig)
-  sensor_x_m: 1.3              # the LiDAR's mount ahead of the vehicle origin (conf/sim/sensors.yaml)
-
 # History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
 buffer:
   max_frames: null             # frames in the window; null = the checkpoint's training window (data.max_frames, 40 = 8 s at paper scale)
@@ -61,8 +47,6 @@ inference:
                                # tokens depend only on it and the instruction); false recomputes the window every tick
   score_smoothing: 0.0          # drive the mode whose confidence, averaged over ticks (s = a*s_prev + (1-a)*score,
                                # per anchor), is highest; 0 = the paper's per-tick argmax (docs/results.md §8)
-  selection: confidence        # confidence: the highest-scoring mode (the paper); consensus: the mode nearest the others
-                               # weighted by their scores (minimum Bayes risk; lad_drive/agent/agent.py consensus_mode)
   fixed_noise: false           # reseed the diffusion noise with the route's seed every tick (the same draw each tick)
   # Precision of the heads (backbone untouched), lad_drive/models/inference.py; benchmarks/decoder_latency.py
   # times every combination at paper size.
@@ -76,8 +60,6 @@ inference:
                                # below which a waypoint's cell is off-road
   drivable_margin_m: null      # null: the checkpoint's model.drivable_head.margin_m; else the clearance (m) preferred
                                # between a mode's waypoints and the off-road cells
-  heading_gain: null           # null: the checkpoint's model.heading_head.correction_gain; else the factor on δ̂
-                               # (an error without the head)
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

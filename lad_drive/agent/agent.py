@@ -18,7 +18,6 @@ import numpy as np
 import torch
 
 from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
-from lad_drive.agent.kerb_guard import KerbGuard
 from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
 from lad_drive.agent.safety_brake import SafetyBrake
@@ -49,27 +48,6 @@ class TickInfo:
     decision: ControlDecision | None = None
     control: Control | None = None
     safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
-    kerb_guard: bool = False  # the kerb guard drove another mode than the chosen one this tick (agent.kerb_guard)
-
-
-# The checkpoint's inference knobs of its heads that a run may override (agent.inference key -> head, attribute).
-HEAD_OVERRIDES = {"drivable_filter": ("drivable_head", "filter_modes"),
-                  "drivable_threshold": ("drivable_head", "threshold"),
-                  "drivable_margin_m": ("drivable_head", "margin_m"),
-                  "heading_gain": ("heading_head", "correction_gain")}
-
-
-SELECTIONS = ("confidence", "consensus")  # agent.inference.selection
-
-
-def consensus_mode(modes: np.ndarray, scores: np.ndarray) -> int:
-    """Index of the mode [K, T, 2] with the least score-weighted mean waypoint distance to all modes (a minimum
-    Bayes-risk choice), among the modes with a positive score (the drivable filter zeroes the ones off the road).
-    Why: the argmax can be a lone plan the others disagree with; a peaked score distribution gives the argmax."""
-    distance = np.linalg.norm(modes[:, None] - modes[None], axis=-1).mean(-1)  # [K, K] mean over waypoints
-    risk = distance @ scores
-    risk = np.where(scores > 0.0, risk, np.inf)
-    return int(np.argmin(risk))
 
 
 def _device(name: str) -> torch.device:
@@ -91,7 +69,6 @@ class LADDriveAgent:
             buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
             self.controller = WaypointController(agent_cfg["controller"])
             self.safety_brake = SafetyBrake.from_config(agent_cfg.get("safety_brake"))
-            self.kerb_guard = KerbGuard.from_config(agent_cfg.get("kerb_guard"))
             self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
             self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
             self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
@@ -100,12 +77,13 @@ class LADDriveAgent:
             self.autocast_bf16 = bool(inference["autocast_bf16"])
             self.cache_frame_queries = bool(inference["cache_frame_queries"])
             self.score_smoothing = float(inference.get("score_smoothing", 0.0))
-            self.selection = str(inference.get("selection", "confidence"))
             self.fixed_noise = bool(inference.get("fixed_noise", False))
             head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
-            head_overrides = {key: inference.get(key) for key in HEAD_OVERRIDES}
+            drivable = {"filter_modes": inference.get("drivable_filter"),
+                        "threshold": inference.get("drivable_threshold"),
+                        "margin_m": inference.get("drivable_margin_m")}
             self.device = _device(str(inference["device"]))
             threads = int(inference["num_threads"])
         except KeyError as exc:
@@ -114,8 +92,6 @@ class LADDriveAgent:
             raise ConfigError(f"agent.inference.tick_s must be > 0, got {self.tick_s}")
         if not 0.0 <= self.score_smoothing < 1.0:
             raise ConfigError(f"agent.inference.score_smoothing must be in [0, 1), got {self.score_smoothing}")
-        if self.selection not in SELECTIONS:
-            raise ConfigError(f"agent.inference.selection must be one of {SELECTIONS}, got {self.selection!r}")
         if threads > 0:
             torch.set_num_threads(threads)
         if self.buffer.max_frames > builder.max_frames:
@@ -123,13 +99,13 @@ class LADDriveAgent:
                 f"agent.buffer.max_frames={self.buffer.max_frames} exceeds the model's data.features.max_frames="
                 f"{builder.max_frames}: the model never saw windows that long"
             )
-        for key, value in head_overrides.items():
+        for name, value in drivable.items():  # the checkpoint's drivable-area filter, overridden per run
             if value is None:
                 continue
-            head_name, name = HEAD_OVERRIDES[key]
-            head = getattr(self.model, head_name, None)
+            head = getattr(self.model, "drivable_head", None)
             if head is None:
-                raise ConfigError(f"agent.inference.{key} is set but the model has no model.{head_name}")
+                raise ConfigError("agent.inference.drivable_filter / drivable_threshold / drivable_margin_m is set "
+                                  "but the model has no model.drivable_head")
             setattr(head, name, type(getattr(head, name))(value))
         self.model.to(self.device)
         # Heads only (benchmarks/decoder_latency.py times each combination); trajectories come back in float32.
@@ -201,33 +177,20 @@ class LADDriveAgent:
                 result[key] = out[key][0, -1].float().cpu().numpy()
         return result
 
-    def _select(self, prediction: dict, cloud: np.ndarray | None) -> np.ndarray:
-        """The trajectory to drive: the model's highest-confidence mode (the paper's rule), where the scores are
-        with ``inference.score_smoothing`` = a averaged over ticks (s_t = a·s_{t-1} + (1 − a)·score_t, per
-        anchor; mode k of every tick refines anchor k, so a mode keeps its identity across ticks; near-even scores
-        otherwise flip the choice tick to tick between a straight mode and a turn, docs/results.md §8), and with
-        ``inference.selection: consensus`` the mode nearest the others weighted by their scores instead
-        (:func:`consensus_mode`); then, with ``kerb_guard.enabled``, another mode where the LiDAR sees the chosen
-        one run into a wall (lad_drive/agent/kerb_guard.py)."""
+    def _select(self, prediction: dict) -> np.ndarray:
+        """The trajectory to drive: the model's highest-confidence mode, or with ``inference.score_smoothing`` = a
+        the highest of the scores averaged over ticks (s_t = a·s_{t-1} + (1 − a)·score_t, per anchor). Mode k of
+        every tick refines anchor k, so a mode keeps its identity across ticks; near-even scores otherwise flip the
+        choice tick to tick between a straight mode and a turn (docs/results.md §8)."""
         scores = prediction.get("mode_scores")
-        if scores is None or prediction.get("modes") is None:
-            return prediction["trajectory"]
-        plain = self.score_smoothing == 0.0 and self.selection == "confidence"
-        if plain and not self.kerb_guard.enabled:
+        if self.score_smoothing == 0.0 or scores is None or prediction.get("modes") is None:
             return prediction["trajectory"]
         scores = np.asarray(scores, dtype=np.float64)
-        if self.score_smoothing > 0.0:
-            if self._smoothed_scores is None or self._smoothed_scores.shape != scores.shape:
-                self._smoothed_scores = scores
-            else:
-                self._smoothed_scores = (self.score_smoothing * self._smoothed_scores
-                                         + (1.0 - self.score_smoothing) * scores)
-            scores = self._smoothed_scores
-        modes = np.asarray(prediction["modes"])
-        index = consensus_mode(modes, scores) if self.selection == "consensus" else int(np.argmax(scores))
-        guarded = self.kerb_guard.choose(cloud, modes, scores, index)
-        self._kerb_switch = guarded != index
-        return modes[guarded]
+        if self._smoothed_scores is None or self._smoothed_scores.shape != scores.shape:
+            self._smoothed_scores = scores
+        else:
+            self._smoothed_scores = self.score_smoothing * self._smoothed_scores + (1.0 - self.score_smoothing) * scores
+        return np.asarray(prediction["modes"][int(np.argmax(self._smoothed_scores))])
 
     def step(self, obs: Any, timestamp: float | None = None) -> Control:
         """Drive one tick. ``timestamp`` (s) defaults to ``obs.tick * inference.tick_s``."""
@@ -261,9 +224,7 @@ class LADDriveAgent:
             return info.control
 
         prediction = self.predict(instruction)
-        self._kerb_switch = False
-        info.trajectory = self._select(prediction, frame.get("lidar"))
-        info.kerb_guard = self._kerb_switch
+        info.trajectory = self._select(prediction)
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
         info.action_probs = prediction.get("action_probs")

@@ -60,12 +60,12 @@ class SafetyBrake:
         xy = xy[np.linalg.norm(xy, axis=1) <= reach + self.half_width_m]
         if len(xy) < self.min_points:
             return False
-        path = path_through(np.asarray(trajectory, dtype=np.float64).reshape(-1, 2), reach)
-        along, across = project_onto(xy, path)
+        path = _path(np.asarray(trajectory, dtype=np.float64).reshape(-1, 2), reach)
+        along, across = _project(xy, path)
         return int(np.count_nonzero((across <= self.half_width_m) & (along <= reach))) >= self.min_points
 
 
-def path_through(trajectory: np.ndarray, reach: float) -> np.ndarray:
+def _path(trajectory: np.ndarray, reach: float) -> np.ndarray:
     """[P, 2] polyline from the car through the waypoints, extended straight on to at least ``reach`` metres."""
     path = np.vstack([np.zeros((1, 2)), trajectory])
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -77,7 +77,7 @@ def path_through(trajectory: np.ndarray, reach: float) -> np.ndarray:
     return path
 
 
-def project_onto(points: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _project(points: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distance along ``path`` to each point's nearest path point, distance across to it) for points [N, 2]."""
     start, seg = path[:-1], np.diff(path, axis=0)
     lengths = np.linalg.norm(seg, axis=1)

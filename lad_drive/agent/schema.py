@@ -12,8 +12,7 @@ from typing import Any
 
 from omegaconf import MISSING
 
-from lad_drive.agent.kerb_guard import KerbGuard  # the guards' own dataclasses are their sections' schemas
-from lad_drive.agent.safety_brake import SafetyBrake
+from lad_drive.agent.safety_brake import SafetyBrake  # its own dataclass is the section's schema (one field list)
 
 
 @dataclass
@@ -57,7 +56,6 @@ class Inference:
     autocast_bf16: bool = MISSING
     cache_frame_queries: bool = MISSING
     score_smoothing: float = MISSING
-    selection: str = MISSING
     fixed_noise: bool = MISSING
     head_dtype: str = MISSING
     decoder_dtype: str = MISSING
@@ -65,7 +63,6 @@ class Inference:
     drivable_filter: bool | None = MISSING
     drivable_threshold: float | None = MISSING
     drivable_margin_m: float | None = MISSING
-    heading_gain: float | None = MISSING
     device: str = MISSING
     num_threads: int = MISSING
 
@@ -96,7 +93,6 @@ class AgentConfig:
     buffer: Buffer = field(default_factory=Buffer)
     inference: Inference = field(default_factory=Inference)
     safety_brake: SafetyBrake = field(default_factory=SafetyBrake)
-    kerb_guard: KerbGuard = field(default_factory=KerbGuard)
     closed_loop: ClosedLoop = field(default_factory=ClosedLoop)
     preprocess: Preprocess = field(default_factory=Preprocess)
     expect: Expect = field(default_factory=Expect)

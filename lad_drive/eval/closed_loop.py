@@ -121,11 +121,10 @@ def _drive_route(agent, world, route, index: int, seed: int, loop_cfg, suite: st
         bev = BevRenderer(loop_cfg.bev_range_m)
     frames = []
     started = time.perf_counter()
-    done, ticks, braked, switched = False, 0, 0, 0
+    done, ticks, braked = False, 0, 0
     while not done and ticks < cap:
         control = agent.step(obs, timestamp=obs.tick * world.tick_s)
         braked += int(bool(getattr(agent.last, "safety_brake", False)))
-        switched += int(bool(getattr(agent.last, "kerb_guard", False)))
         if bev is not None and ticks % int(loop_cfg.bev_every) == 0 and agent.last is not None:
             frames.append(bev.draw(agent.last, title=f"{suite} {route.route_id}"))
         obs, done = world.step(control)
@@ -134,8 +133,6 @@ def _drive_route(agent, world, route, index: int, seed: int, loop_cfg, suite: st
     extra = {"noise_seed": noise_seed}
     if getattr(getattr(agent, "safety_brake", None), "enabled", False):
         extra["safety_brake_ticks"] = braked  # ticks the LiDAR guard braked (agent.safety_brake)
-    if getattr(getattr(agent, "kerb_guard", None), "enabled", False):
-        extra["kerb_guard_ticks"] = switched  # ticks the kerb guard drove another mode (agent.kerb_guard)
     outcome = outcome_from_world_record(world.route_record(), index, elapsed, extra)
     if frames:
         from lad_drive.agent.bev import save_gif

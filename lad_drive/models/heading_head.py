@@ -59,7 +59,6 @@ class HeadingHead(TokenReadout):
         self.lateral_scale = float(cfg.get("lateral_scale_m", 1.0))  # ... and s / lateral_scale
         self.max_lateral = float(cfg.get("max_lateral_m", 2.0))
         self.gate_turns = bool(cfg.get("gate_turns", False))  # scale the move by 1 − p̂(LEFT) − p̂(RIGHT)
-        self.correction_gain = float(cfg.get("correction_gain", 1.0))  # δ̂ × this before the clamp (inference)
 
     def pose(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Unclamped (δ̂ [F] radians, ŝ [F] metres or None without ``lateral``) of every frame's tokens [F, N, C]."""
@@ -71,12 +70,11 @@ class HeadingHead(TokenReadout):
         return self.pose(tokens)[0]
 
     def correction(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The move applied to decoded trajectories: the turn ``correction_gain`` · δ̂ [F] clamped to
-        ±``max_correction_deg`` (the head has seen only the augmentation's angles; beyond them it extrapolates)
-        and, with ``lateral``, the sideways move ŝ [F] clamped to ±``max_lateral_m`` (else None). The gain is an
-        inference knob: the head under-reads a turn (its response to ±8° is 0.5-0.8 of it, docs/results.md §10)."""
+        """The move applied to decoded trajectories: the turn δ̂ [F] clamped to ±``max_correction_deg`` (the head
+        has seen only the augmentation's angles; beyond them it extrapolates) and, with ``lateral``, the sideways
+        move ŝ [F] clamped to ±``max_lateral_m`` (else None)."""
         delta, shift = self.pose(tokens)
-        delta = (delta * self.correction_gain).clamp(-self.max_correction, self.max_correction)
+        delta = delta.clamp(-self.max_correction, self.max_correction)
         return delta, (None if shift is None else shift.clamp(-self.max_lateral, self.max_lateral))
 
     def loss(self, tokens: torch.Tensor, offset: torch.Tensor, shift: torch.Tensor | None = None) -> torch.Tensor:

@@ -134,7 +134,6 @@ class HeadingHead:
     lateral_scale_m: float = MISSING
     max_lateral_m: float = MISSING
     gate_turns: bool = MISSING
-    correction_gain: float = MISSING
     loss_weight: float = MISSING
     standardise_eps: float = MISSING
 
