@@ -91,15 +91,6 @@ heading_head:                # not in the paper (docs/model.md, "Heading correct
   loss_weight: 1.0
   standardise_eps: 1.0e-5    # of the per-(token, channel) standardisation by the training frames' running statistics
 
-road_head:                   # not in the paper (docs/model.md, "Road ahead"): the planned route's centreline ahead
-                             # (route_ahead at ROUTE_AHEAD_M) read from the frame's vision tokens; its prediction,
-                             # without gradient, joins the ego status in the decoder's state vector c
-  enabled: false
-  hidden_dim: 64
-  scale_m: 10.0              # points are regressed as p / scale (order 1 within 20 m)
-  loss_weight: 1.0
-  standardise_eps: 1.0e-5
-
 drivable_head:               # not in the paper (docs/model.md, "Drivable area"): the drivable area around the car
                              # (the shards' road_bev grid) read from the frame's vision tokens; at inference a mode
                              # with a waypoint on a cell it calls off-road loses its score

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from lad_drive.data.mirror import MIRRORED_TOKENS
+from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
 from lad_drive.data.scan_bev import SCAN_BEV
 from lad_drive.data.yaw_rotation import YAW_TOKENS
-from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
 from lad_drive.errors import ConfigError
 
 CACHE_SCHEMA = "lad-drive-features/1"

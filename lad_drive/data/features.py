@@ -23,7 +23,6 @@ from lad_drive.constants import (
     IMAGENET_STD,
     NUM_WAYPOINTS,
     ROAD_BEV_CELLS,
-    ROUTE_AHEAD_M,
 )
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
@@ -311,8 +310,8 @@ class ClipFeatureBuilder:
 
     def targets(self, clip: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         """Supervision of one clip: waypoints, masks, actions, the end-of-instruction flag, the heading offset
-        of a yaw-rotated window (what ``model.heading_head`` learns), the route ahead (``model.road_head``'s) and the
-        drivable area around the car (``model.drivable_head``'s)."""
+        of a yaw-rotated window (what ``model.heading_head`` learns) and the drivable area around the car
+        (``model.drivable_head``'s)."""
         t = self.num_frames(clip)
         waypoints = np.asarray(clip["waypoints"][:t], dtype=np.float32).reshape(t, NUM_WAYPOINTS, 2)
         mask = np.asarray(clip.get("waypoint_mask", np.ones((t, NUM_WAYPOINTS), bool))[:t], dtype=bool)
@@ -322,9 +321,6 @@ class ClipFeatureBuilder:
         end_flag[-1] = 1
         heading_offset = np.full(t, float(clip.get("yaw_offset", 0.0)), dtype=np.float32)
         lateral_offset = np.full(t, float(clip.get("lateral_offset", 0.0)), dtype=np.float32)
-        route = clip.get("route_ahead")
-        route = np.full((t, len(ROUTE_AHEAD_M), 2), np.nan, np.float32) if route is None else \
-            np.asarray(route[:t], dtype=np.float32).reshape(t, len(ROUTE_AHEAD_M), 2)
         road = clip.get("road_bev")
         road = np.full((t, ROAD_BEV_CELLS, ROAD_BEV_CELLS), np.nan, np.float32) if road is None else \
             np.asarray(road[:t], dtype=np.float32)
@@ -336,7 +332,6 @@ class ClipFeatureBuilder:
             "end_flag": torch.from_numpy(end_flag),
             "heading_offset": torch.from_numpy(heading_offset),  # the yaw augmentation's δ (rad), 0 when unrotated
             "lateral_offset": torch.from_numpy(lateral_offset),  # its sideways shift (m, + = left), 0 when unshifted
-            "route_ahead": torch.from_numpy(np.ascontiguousarray(route)),  # the plan ahead (m, ego frame; NaN: unknown)
             "road_bev": torch.from_numpy(np.ascontiguousarray(road)),  # drivable area (1 = road; NaN: unknown)
         }
 

@@ -25,8 +25,8 @@ from torch import nn
 class TokenReadout(nn.Module):
     """A small head on the frame's frozen vision tokens [F, N, C]: each (token, channel) standardised by the running
     statistics of the training frames (they vary by a few per cent of their size, docs/results.md §8; the statistics
-    travel in the checkpoint), then Linear(N·C, hidden) → GELU → Linear(hidden, outputs). The heading and road heads
-    are both one; the drivable-area head may read the LiDAR's BEV grid beside the tokens."""
+    travel in the checkpoint), then Linear(N·C, hidden) → GELU → Linear(hidden, outputs). The heading and the
+    drivable-area head are both one; the drivable-area head may read the LiDAR's BEV grid beside the tokens."""
 
     def __init__(self, what: str, cfg, num_tokens: int, vision_dim: int, outputs: int, extra_inputs: int = 0):
         super().__init__()

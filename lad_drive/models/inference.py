@@ -141,7 +141,7 @@ def prepare_for_inference(model: nn.Module, head_dtype: torch.dtype = torch.floa
     """Turn a trained model (or a bare head module) into its deployment form, in place: the diffusion decoder
     becomes a :class:`FastDiffusionDecoder`; the heads' per-frame work runs in ``head_dtype``, the decoder's per-mode
     modules in ``decoder_dtype``; optionally Linear weights are packed. Returns the number of packed Linears. The
-    backbone (encoder, Q-Former, LLM) and the heading and road heads are not touched.
+    backbone (encoder, Q-Former, LLM) and the heading and drivable heads are not touched.
 
     Packing covers the per-mode GEMMs always, the per-frame matrix-vector products only in bf16: in fp32 MKL's
     unpacked sgemv was faster than oneDNN's packed path on the development CPU (measured, 4096² and 512²)."""

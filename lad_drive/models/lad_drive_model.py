@@ -12,7 +12,7 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from lad_drive.constants import LATERAL_ACTION_INDEX, NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS, ROUTE_AHEAD_M
+from lad_drive.constants import LATERAL_ACTION_INDEX, NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
 from lad_drive.data.frames import ego_to_lmdrive_ego, lmdrive_ego_to_ego
 from lad_drive.errors import ConfigError
 from lad_drive.models import losses
@@ -24,7 +24,6 @@ from lad_drive.models.heading_head import HeadingHead, move_points, unmove_point
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
 from lad_drive.models.qformer import InstructionQFormer
-from lad_drive.models.road_head import RoadHead
 from lad_drive.models.truncated_diffusion import TrajectoryNormaliser, TruncatedDDIM
 from lad_drive.models.vision import build_vision_encoder, encode_valid_frames
 
@@ -69,14 +68,6 @@ class LADDriveModel(nn.Module):
         if hcfg is not None and bool(hcfg.enabled):
             self.heading_head = HeadingHead(hcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
                                             int(cfg.vision_encoder.embed_dim))
-        self.road_head = None
-        rcfg = cfg.get("road_head")
-        if rcfg is not None and bool(rcfg.enabled):
-            if self.kind != "diffusion" or not bool(cfg.diffusion.state_intent.use_ego):
-                raise ConfigError("model.road_head feeds the diffusion decoder's ego status: it needs "
-                                  "model.kind=diffusion and model.diffusion.state_intent.use_ego")
-            self.road_head = RoadHead(rcfg, int(getattr(self.vision_encoder, "num_tokens", 0)),
-                                      int(cfg.vision_encoder.embed_dim), len(ROUTE_AHEAD_M))
         if self.kind == "diffusion":
             self._build_diffusion(cfg.diffusion, anchors, box, hidden)
         else:
@@ -101,8 +92,7 @@ class LADDriveModel(nn.Module):
             raise ConfigError(f"model.diffusion.context must be 'single' or 'query_tokens', got {dcfg.context!r}")
         if dcfg.bottleneck not in ("mlp", "bypass"):
             raise ConfigError(f"model.diffusion.bottleneck must be 'mlp' or 'bypass', got {dcfg.bottleneck!r}")
-        ego_dim = int(dcfg.ego_dim) + (self.road_head.num_features if self.road_head is not None else 0)
-        state_dim = (ego_dim if si.use_ego else 0) + (NUM_LATERAL_ACTIONS if si.use_lateral else 0)
+        state_dim = (int(dcfg.ego_dim) if si.use_ego else 0) + (NUM_LATERAL_ACTIONS if si.use_lateral else 0)
         state_dim += NUM_LONGITUDINAL_ACTIONS if si.use_longitudinal else 0
         self.upstream_parity = bool(dcfg.upstream_parity)
         self.diffusion_decoder = DiffusionDecoder(dcfg, hidden, state_dim, self.upstream_parity)
@@ -227,7 +217,7 @@ class LADDriveModel(nn.Module):
     def rows(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per valid frame: the LLM readout [N, H], the decoder context [N, M, H] and the ego status [N, E], in
         float32 — what :meth:`heads_from_rows` takes (frames in ``frame_mask`` order)."""
-        if (self.vision_context is not None or self.road_head is not None) and "vision_tokens" not in features:
+        if self.vision_context is not None and "vision_tokens" not in features:
             features = {**features, "vision_tokens": self.encode_frames(features)}  # encoded once for all readers
         readout, query_states = self._backbone(features)
         valid = features["frame_mask"]
@@ -243,15 +233,11 @@ class LADDriveModel(nn.Module):
                 drop = torch.rand(keys.shape[0], device=keys.device) < self.vision_context_dropout
                 keys = torch.where(drop[:, None, None], context[:, :1].expand_as(keys), keys)
             context = torch.cat([context, keys], dim=1)
-        ego = features["ego_status"][valid].float()
-        if self.road_head is not None:  # the road ahead rides with the ego status into c (docs/model.md, "Road ahead")
-            ego = torch.cat([ego, self.road_head.decoder_input(self.encode_frames(features)[valid])], dim=-1)
-        return readout, context, ego
+        return readout, context, features["ego_status"][valid].float()
 
     def _with_tokens(self, features: dict) -> dict:
         """``features`` with the vision tokens computed once, for the paths that read them besides the Q-Former."""
-        if self.heading_head is None and self.vision_context is None and self.road_head is None \
-                and self.drivable_head is None:
+        if self.heading_head is None and self.vision_context is None and self.drivable_head is None:
             return features
         return {**features, "vision_tokens": self.encode_frames(features)}
 
@@ -264,7 +250,6 @@ class LADDriveModel(nn.Module):
         gt, wp_mask = targets["waypoints"][valid].float(), targets["waypoint_mask"][valid]
         lcfg = self.cfg.loss
         out: dict[str, torch.Tensor] = {}
-        offset = shift = None  # the window's move, when the heading head learns in the expert's pose
         if self.heading_head is not None:
             # The head learns the window's rotation (and sideways shift); the trajectory heads learn the expert's
             # path in the expert's own pose (the moved targets moved back), which the head's δ̂ (ŝ) moves at inference.
@@ -279,15 +264,6 @@ class LADDriveModel(nn.Module):
             out["loss_heading"] = float(self.cfg.heading_head.loss_weight) * self.heading_head.loss(
                 features["vision_tokens"][valid], offset, shift)
             gt = unmove_points(gt, offset, shift)
-        if self.road_head is not None:
-            # The road in the frame the decoder draws in: the expert's pose when the heading head moves the modes.
-            if "route_ahead" not in targets:
-                raise ValueError("model.road_head needs targets['route_ahead'] (ClipFeatureBuilder.targets)")
-            route = targets["route_ahead"][valid].float()
-            if offset is not None:
-                route = unmove_points(route, offset, shift)
-            out["loss_road"] = float(self.cfg.road_head.loss_weight) * self.road_head.loss(
-                features["vision_tokens"][valid], route)
         if self.drivable_head is not None:
             # The grid as the tokens see it: the moved car's (the augmentation moved the grid with the sensors).
             if "road_bev" not in targets:

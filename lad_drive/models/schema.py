@@ -139,15 +139,6 @@ class HeadingHead:
 
 
 @dataclass
-class RoadHead:
-    enabled: bool = MISSING
-    hidden_dim: int = MISSING
-    scale_m: float = MISSING
-    loss_weight: float = MISSING
-    standardise_eps: float = MISSING
-
-
-@dataclass
 class DrivableHead:
     enabled: bool = MISSING
     hidden_dim: int = MISSING
@@ -254,7 +245,6 @@ class ModelConfig:
     action_decoder: ActionDecoder = field(default_factory=ActionDecoder)
     regression: Regression = field(default_factory=Regression)
     heading_head: HeadingHead = field(default_factory=HeadingHead)
-    road_head: RoadHead = field(default_factory=RoadHead)
     drivable_head: DrivableHead = field(default_factory=DrivableHead)
     diffusion: Diffusion = field(default_factory=Diffusion)
     loss: Loss = field(default_factory=Loss)
