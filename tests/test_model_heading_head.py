@@ -175,19 +175,3 @@ def test_the_lateral_switch_needs_shifted_windows():
     with pytest.raises(ConfigError, match="shifts_m"):
         check_heading_head(cfg)
     check_heading_head(compose(["experiment=tiny", *LATERAL, "data.features.augment.yaw.shifts_m=[-1.0,1.0]"]))
-
-
-def test_gate_turns_scales_the_move_by_the_probability_of_not_turning():
-    from lad_drive.constants import LATERAL_ACTION_INDEX
-
-    model = tiny_model([*ON, "model.heading_head.gate_turns=true"])
-    model.eval()
-    with torch.no_grad():
-        model.heading_head.mlp[2].weight.zero_()
-        model.heading_head.mlp[2].bias.fill_(math.radians(10.0) / model.heading_head.scale)
-    features, _ = random_batch(model)
-    out = model.predict(features, generator=torch.Generator().manual_seed(0))
-    valid = features["frame_mask"]
-    probs = out["action_probs"][valid]
-    turning = probs[:, LATERAL_ACTION_INDEX["LEFT"]] + probs[:, LATERAL_ACTION_INDEX["RIGHT"]]
-    assert torch.allclose(out["heading_correction"][valid], math.radians(10.0) * (1 - turning), atol=1e-6)

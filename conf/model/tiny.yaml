@@ -87,7 +87,6 @@ heading_head:                # not in the paper (docs/model.md, "Heading correct
                              # data.features.augment.yaw.shifts_m), and move the decoded trajectory by it
   lateral_scale_m: 1.0       # ŝ is regressed as s / scale
   max_lateral_m: 2.0         # the sideways move applied at inference is clamped to ±this
-  gate_turns: false          # inference: scale the move by 1 − p̂(LEFT) − p̂(RIGHT) (no single heading in a junction turn)
   loss_weight: 1.0
   standardise_eps: 1.0e-5    # of the per-(token, channel) standardisation by the training frames' running statistics
 

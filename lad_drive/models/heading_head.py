@@ -58,7 +58,6 @@ class HeadingHead(TokenReadout):
         self.max_correction = math.radians(float(cfg.max_correction_deg))
         self.lateral_scale = float(cfg.get("lateral_scale_m", 1.0))  # ... and s / lateral_scale
         self.max_lateral = float(cfg.get("max_lateral_m", 2.0))
-        self.gate_turns = bool(cfg.get("gate_turns", False))  # scale the move by 1 − p̂(LEFT) − p̂(RIGHT)
 
     def pose(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Unclamped (δ̂ [F] radians, ŝ [F] metres or None without ``lateral``) of every frame's tokens [F, N, C]."""

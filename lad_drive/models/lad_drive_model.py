@@ -12,7 +12,7 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from lad_drive.constants import LATERAL_ACTION_INDEX, NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
+from lad_drive.constants import NUM_LATERAL_ACTIONS, NUM_LONGITUDINAL_ACTIONS
 from lad_drive.data.frames import ego_to_lmdrive_ego, lmdrive_ego_to_ego
 from lad_drive.errors import ConfigError
 from lad_drive.models import losses
@@ -29,7 +29,6 @@ from lad_drive.models.vision import build_vision_encoder, encode_valid_frames
 
 KINDS = ("diffusion", "regression")
 
-TURN_ACTIONS = [LATERAL_ACTION_INDEX["LEFT"], LATERAL_ACTION_INDEX["RIGHT"]]  # junction turns (heading_head.gate_turns)
 
 
 def _frame_matrix(convert) -> torch.Tensor:
@@ -357,11 +356,6 @@ class LADDriveModel(nn.Module):
         tokens = features["vision_tokens"][valid][pick] if "vision_tokens" in features else None  # the heads' input
         if self.heading_head is not None:
             delta, shift = self.heading_head.correction(tokens)
-            if self.heading_head.gate_turns:
-                # A junction turn: the road has no single heading to be turned from; apply the move as far as p̂
-                # says the car is not turning (1 − p̂(LEFT) − p̂(RIGHT)).
-                keep = 1.0 - rows["action_probs"][:, TURN_ACTIONS].sum(-1)
-                delta, shift = delta * keep, (None if shift is None else shift * keep)
             rows["trajectory"] = move_points(rows["trajectory"], delta, shift)
             rows["modes"] = move_points(rows["modes"], delta, shift)
             rows["heading_correction"] = delta

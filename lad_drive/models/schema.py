@@ -133,7 +133,6 @@ class HeadingHead:
     lateral: bool = MISSING
     lateral_scale_m: float = MISSING
     max_lateral_m: float = MISSING
-    gate_turns: bool = MISSING
     loss_weight: float = MISSING
     standardise_eps: float = MISSING
 
