@@ -86,16 +86,6 @@ def test_the_filter_drops_modes_that_leave_the_road_and_keeps_all_when_none_stay
     only_off = torch.stack([off, off + torch.tensor([0.0, 1.0])])[None]
     scores = torch.tensor([[0.7, 0.3]])
     assert torch.allclose(head.filter(tokens, only_off, scores), scores)
-    # A margin prefers the modes a car's half-width from the edge: one 1.5 m left of the centre line (its cell
-    # y in [1, 2) is road, the one beside it is not) passes without a margin, not with 1 m; when no mode keeps the
-    # margin, the modes merely on the road are kept.
-    edge = torch.stack([x, torch.full((5,), 1.5)], -1)
-    modes, scores = torch.stack([edge, straight])[None], torch.tensor([[0.6, 0.4]])
-    assert torch.allclose(head.filter(tokens, modes, scores), scores)
-    head.margin_m = 1.0
-    assert head.on_road(tokens, modes, margin_cells=1).tolist() == [[False, True]]
-    assert torch.allclose(head.filter(tokens, modes, scores), torch.tensor([[0.0, 1.0]]))
-    assert torch.allclose(head.filter(tokens, modes[:, :1], scores[:, :1]), torch.ones(1, 1))
 
 
 def test_predict_drives_the_best_mode_left_on_the_road():
@@ -206,11 +196,9 @@ def test_the_agent_can_switch_the_filter_and_its_threshold_per_run():
     cameras = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras)
     run = {"data": {"pack": {"cameras": cameras}, "features": {"max_frames": 40}}}
     model = tiny_model(ON)
-    cfg = as_agent_config({"inference": {"drivable_filter": False, "drivable_threshold": 0.3,
-                                         "drivable_margin_m": 1.0}})
+    cfg = as_agent_config({"inference": {"drivable_filter": False, "drivable_threshold": 0.3}})
     build_agent(model, cfg, run)
     assert model.drivable_head.filter_modes is False and model.drivable_head.threshold == 0.3
-    assert model.drivable_head.margin_m == 1.0
     with pytest.raises(ConfigError, match="drivable_head"):
         build_agent(tiny_model(), cfg, run)
 

@@ -58,8 +58,6 @@ inference:
                                # the modes its drivable-area grid calls off-road (an error without the head)
   drivable_threshold: null     # null: the checkpoint's model.drivable_head.threshold; else the road probability
                                # below which a waypoint's cell is off-road
-  drivable_margin_m: null      # null: the checkpoint's model.drivable_head.margin_m; else the clearance (m) preferred
-                               # between a mode's waypoints and the off-road cells
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

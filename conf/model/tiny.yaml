@@ -98,8 +98,6 @@ drivable_head:               # not in the paper (docs/model.md, "Drivable area")
   loss_weight: 1.0
   filter_modes: true         # false: learn the grid, drive the decoder's own choice
   threshold: 0.5             # a cell below this road probability is off-road
-  margin_m: 0.0              # > 0: prefer modes whose waypoints keep this far from every off-road cell (else any
-                             # mode on the road)
   standardise_eps: 1.0e-5
   scan_input: false          # true: also read the LiDAR's BEV grid (needs data.features.scan_bev.enabled), §14
 

@@ -82,8 +82,7 @@ class LADDriveAgent:
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
             drivable = {"filter_modes": inference.get("drivable_filter"),
-                        "threshold": inference.get("drivable_threshold"),
-                        "margin_m": inference.get("drivable_margin_m")}
+                        "threshold": inference.get("drivable_threshold")}
             self.device = _device(str(inference["device"]))
             threads = int(inference["num_threads"])
         except KeyError as exc:
@@ -104,7 +103,7 @@ class LADDriveAgent:
                 continue
             head = getattr(self.model, "drivable_head", None)
             if head is None:
-                raise ConfigError("agent.inference.drivable_filter / drivable_threshold / drivable_margin_m is set "
+                raise ConfigError("agent.inference.drivable_filter / drivable_threshold is set "
                                   "but the model has no model.drivable_head")
             setattr(head, name, type(getattr(head, name))(value))
         self.model.to(self.device)

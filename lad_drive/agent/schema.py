@@ -62,7 +62,6 @@ class Inference:
     pack_weights: bool = MISSING
     drivable_filter: bool | None = MISSING
     drivable_threshold: float | None = MISSING
-    drivable_margin_m: float | None = MISSING
     device: str = MISSING
     num_threads: int = MISSING
 

@@ -11,8 +11,6 @@ mode is wanted stays the decoder's (and p̂'s) call; the head only says where th
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
@@ -33,7 +31,6 @@ class DrivableHead(TokenReadout):
                          extra_inputs=SCAN_BEV_CHANNELS * ROAD_BEV_CELLS**2 if self.scan_input else 0)
         self.filter_modes = bool(cfg.filter_modes)
         self.threshold = float(cfg.threshold)  # a waypoint's cell is off-road below this probability
-        self.margin_m = float(cfg.get("margin_m", 0.0))  # prefer modes this far from every off-road cell
         # Grid cells the head has learnt from: 0 means it never saw a grid (data without road_bev, e.g. the data
         # tools' generator), and such a head vetoes nothing.
         self.register_buffer("cells_seen", torch.zeros((), dtype=torch.float64))
@@ -58,15 +55,10 @@ class DrivableHead(TokenReadout):
             return logits.sum() * 0.0
         return nn.functional.binary_cross_entropy_with_logits(logits[known], road[known].float())
 
-    def on_road(self, tokens: torch.Tensor, modes: torch.Tensor, scan: torch.Tensor | None = None,
-                margin_cells: int = 0) -> torch.Tensor:
-        """Bool [F, K]: every waypoint of mode k [F, K, W, 2] (ego frame) lies on a cell the head calls drivable
-        — with ``margin_cells``, every cell within that many cells of it (a square) does; waypoints outside the grid
-        count as drivable (the head cannot tell)."""
+    def on_road(self, tokens: torch.Tensor, modes: torch.Tensor, scan: torch.Tensor | None = None) -> torch.Tensor:
+        """Bool [F, K]: every waypoint of mode k [F, K, W, 2] (ego frame) lies on a cell the head calls drivable;
+        waypoints outside the grid count as drivable (the head cannot tell)."""
         probs = self(tokens, scan).sigmoid()
-        if margin_cells > 0:  # the grid's road shrunk by the margin: a min-pool of the probabilities
-            k = 2 * int(margin_cells) + 1
-            probs = -nn.functional.max_pool2d(-probs[:, None], k, stride=1, padding=int(margin_cells))[:, 0]
         index = torch.floor((modes.float() - self.lo) / self.cell).long()
         inside = ((index >= 0) & (index < ROAD_BEV_CELLS)).all(-1)
         index = index.clamp(0, ROAD_BEV_CELLS - 1)
@@ -78,15 +70,10 @@ class DrivableHead(TokenReadout):
                scan: torch.Tensor | None = None) -> torch.Tensor:
         """The mode scores [F, K] with the modes that leave the road zeroed and the rest renormalised; a frame
         whose every mode leaves the road keeps its scores (the filter never leaves the car without a plan), and so
-        does every frame when the head never learnt a grid. With ``margin_m`` the modes that keep that far from
-        every off-road cell are preferred; a frame with none of them falls back to the modes merely on the road."""
+        does every frame when the head never learnt a grid."""
         if float(self.cells_seen) == 0.0:
             return scores
         keep = self.on_road(tokens, modes, scan)
-        margin_cells = math.ceil(self.margin_m / float(self.cell.min()) - 1e-9) if self.margin_m > 0.0 else 0
-        if margin_cells > 0:
-            clear = self.on_road(tokens, modes, scan, margin_cells)
-            keep = torch.where(clear.any(-1, keepdim=True), clear, keep)
         keep = keep | ~keep.any(-1, keepdim=True)
         kept = scores * keep
         return kept / kept.sum(-1, keepdim=True).clamp(min=1e-12)

@@ -146,7 +146,6 @@ class DrivableHead:
     threshold: float = MISSING
     standardise_eps: float = MISSING
     scan_input: bool = MISSING
-    margin_m: float = MISSING
 
 
 @dataclass
