@@ -167,37 +167,3 @@ def test_frame_changes_and_normalisation_stay_float32_under_bf16_autocast(parity
     assert z.dtype == torch.float32 and back.dtype == torch.float32
     torch.testing.assert_close(z, reference)
     torch.testing.assert_close(back, points, atol=1e-4, rtol=1e-5)
-
-
-def test_vision_context_gives_the_decoder_the_frames_own_tokens_as_extra_keys():
-    """``diffusion.vision_context``: the decoder's context is [readout, projected vision tokens of the frame] —
-    the scene reaches the trajectory one projection away, not only through the Q-Former and the LLM; changing
-    one frame's tokens then changes that frame's decoder context (and nothing else). Off, no such module exists."""
-    assert tiny_model().vision_context is None
-    model = tiny_model(["model.diffusion.vision_context=true"]).eval()
-    features, _ = random_batch(model)
-    with torch.no_grad():
-        tokens = model.encode_frames(features)
-        readout, context, _ = model.rows({**features, "vision_tokens": tokens})
-        assert context.shape == (readout.shape[0], 1 + tokens.shape[2], readout.shape[1])
-        torch.testing.assert_close(context[:, 0], readout)
-        changed = tokens.clone()
-        changed[0, 0] += torch.randn(changed.shape[2:])
-        _, context2, _ = model.rows({**features, "vision_tokens": changed})
-    moved = (context2 - context)[:, 1:].abs().flatten(1).amax(-1)   # the vision keys (the readout is causal)
-    assert moved[0] > 1e-2 and moved[1:].max() < 1e-6                # frame (0, 0)'s keys only
-
-
-def test_vision_context_dropout_turns_a_frame_into_the_single_context_decoder():
-    """``diffusion.vision_context_dropout``: in training, a dropped frame's vision keys are copies of h′, and
-    attention over identical keys returns h′'s value — the decoder sees exactly the paper's single context there;
-    evaluation never drops."""
-    model = tiny_model(["model.diffusion.vision_context=true", "model.diffusion.vision_context_dropout=1.0"])
-    features, _ = random_batch(model)
-    model.train()
-    readout, context, _ = model.rows(features)
-    torch.testing.assert_close(context, readout[:, None].expand_as(context))
-    model.eval()
-    with torch.no_grad():
-        readout, context, _ = model.rows(features)
-    assert (context[:, 1:] - readout[:, None]).abs().amax() > 1e-2

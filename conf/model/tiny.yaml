@@ -115,10 +115,6 @@ diffusion:
   ego_dim: 3                 # speed, sin dyaw, cos dyaw (contract C2)
   num_modes: 20              # placeholder anchors only; real K comes from anchors.npy
   intent_film: false         # true: z_si also scales/shifts every mode's features (FiLM) after the attention (not in the paper)
-  vision_context: false      # true: the frame's vision tokens (standardised when the Q-Former standardises them) are
-                             # further context keys of the decoder, one LayerNorm + projection away (not in the paper)
-  vision_context_dropout: 0.0  # share of training frames whose vision keys are replaced by copies of h′ (exactly the
-                               # single-context decoder there), so the trajectory cannot come from the scene alone
   context_film: false        # true: h′ (the visual-language context) also scales/shifts every mode's features (not in the paper)
   upstream_parity: false     # reproduce the released forward (FFN w/o residual, fixed box, [50, 0] @ 100 steps)
   deterministic: false       # true = zero noise at inference

@@ -61,7 +61,6 @@ class LADDriveModel(nn.Module):
                                           num_vision_tokens=int(getattr(self.vision_encoder, "num_tokens", 0)))
         self.action_decoder = ActionDecoder(cfg.action_decoder, hidden)
         self.chunk_size = int(cfg.vision_encoder.chunk_size)
-        self.vision_context = None  # diffusion.vision_context's projection (built with the decoder)
         self.heading_head = None
         hcfg = cfg.get("heading_head")
         if hcfg is not None and bool(hcfg.enabled):
@@ -111,13 +110,6 @@ class LADDriveModel(nn.Module):
                 raise ConfigError("an anchor lies outside anchor_stats.json normalisation box: rerun `lad-data anchors`")
         self.deterministic = bool(dcfg.deterministic)
         self.inference_seed = int(dcfg.inference_seed)
-        # Optional (not in the paper): the frame's own vision tokens as further context keys of the decoder, so
-        # the trajectory reads the scene one projection away instead of through the Q-Former and the LLM, where a
-        # CPU-sized model loses it (docs/results.md §9).
-        if bool(dcfg.get("vision_context", False)):
-            vision_dim = int(self.cfg.vision_encoder.embed_dim)
-            self.vision_context = nn.Sequential(nn.LayerNorm(vision_dim), nn.Linear(vision_dim, hidden))
-            self.vision_context_dropout = float(dcfg.get("vision_context_dropout", 0.0))
 
     def _load_encoder_weights(self, vcfg):
         """``model.vision_encoder.checkpoint`` (None when unset and not required)."""
@@ -216,27 +208,16 @@ class LADDriveModel(nn.Module):
     def rows(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per valid frame: the LLM readout [N, H], the decoder context [N, M, H] and the ego status [N, E], in
         float32 — what :meth:`heads_from_rows` takes (frames in ``frame_mask`` order)."""
-        if self.vision_context is not None and "vision_tokens" not in features:
-            features = {**features, "vision_tokens": self.encode_frames(features)}  # encoded once for all readers
         readout, query_states = self._backbone(features)
         valid = features["frame_mask"]
         readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
         context = readout[:, None] if self.cfg.get("diffusion") is None or self.cfg.diffusion.context == "single" \
             else query_states
-        if self.vision_context is not None:
-            tokens = self.qformer.standardise(self.encode_frames(features)[valid].float())
-            keys = self.vision_context(tokens)
-            if self.training and self.vision_context_dropout > 0.0:
-                # A dropped frame's vision keys become copies of h′: attention over identical keys returns h′'s
-                # value exactly, so those frames train the paper's single-context decoder (it must use p̂).
-                drop = torch.rand(keys.shape[0], device=keys.device) < self.vision_context_dropout
-                keys = torch.where(drop[:, None, None], context[:, :1].expand_as(keys), keys)
-            context = torch.cat([context, keys], dim=1)
         return readout, context, features["ego_status"][valid].float()
 
     def _with_tokens(self, features: dict) -> dict:
         """``features`` with the vision tokens computed once, for the paths that read them besides the Q-Former."""
-        if self.heading_head is None and self.vision_context is None and self.drivable_head is None:
+        if self.heading_head is None and self.drivable_head is None:
             return features
         return {**features, "vision_tokens": self.encode_frames(features)}
 

@@ -203,8 +203,6 @@ class Diffusion:
     ego_dim: int = MISSING
     num_modes: int = MISSING
     intent_film: bool = MISSING
-    vision_context: bool = MISSING
-    vision_context_dropout: float = MISSING
     context_film: bool = MISSING
     upstream_parity: bool = MISSING
     deterministic: bool = MISSING
