@@ -79,10 +79,7 @@ pretrain:
   lateral_target: false           # true: also regress the augmentation's sideways shift (needs heading_target and
                                   # data.features.augment.yaw.shifts_m), for model.heading_head.lateral
   lateral_scale_m: 1.0            # the lateral target is s / scale
-  road_target: false              # true: also learn the drivable share of each BEV cell (the shards' road_bev,
-                                  # embedded data only), so the frozen tokens carry it for model.drivable_head
-  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, lane: 0.5, heading: 1.0, lateral: 1.0,
-                 road: 1.0}
+  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, lane: 0.5, heading: 1.0, lateral: 1.0}
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 

@@ -140,26 +140,6 @@ def test_the_world_records_the_drivable_area_the_route_runs_on(tmp_path):
     assert car == 1 and 0.05 < grid.mean() < 0.95  # the car is on the road, and the grid is not all road
 
 
-def test_the_encoder_pretraining_can_learn_the_drivable_share_of_its_bev_cells():
-    """``pretrain.road_target``: the occupancy cells' queries also read how much of their 4 m cell is road (the
-    32 × 32 grid pooled to the 8 × 8 BEV), so the frozen tokens carry what the drivable head reads."""
-    from lad_drive.errors import ConfigError
-    from lad_drive.training.pretrain_encoder import PerceptionHeads, PerceptionTargets
-
-    targets = PerceptionTargets(ROAD_BEV_LO, (24.0, 16.0), 8, road=True)
-    grid = np.zeros((2, ROAD_BEV_CELLS, ROAD_BEV_CELLS), np.float32)
-    grid[:, :, 16:18] = 1.0  # a 2 m wide strip at y in [0, 2): half of the BEV column y in [0, 4)
-    share = targets({"road_bev": grid}, 2)["road_share"]
-    assert share.shape == (2, 8, 8) and torch.allclose(share[:, :, 4], torch.full((2, 8), 0.5))
-    assert float(share.sum()) == pytest.approx(2 * 8 * 0.5)
-    assert torch.isnan(targets({}, 2)["road_share"]).all()  # LMDrive data: unknown, no loss
-    with pytest.raises(ConfigError, match="road_target"):
-        PerceptionTargets([-8, -16], [40, 16], 8, road=True)({"road_bev": grid}, 2)
-    plain, road = PerceptionHeads(16, 8, 2, 32, 0.02, 3), PerceptionHeads(16, 8, 2, 32, 0.02, 3, road=True)
-    assert road.num_queries == plain.num_queries and "road" not in plain(torch.zeros(2, 7, 16))
-    assert road(torch.zeros(2, 7, 16))["road"].shape == (2, 8, 8)
-
-
 def test_the_head_is_clipped_apart_so_the_planner_trains_as_without_it():
     """Global-norm clipping over every weight let the head's large BCE gradients shrink the planner's updates (a
     run with the head trained a different planner, docs/results.md §13): the system clips the head on its own."""

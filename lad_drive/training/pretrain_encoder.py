@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from lad_drive.constants import NUM_WAYPOINTS, ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO, ROUTE_AHEAD_M
+from lad_drive.constants import NUM_WAYPOINTS, ROUTE_AHEAD_M
 from lad_drive.data.frames import grid_centres
 from lad_drive.errors import ConfigError
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
@@ -42,9 +42,8 @@ class PerceptionTargets:
     """
 
     def __init__(self, range_lo: Sequence[float], range_hi: Sequence[float], cells: int,
-                 junction_bins_m: Sequence[float] = (), lane_points: int = 0, road: bool = False):
+                 junction_bins_m: Sequence[float] = (), lane_points: int = 0):
         self.lane_points = int(lane_points)
-        self.road = bool(road)
         self.junction_edges = np.asarray(junction_bins_m, dtype=np.float64)
         self.lo = np.asarray(range_lo, dtype=np.float64)
         self.hi = np.asarray(range_hi, dtype=np.float64)
@@ -53,10 +52,6 @@ class PerceptionTargets:
             raise ConfigError("pretrain.bev: need cells >= 1 and range_hi > range_lo")
         self.size = (self.hi - self.lo) / self.cells
         self.centres = grid_centres(self.lo, self.hi, self.cells)  # [G,G,2]
-        if self.road and not (np.allclose(self.lo, ROAD_BEV_LO) and np.allclose(self.hi, ROAD_BEV_HI)
-                              and ROAD_BEV_CELLS % self.cells == 0):
-            raise ConfigError(f"pretrain.road_target needs pretrain.bev to cover {ROAD_BEV_LO}..{ROAD_BEV_HI} with "
-                              f"cells dividing {ROAD_BEV_CELLS}")
 
     def occupancy(self, actors: np.ndarray) -> np.ndarray:
         grid = np.zeros((self.cells, self.cells), dtype=np.float32)
@@ -71,15 +66,6 @@ class PerceptionTargets:
                 grid[idx[0], idx[1]] = 1.0
         return grid
 
-    def road_share(self, road_bev, num_frames: int) -> np.ndarray:
-        """float [T, G, G]: the drivable share of each BEV cell, pooled from the clip's ``road_bev`` grids (NaN
-        where unknown); the BEV grid covers the ROAD_BEV range in whole cells of it (checked at construction)."""
-        if road_bev is None:
-            return np.full((num_frames, self.cells, self.cells), np.nan, np.float32)
-        k = ROAD_BEV_CELLS // self.cells
-        grids = np.asarray(road_bev, np.float32)[:num_frames]
-        return grids.reshape(len(grids), self.cells, k, self.cells, k).mean(axis=(2, 4))
-
     def __call__(self, clip: Mapping[str, Any], num_frames: int) -> dict[str, torch.Tensor]:
         actors = clip.get("actors") or [np.zeros((0, 7), np.float32)] * num_frames
         occ = np.stack([self.occupancy(a) for a in list(actors)[:num_frames]])
@@ -88,8 +74,6 @@ class PerceptionTargets:
         junction = np.where(np.isnan(distance), -1, np.digitize(distance, self.junction_edges)).astype(np.int64)
         out = {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light),
                "junction_bin": torch.from_numpy(junction)}
-        if self.road:
-            out["road_share"] = torch.from_numpy(self.road_share(clip.get("road_bev"), num_frames))
         if self.lane_points:
             lane = np.asarray(clip.get("route_ahead", np.full((num_frames, self.lane_points, 2), np.nan)),
                               dtype=np.float32)[:num_frames]
@@ -105,8 +89,7 @@ class PerceptionHeads(nn.Module):
     the encoder tokens."""
 
     def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float,
-                 junction_classes: int, lane_points: int = 0, heading: bool = False, lateral: bool = False,
-                 road: bool = False):
+                 junction_classes: int, lane_points: int = 0, heading: bool = False, lateral: bool = False):
         super().__init__()
         self.cells = cells
         self.lane_points = int(lane_points)
@@ -127,8 +110,6 @@ class PerceptionHeads(nn.Module):
         if lateral and not self.has_heading:
             raise ValueError("the lateral target is read from the heading query: it needs heading=True")
         self.lateral = nn.Linear(embed_dim, 1) if lateral else None
-        # The drivable share of each BEV cell, read from the occupancy cells' queries (built only when asked for).
-        self.road = nn.Linear(embed_dim, 1) if road else None
 
     def forward(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
         q = self.decoder(self.queries.expand(tokens.shape[0], -1, -1).to(tokens.dtype), tokens)
@@ -140,8 +121,6 @@ class PerceptionHeads(nn.Module):
                if self.lane is not None else {}),
             **({"heading": self.heading(q[:, -3]).squeeze(-1)} if self.heading is not None else {}),
             **({"lateral": self.lateral(q[:, -3]).squeeze(-1)} if self.lateral is not None else {}),
-            **({"road": self.road(q[:, :g2]).squeeze(-1).view(-1, self.cells, self.cells)}
-               if self.road is not None else {}),
             "light": self.light(q[:, -2]),
             "junction": self.junction(q[:, -1]),
         }
@@ -173,8 +152,7 @@ class EncoderPretrainSystem(pl.LightningModule):
         self.heads = PerceptionHeads(int(self.encoder.embed_dim), int(cfg.bev.cells), int(cfg.head.num_heads),
                                      int(cfg.head.ffn_dim), float(cfg.head.init_std),
                                      len(cfg.get("junction_bins_m", [])) + 1, int(cfg.get("lane_points", 0)),
-                                     bool(cfg.get("heading_target", False)), bool(cfg.get("lateral_target", False)),
-                                     bool(cfg.get("road_target", False)))
+                                     bool(cfg.get("heading_target", False)), bool(cfg.get("lateral_target", False)))
         self.heading_scale = math.radians(float(cfg.get("heading_scale_deg", 8.0)))
         self.lateral_scale = float(cfg.get("lateral_scale_m", 1.0))
         self.views = list(self.encoder.views)
@@ -223,16 +201,6 @@ class EncoderPretrainSystem(pl.LightningModule):
             for i, metres in enumerate(ROUTE_AHEAD_M[: lateral.shape[1]]):
                 extra_metrics[f"lane_lateral_error_{metres:g}m"] = (
                     (err[:, i, 1] * lateral[:, i]).sum() / lateral[:, i].sum().clamp(min=1)).detach()
-        if self.heads.road is not None:
-            share = targets["road_share"].flatten(0, 1)[flat].float()
-            known_cells = torch.isfinite(share)
-            if bool(known_cells.any()):
-                terms["loss_road"] = float(w.get("road", 0.0)) * F.binary_cross_entropy_with_logits(
-                    out["road"].float()[known_cells], share[known_cells])
-                road_hit = ((out["road"].float() > 0) == (share > 0.5))[known_cells].float()
-                extra_metrics["road_accuracy"] = road_hit.mean().detach()
-            else:
-                terms["loss_road"] = out["road"].sum() * 0.0
         if self.heads.heading is not None:
             offset = targets["heading_offset"].flatten(0, 1)[flat].float()
             terms["loss_heading"] = float(w.get("heading", 0.0)) * F.smooth_l1_loss(
@@ -340,8 +308,7 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     datamodule = ClipDataModule(data_cfg, tokenizer, seed=int(cfg.seed),
                                 extra_targets=PerceptionTargets(bev.range_lo, bev.range_hi, bev.cells,
                                                                 pcfg.get("junction_bins_m", []),
-                                                                int(pcfg.get("lane_points", 0)),
-                                                                bool(pcfg.get("road_target", False))))
+                                                                int(pcfg.get("lane_points", 0))))
     if int(pcfg.get("decoded_passes", 0)):
         from lad_drive.data.replay import DecodedReplay
 
