@@ -30,7 +30,6 @@ from lad_drive.models.vision import build_vision_encoder, encode_valid_frames
 KINDS = ("diffusion", "regression")
 
 
-
 def _frame_matrix(convert) -> torch.Tensor:
     """Matrix M of a linear frame conversion (row vectors: p_out = p_in @ M), taken from lad_drive.data.frames."""
     return torch.from_numpy(np.asarray(convert(np.eye(2)), dtype=np.float32))
