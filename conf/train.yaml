@@ -76,10 +76,7 @@ pretrain:
                                   # from the expert's heading; needs data.features.augment.yaw), so the frozen tokens
                                   # carry it for model.heading_head (docs/results.md §10)
   heading_scale_deg: 8.0          # the heading target is δ / scale
-  lateral_target: false           # true: also regress the augmentation's sideways shift (needs heading_target and
-                                  # data.features.augment.yaw.shifts_m), for model.heading_head.lateral
-  lateral_scale_m: 1.0            # the lateral target is s / scale
-  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, lane: 0.5, heading: 1.0, lateral: 1.0}
+  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, lane: 0.5, heading: 1.0}
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 

@@ -301,7 +301,7 @@ def _stage_cache_features(cfg: DictConfig, state: PipelineState) -> str:
     """Encode every clip once with the frozen encoder (``lad-data cache-features``): training then reads encoder
     tokens instead of decoding cameras and LiDAR and running the encoder at every step. Up to date for the same
     encoder bytes, shards, encoder architecture, features and augmented views (mirrored, yaw-rotated)."""
-    from lad_drive.data.yaw_rotation import augment_poses
+    from lad_drive.data.yaw_rotation import yaw_offsets
     from lad_drive.training.feature_cache import build_feature_cache, cache_needs_mirrored
 
     out = Path(str(cfg.pipeline.feature_cache_dir))
@@ -309,7 +309,9 @@ def _stage_cache_features(cfg: DictConfig, state: PipelineState) -> str:
     features = {k: v for k, v in _plain(cfg.data.features).items() if k != "augment"}
     inputs = {"shards": _shards_fingerprint(cfg, state), "encoder_weights": _encoder_fingerprint(cfg, state),
               "encoder": encoder, "features": features, "mirrored": cache_needs_mirrored(cfg),
-              "augment_poses": [list(pose) for pose in augment_poses(cfg.data.features)]}
+              # (δ degrees, 0) pairs: the form this entry took while a view could also be shifted sideways, kept
+              # so that the caches made then are still up to date
+              "augment_poses": [[d, 0.0] for d in yaw_offsets(cfg.data.features)]}
     fingerprint = digest(inputs)
     if _skip(cfg) and is_current([out, out / "manifest.json"], fingerprint):
         state.features_dir = str(out)

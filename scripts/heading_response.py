@@ -8,11 +8,7 @@ of 1 means the model steers back exactly as the expert's path asks, 0 that it ig
 is the same for every δ (paired). Last line: how far the endpoints move when every camera is black (0 = the
 trajectory does not come from the images).
 
-    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8] [--shifts -1 1] [--yaw-history -8 8] [--probe 8]
-                                            [--decompose 8]
-
-``--shifts``: the same for a car moved sideways by s metres (+ = left; LiDAR and path moved, cameras unchanged,
-as ``augment.yaw.shifts_m`` does): the expert's endpoint moves by −s, a response of 1 steers back to it.
+    python scripts/heading_response.py CKPT [--offsets -8 -4 4 8] [--yaw-history -8 8] [--probe 8] [--decompose 8]
 
 ``--yaw-history``: the sensors unchanged, but the ego status says the car has turned by δ over its window (a
 linear ramp of the yaw): how much of the trajectory follows the car's own recent turning rather than the road
@@ -141,7 +137,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
     parser.add_argument("--offsets", type=float, nargs="+", default=[-8.0, -4.0, 4.0, 8.0], help="degrees, + = left")
-    parser.add_argument("--shifts", type=float, nargs="*", default=[], help="metres, + = the car moved left")
     parser.add_argument("--fov", type=float, default=100.0, help="the raw cameras' horizontal FOV (degrees)")
     parser.add_argument("--yaw-history", type=float, nargs="*", default=[], help="degrees turned over the window")
     parser.add_argument("--probe", type=float, default=None, metavar="DEG",
@@ -171,13 +166,6 @@ def main() -> None:
         pred, true = endpoints(model, data_cfg, turned_by(degrees), args.seed)
         expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
         print(f"{degrees:+10.1f} {expert_shift:+15.2f} {model_shift:+14.2f} {model_shift / expert_shift:9.2f}")
-
-    for metres in args.shifts:
-        pred, true = endpoints(model, data_cfg, lambda raw, m=metres: rotate_clip(decode_clip(raw), 0.0, focal, shift_m=m),
-                               args.seed)
-        expert_shift, model_shift = float(np.mean(true - base_true)), float(np.mean(pred - base_pred))
-        print(f"shift {metres:+5.2f} m: expert endpoint {expert_shift:+.2f} m, model {model_shift:+.2f} m, "
-              f"response {model_shift / expert_shift:.2f}")
 
     if args.decompose is not None:
         decompose(model, data_cfg, focal, args.decompose, base_pred, base_true, args.seed)

@@ -124,25 +124,3 @@ def test_only_training_rotates_at_the_configured_rate():
     with pytest.raises(ConfigError, match="probability"):
         yaw_offsets(features_cfg(1.5))
 
-
-def test_a_sideways_shift_moves_the_lidar_and_the_path_not_the_cameras():
-    """The car 1 m left of the expert: every LiDAR point and future position is 1 m further right, the cameras keep
-    the expert's view (a shift would need depth), the target carries the shift."""
-    clip = {"waypoints": np.array([[[2.0, 0.0], [4.0, 0.5]]], np.float32),
-            "lidar": [np.array([[5.0, 2.0, 0.1, 0.5]], np.float32)],
-            "rgb_front": np.arange(2 * 4 * 4 * 3, dtype=np.uint8).reshape(2, 4, 4, 3)}
-    moved = rotate_clip(clip, 0.0, None, shift_m=1.0)
-    np.testing.assert_allclose(moved["waypoints"], clip["waypoints"] - np.array([0.0, 1.0], np.float32))
-    np.testing.assert_allclose(moved["lidar"][0], [[5.0, 1.0, 0.1, 0.5]])
-    assert moved["rgb_front"] is clip["rgb_front"] and moved["lateral_offset"] == 1.0
-    assert moved["yaw_offset"] == 0.0
-
-
-def test_the_augmented_poses_are_the_offsets_then_the_shifts():
-    from lad_drive.data.yaw_rotation import augment_poses
-
-    cfg = {"augment": {"yaw": {"probability": 0.5, "offsets_deg": [-8.0, 8.0], "shifts_m": [-1.0, 1.0]}}}
-    assert augment_poses(cfg) == ((-8.0, 0.0), (8.0, 0.0), (0.0, -1.0), (0.0, 1.0))
-    assert augment_poses({"augment": {"yaw": {**cfg["augment"]["yaw"], "probability": 0.0}}}) == ()
-    with pytest.raises(ConfigError, match="shifts_m"):
-        augment_poses({"augment": {"yaw": {**cfg["augment"]["yaw"], "shifts_m": [0.0]}}})

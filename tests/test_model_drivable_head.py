@@ -120,8 +120,6 @@ def test_the_grid_turns_with_the_sensors_and_mirrors_with_the_drive():
         -10.5 * math.sin(math.radians(20)) + 4.5 * math.cos(math.radians(20))
     assert turned[0, int(math.floor(x - ROAD_BEV_LO[0])), int(math.floor(y - ROAD_BEV_LO[1]))] == 1.0
     assert np.isnan(turned).any() and np.nansum(turned) >= 1.0  # corners turned in from outside are unknown
-    shifted = move_grid(grid, 0.0, shift_m=1.0)  # the car moved 1 m left: the point is 1 m further right
-    assert shifted[0, i, j - 1] == 1.0
     mirrored = mirror_clip({"road_bev": grid})["road_bev"]
     assert mirrored[0, i, int(-4 - ROAD_BEV_LO[1]) - 1] == 1.0  # y = 4.5 -> -4.5
 

@@ -77,13 +77,6 @@ def test_the_heading_target_adds_one_query_and_needs_rotated_clips():
         pretrain_encoder(cfg)
     assert OmegaConf.select(cfg, "pretrain.loss_weights.heading") == 1.0
     assert compose(["experiment=tiny"]).pretrain.heading_target, "the embedded default pretrains the heading target"
-    # The sideways shift is read from the heading query: one more output, no more queries.
-    moved = PerceptionHeads(16, 8, 2, 32, 0.02, 3, heading=True, lateral=True)
-    assert moved.num_queries == turned.num_queries and moved(torch.zeros(2, 7, 16))["lateral"].shape == (2,)
-    with pytest.raises(ValueError, match="heading"):
-        PerceptionHeads(16, 8, 2, 32, 0.02, 3, lateral=True)
-    with pytest.raises(ConfigError, match="shifts_m"):
-        pretrain_encoder(compose(["experiment=tiny", "pretrain.lateral_target=true"]))
 
 
 def test_the_pretraining_recipe_names_what_the_encoder_weights_depend_on(tmp_path):

@@ -182,8 +182,7 @@ def test_paraphrases_change_only_the_words(tmp_path):
     write_split(tmp_path, "train", 4, 3, clip_fn=real_wording)
     write_split(tmp_path, "val", 2, 3)
     features = OmegaConf.to_container(feature_cfg())
-    features["augment"]["yaw"] = {"probability": 0.5, "offsets_deg": [-4.0, 4.0], "shifts_m": [],
-                                  "camera_fov_deg": 100.0}
+    features["augment"]["yaw"] = {"probability": 0.5, "offsets_deg": [-4.0, 4.0], "camera_fov_deg": 100.0}
 
     def batches(p):
         cfg = data_cfg(tmp_path, shards_dir=str(tmp_path))

@@ -71,6 +71,4 @@ features:
                               # back to it (lad_drive/data/yaw_rotation.py; exact for cameras and LiDAR)
       probability: 0.0        # share of training windows rotated (> 0 caches the rotated tokens of every offset)
       offsets_deg: [-8.0, -4.0, 4.0, 8.0]   # + = turned left
-      shifts_m: []            # sideways shifts (m, + = the car left of the expert's path): exact for the LiDAR, the
-                              # cameras keep the expert's view; each is one more cached token set
       camera_fov_deg: 100.0   # horizontal FOV of the raw cameras (conf/sim/sensors.yaml, LMDrive: 100)

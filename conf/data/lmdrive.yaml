@@ -53,5 +53,4 @@ features:
     yaw:                      # the car's heading turned by an offset (lad_drive/data/yaw_rotation.py; docs/data.md)
       probability: 0.0
       offsets_deg: [-8.0, -4.0, 4.0, 8.0]   # + = turned left
-      shifts_m: []            # sideways shifts (m, + = left; LiDAR exact, cameras unchanged)
       camera_fov_deg: 100.0   # LMDrive's cameras

@@ -83,10 +83,6 @@ heading_head:                # not in the paper (docs/model.md, "Heading correct
   hidden_dim: 64
   scale_deg: 8.0             # δ is regressed as δ / scale (order 1 for the augmentation's ±4°/±8°)
   max_correction_deg: 15.0   # the turn applied at inference is clamped to ±this
-  lateral: false             # also read ŝ, the car's sideways offset from the expert's path (needs
-                             # data.features.augment.yaw.shifts_m), and move the decoded trajectory by it
-  lateral_scale_m: 1.0       # ŝ is regressed as s / scale
-  max_lateral_m: 2.0         # the sideways move applied at inference is clamped to ±this
   loss_weight: 1.0
   standardise_eps: 1.0e-5    # of the per-(token, channel) standardisation by the training frames' running statistics
 

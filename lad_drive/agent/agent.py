@@ -44,7 +44,6 @@ class TickInfo:
     mode_scores: np.ndarray | None = None  # [K]
     action_probs: np.ndarray | None = None  # [6]
     heading_correction: float | None = None  # rad, model.heading_head's turn of the trajectory (None without one)
-    lateral_correction: float | None = None  # m, its sideways move (None without model.heading_head.lateral)
     decision: ControlDecision | None = None
     control: Control | None = None
     safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
@@ -171,7 +170,7 @@ class LADDriveAgent:
         with self._autocast():
             out = self.model.predict(features, generator=self.generator, last_frame_only=True)
         result = {"trajectory": out["trajectory"][0, -1].float().cpu().numpy()}
-        for key in ("modes", "mode_scores", "action_probs", "heading_correction", "lateral_correction"):
+        for key in ("modes", "mode_scores", "action_probs", "heading_correction"):
             if key in out and out[key] is not None:
                 result[key] = out[key][0, -1].float().cpu().numpy()
         return result
@@ -227,9 +226,8 @@ class LADDriveAgent:
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
         info.action_probs = prediction.get("action_probs")
-        for key in ("heading_correction", "lateral_correction"):
-            if key in prediction:
-                setattr(info, key, float(prediction[key]))
+        if "heading_correction" in prediction:
+            info.heading_correction = float(prediction["heading_correction"])
         info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
         if self.safety_brake.obstacle_ahead(frame.get("lidar"), info.trajectory, float(frame["speed"])):
             info.safety_brake = True

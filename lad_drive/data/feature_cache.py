@@ -68,16 +68,14 @@ def decode_feature_clip(sample: dict) -> dict:
 
 
 def write_cache_manifest(out_dir: Path, shards: Iterable[dict], encoder_sha256: str, source: dict,
-                         mirrored: bool = False, yaw_offsets_deg: Iterable[float] = (),
-                         lateral_shifts_m: Iterable[float] = ()) -> Path:
+                         mirrored: bool = False, yaw_offsets_deg: Iterable[float] = ()) -> Path:
     """The cache's manifest: its encoder, and which augmented tokens each training clip holds (``vision_tokens_yaw``:
-    one per yaw offset, then one per lateral shift)."""
+    one per yaw offset)."""
     manifest = {
         "schema": CACHE_SCHEMA,
         "encoder_sha256": encoder_sha256,
         "mirrored": bool(mirrored),
         "yaw_offsets_deg": [float(d) for d in yaw_offsets_deg],
-        "lateral_shifts_m": [float(m) for m in lateral_shifts_m],
         "shards": list(shards),
         "source": source,
     }

@@ -28,7 +28,7 @@ from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
 from lad_drive.data.paraphrase import Paraphraser
 from lad_drive.data.scan_bev import SCAN_BEV, ScanBevSpec
-from lad_drive.data.yaw_rotation import augment_poses, choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
+from lad_drive.data.yaw_rotation import choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 
@@ -151,7 +151,6 @@ class ClipFeatureBuilder:
         self._paraphraser = Paraphraser() if train and self.paraphrase_probability > 0.0 else None
         self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
         self.yaw_offsets = yaw_offsets(cfg)
-        self.poses = augment_poses(cfg)  # (δ degrees, shift metres) of every augmented view, the cache's order
         yaw_cfg = select(augment, "yaw", {}) or {}
         self.yaw_probability = float(select(yaw_cfg, "probability", 0.0) or 0.0)
         self.yaw_focal_px = None
@@ -221,17 +220,15 @@ class ClipFeatureBuilder:
 
     def maybe_rotate(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
         """In training, with probability ``augment.yaw.probability``, the clip seen with the car's heading turned by
-        one of ``augment.yaw.offsets_deg`` or moved sideways by one of ``augment.yaw.shifts_m``
-        (lad_drive.data.yaw_rotation): the road at an angle, or from beside the lane, and the expert's path back to
-        it. Validation and the agent never rotate."""
-        if not (self.train and self.poses):
+        one of ``augment.yaw.offsets_deg`` (lad_drive.data.yaw_rotation): the road at an angle and the expert's
+        path back to it. Validation and the agent never rotate."""
+        if not (self.train and self.yaw_offsets):
             return clip
         draw, pick = (float(v) for v in torch.rand(2, generator=generator))
-        index = choose_offset(self.poses, self.yaw_probability, draw, pick)
+        index = choose_offset(self.yaw_offsets, self.yaw_probability, draw, pick)
         if index is None:
             return clip
-        degrees, shift = self.poses[index]
-        return rotate_clip(clip, math.radians(degrees), self.yaw_focal_px, token_index=index, shift_m=shift)
+        return rotate_clip(clip, math.radians(self.yaw_offsets[index]), self.yaw_focal_px, token_index=index)
 
     def features(self, clip: Mapping[str, Any], generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Model inputs of one clip; keys and shapes of contract C2 without the batch dimension."""
@@ -320,7 +317,6 @@ class ClipFeatureBuilder:
         end_flag = np.zeros(t, dtype=np.int64)
         end_flag[-1] = 1
         heading_offset = np.full(t, float(clip.get("yaw_offset", 0.0)), dtype=np.float32)
-        lateral_offset = np.full(t, float(clip.get("lateral_offset", 0.0)), dtype=np.float32)
         road = clip.get("road_bev")
         road = np.full((t, ROAD_BEV_CELLS, ROAD_BEV_CELLS), np.nan, np.float32) if road is None else \
             np.asarray(road[:t], dtype=np.float32)
@@ -331,7 +327,6 @@ class ClipFeatureBuilder:
             "longitudinal_action": torch.from_numpy(longitudinal),
             "end_flag": torch.from_numpy(end_flag),
             "heading_offset": torch.from_numpy(heading_offset),  # the yaw augmentation's δ (rad), 0 when unrotated
-            "lateral_offset": torch.from_numpy(lateral_offset),  # its sideways shift (m, + = left), 0 when unshifted
             "road_bev": torch.from_numpy(np.ascontiguousarray(road)),  # drivable area (1 = road; NaN: unknown)
         }
 

@@ -32,7 +32,6 @@ class Generate:
 class Yaw:
     probability: float = MISSING
     offsets_deg: list[float] = MISSING
-    shifts_m: list[float] = MISSING
     camera_fov_deg: float = MISSING
 
 

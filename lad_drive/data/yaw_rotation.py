@@ -8,9 +8,8 @@ straight two-lane road left at 12° with p̂ = LANEFOLLOW 0.99). Rotating the se
 exact for cameras (a homography, whatever the depth: K·R·K⁻¹) and for the LiDAR (a rotation of the points), and
 the expert's future positions are the same points in the turned frame — the way back to the lane — so the
 augmented clip is a true demonstration of turning back, with no simulator in the loop (the "shifted and rotated
-views" of Bojarski et al., "End to end learning for self-driving cars", 2016). A lateral shift (``shifts_m``: the car
-beside the expert's path, the failure left once the heading is read, docs/results.md §10) is exact for the LiDAR
-and the expert's path, not for the cameras, which would need depth and keep the expert's view.
+views" of Bojarski et al., "End to end learning for self-driving cars", 2016, rotation part only: a lateral shift
+would need depth for the cameras, and one exact for the LiDAR alone measured worse, docs/results.md §11).
 
 The rotation turns the car by δ counter-clockwise (left, the project's yaw sign) about its own origin; camera mount
 offsets (≈ 1.3 m ahead) make that a 0.2 m shift for 8°, which is neglected. Works on C1 clips and on feature-cache
@@ -34,7 +33,6 @@ from lad_drive.data.sensors import CameraSizes
 from lad_drive.errors import ConfigError
 
 YAW_TOKENS = "vision_tokens_yaw"
-MAX_SHIFT_M = 5.0  # a larger lateral shift leaves a lane-sized road: no demonstration of anything
 
 
 def view_focal_lengths(sizes: CameraSizes, fov_deg: float) -> dict[str, float]:
@@ -75,15 +73,14 @@ def rotate_images(images: np.ndarray, delta_rad: float, focal_px: float) -> np.n
                                          borderMode=cv2.BORDER_REPLICATE) for frame in images])
 
 
-def move_grid(grids: np.ndarray, delta_rad: float, shift_m: float = 0.0) -> np.ndarray:
+def move_grid(grids: np.ndarray, delta_rad: float) -> np.ndarray:
     """Ego-frame grids [..., C, C] (ROAD_BEV_LO … ROAD_BEV_HI, row = x, column = y; e.g. [T, C, C] road grids or
-    [T, channels, C, C] scan grids) seen from the car turned left by ``delta_rad`` and moved ``shift_m`` to the
-    left: each new cell takes the old cell under its centre (nearest); cells whose centre falls outside the old grid
-    are NaN (unknown)."""
+    [T, channels, C, C] scan grids) seen from the car turned left by ``delta_rad``: each new cell takes the old cell
+    under its centre (nearest); cells whose centre falls outside the old grid are NaN (unknown)."""
     grids = np.asarray(grids, dtype=np.float32)
     cells = grids.shape[-1]
     centres = grid_centres(ROAD_BEV_LO, ROAD_BEV_HI, cells)
-    old = rotate_xy(centres, -delta_rad) + np.array([0.0, shift_m])  # where each new centre was (the inverse move)
+    old = rotate_xy(centres, -delta_rad)  # where each new centre was (the inverse turn)
     index, inside = grid_cells(old, ROAD_BEV_LO, ROAD_BEV_HI, cells)
     index = np.clip(index, 0, cells - 1)
     out = grids[..., index[..., 0], index[..., 1]]
@@ -105,35 +102,26 @@ def rotate_xy(array: np.ndarray, delta_rad: float) -> np.ndarray:
 
 
 def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str, float] | None,
-                token_index: int | None = None, shift_m: float = 0.0) -> dict[str, Any]:
-    """The clip of the same drive with the car moved ``shift_m`` to the left of the expert's path and its heading
-    turned left by ``delta_rad`` (a new dict): every point p of the expert's frame is R(−δ)·(p − (0, shift)).
+                token_index: int | None = None) -> dict[str, Any]:
+    """The clip of the same drive with the car's heading turned left by ``delta_rad`` (a new dict): every point p of
+    the expert's frame is R(−δ)·p.
 
-    Cameras by their homography (``focal_px`` per view; a shift leaves them as they are, see below), LiDAR points
-    and actor boxes moved, the waypoints, the target point and the route ahead moved (the same places, seen from
-    the moved car), ``yaw_offset`` += δ and ``lateral_offset`` += shift. The ego status reads yaw changes only, so
-    it is unchanged; labels stay: the manoeuvre is the same. A feature-cache clip takes the cached tokens of pose
-    ``token_index`` instead of transforming sensors.
-
-    A shift is exact for the LiDAR (a translation of the points) but not for the cameras, which would need depth:
-    they keep the expert's view, so what learns the shift reads it from the LiDAR."""
+    Cameras by their homography (``focal_px`` per view), LiDAR points and actor boxes turned, the waypoints, the
+    target point and the route ahead turned (the same places, seen from the turned car) and ``yaw_offset`` += δ.
+    The ego status reads yaw changes only, so it is unchanged; labels stay: the manoeuvre is the same. A
+    feature-cache clip takes the cached tokens of offset ``token_index`` instead of turning sensors."""
     out = dict(clip)
     out["yaw_offset"] = float(clip.get("yaw_offset", 0.0)) + delta_rad  # the window's rotation: model.heading_head's target
-    out["lateral_offset"] = float(clip.get("lateral_offset", 0.0)) + float(shift_m)
 
     def move(points: np.ndarray) -> np.ndarray:
-        points = np.asarray(points)
-        if shift_m and points.size:
-            points = np.array(points, copy=True)
-            points[..., 1] = points[..., 1] - shift_m
-        return rotate_xy(points, delta_rad)
+        return rotate_xy(np.asarray(points), delta_rad)
 
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = move(clip[name])
     for name in ("road_bev", "scan_bev"):  # the drivable-area grids [T, C, C] and the LiDAR's [T, channels, C, C]
         if clip.get(name) is not None:
-            out[name] = move_grid(clip[name], delta_rad, shift_m)
+            out[name] = move_grid(clip[name], delta_rad)
     if clip.get("lidar") is not None:
         out["lidar"] = [move(points) for points in clip["lidar"]]
     if clip.get("actors") is not None:
@@ -164,23 +152,6 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
     return out
 
 
-def augment_poses(features_cfg: Any) -> tuple[tuple[float, float], ...]:
-    """``(δ degrees, lateral shift metres)`` of every augmented view a training window may take (and a feature
-    cache holds tokens for, in this order): each of ``augment.yaw.offsets_deg`` unshifted, then each of
-    ``augment.yaw.shifts_m`` unturned; () when ``augment.yaw.probability`` is 0."""
-    return tuple((d, 0.0) for d in yaw_offsets(features_cfg)) + tuple((0.0, m) for m in lateral_shifts(features_cfg))
-
-
-def lateral_shifts(features_cfg: Any) -> tuple[float, ...]:
-    """``augment.yaw.shifts_m`` (+ = the car left of the expert's path) when ``augment.yaw.probability`` > 0."""
-    yaw = _active_yaw(features_cfg)
-    shifts = tuple(float(m) for m in (select(yaw, "shifts_m", ()) or ())) if yaw is not None else ()
-    if any(m == 0.0 or abs(m) > MAX_SHIFT_M for m in shifts):
-        raise ConfigError(f"data.features.augment.yaw.shifts_m must be non-zero shifts of at most {MAX_SHIFT_M} m, "
-                          f"got {list(shifts)}")
-    return shifts
-
-
 def _active_yaw(features_cfg: Any) -> Any:
     """The ``augment.yaw`` block of a ``data.features`` node when its ``probability`` is > 0, else None."""
     yaw = select(select(features_cfg, "augment", {}) or {}, "yaw", {}) or {}
@@ -208,14 +179,6 @@ def require_rotated_windows(features_cfg: Any, switch: str) -> None:
     if not yaw_offsets(features_cfg):
         raise ConfigError(f"{switch} needs yaw-rotated training windows to learn from: set "
                           "data.features.augment.yaw.probability > 0")
-
-
-def require_shifted_windows(features_cfg: Any, switch: str) -> None:
-    """A ConfigError unless ``data.features`` also shifts training windows sideways (``augment.yaw.shifts_m``):
-    what learns the shift (``switch``) would otherwise only ever see the target 0."""
-    if not lateral_shifts(features_cfg):
-        raise ConfigError(f"{switch} needs sideways-shifted training windows to learn from: set "
-                          "data.features.augment.yaw.shifts_m (and augment.yaw.probability > 0)")
 
 
 def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes:

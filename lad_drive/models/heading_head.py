@@ -8,10 +8,6 @@ window its exact angle δ. This head learns δ from the tokens alone, the decode
 expert's heading (the targets turned back by δ), and at inference the decoded trajectory is turned by the predicted
 δ̂. The two never compete: the head can only say "you are turned by δ̂", never "this road turns here", and the
 manoeuvre stays p̂'s.
-
-With ``lateral`` the head also reads ŝ, how far the car is beside the expert's path (learnt from the augmentation's
-sideways shifts, ``augment.yaw.shifts_m``): the decoder learns the path from the expert's place, and at inference
-the trajectory is moved by ŝ too — a car that drifted off the lane centre is given the way back to it.
 """
 
 from __future__ import annotations
@@ -47,45 +43,25 @@ class TokenReadout(nn.Module):
 
 
 class HeadingHead(TokenReadout):
-    """[F, N, C] vision tokens → δ̂ [F] in radians (counter-clockwise positive: the car turned left of the expert)
-    and, with ``lateral``, ŝ [F] in metres (positive: the car left of the expert's path)."""
+    """[F, N, C] vision tokens → δ̂ [F] in radians (counter-clockwise positive: the car turned left of the expert)."""
 
     def __init__(self, cfg, num_tokens: int, vision_dim: int):
-        lateral = bool(cfg.get("lateral", False))
-        super().__init__("model.heading_head", cfg, num_tokens, vision_dim, outputs=1 + int(lateral))
-        self.lateral = lateral
+        super().__init__("model.heading_head", cfg, num_tokens, vision_dim, outputs=1)
         self.scale = math.radians(float(cfg.scale_deg))  # the regression target is δ / scale (order 1)
         self.max_correction = math.radians(float(cfg.max_correction_deg))
-        self.lateral_scale = float(cfg.get("lateral_scale_m", 1.0))  # ... and s / lateral_scale
-        self.max_lateral = float(cfg.get("max_lateral_m", 2.0))
-
-    def pose(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Unclamped (δ̂ [F] radians, ŝ [F] metres or None without ``lateral``) of every frame's tokens [F, N, C]."""
-        out = self.readout(tokens)
-        return out[:, 0] * self.scale, (out[:, 1] * self.lateral_scale if self.lateral else None)
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         """Unclamped δ̂ [F] (radians) of every frame's tokens [F, N, C]."""
-        return self.pose(tokens)[0]
+        return self.readout(tokens)[:, 0] * self.scale
 
-    def correction(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The move applied to decoded trajectories: the turn δ̂ [F] clamped to ±``max_correction_deg`` (the head
-        has seen only the augmentation's angles; beyond them it extrapolates) and, with ``lateral``, the sideways
-        move ŝ [F] clamped to ±``max_lateral_m`` (else None)."""
-        delta, shift = self.pose(tokens)
-        delta = delta.clamp(-self.max_correction, self.max_correction)
-        return delta, (None if shift is None else shift.clamp(-self.max_lateral, self.max_lateral))
+    def correction(self, tokens: torch.Tensor) -> torch.Tensor:
+        """The turn applied to decoded trajectories: δ̂ [F] clamped to ±``max_correction_deg`` (the head has seen
+        only the augmentation's angles; beyond them it extrapolates)."""
+        return self(tokens).clamp(-self.max_correction, self.max_correction)
 
-    def loss(self, tokens: torch.Tensor, offset: torch.Tensor, shift: torch.Tensor | None = None) -> torch.Tensor:
-        """Smooth-L1 of δ̂ / scale against the window's true rotation δ / scale [F] (0 for unrotated windows), plus
-        with ``lateral`` that of ŝ / lateral_scale against its true shift (0 for unshifted windows)."""
-        delta, lateral = self.pose(tokens)
-        loss = nn.functional.smooth_l1_loss(delta / self.scale, offset.float() / self.scale)
-        if self.lateral:
-            if shift is None:
-                raise ValueError("model.heading_head.lateral needs the windows' lateral shift")
-            loss = loss + nn.functional.smooth_l1_loss(lateral / self.lateral_scale, shift.float() / self.lateral_scale)
-        return loss
+    def loss(self, tokens: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
+        """Smooth-L1 of δ̂ / scale against the window's true rotation δ / scale [F] (0 for unrotated windows)."""
+        return nn.functional.smooth_l1_loss(self(tokens) / self.scale, offset.float() / self.scale)
 
 
 class RunningStandardiser(nn.Module):
@@ -135,25 +111,6 @@ class RunningStandardiser(nn.Module):
         self.var.copy_((self.var * seen + batch_var * n + delta.square() * seen * n / total) / total)
         self.mean.add_(delta * (n / total))
         self.count.fill_(total)
-
-
-def move_points(points: torch.Tensor, delta: torch.Tensor, shift: torch.Tensor | None) -> torch.Tensor:
-    """Points [F, ..., 2] of the expert's frame seen from a car ``shift`` [F] metres to its left and turned left by
-    ``delta`` [F]: R(−δ)·(p − (0, s)), the torch twin of lad_drive.data.yaw_rotation.rotate_clip's move."""
-    return turn_points(points if shift is None else points - _sideways(points, shift), delta)
-
-
-def unmove_points(points: torch.Tensor, delta: torch.Tensor, shift: torch.Tensor | None) -> torch.Tensor:
-    """The inverse of :func:`move_points`: points seen from the moved car back in the expert's frame."""
-    points = turn_points(points, -delta)
-    return points if shift is None else points + _sideways(points, shift)
-
-
-def _sideways(points: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
-    """(0, s) per row, shaped like ``points`` [F, ..., 2]."""
-    offset = torch.zeros_like(points)
-    offset[..., 1] = shift.view((shift.shape[0],) + (1,) * (points.dim() - 2)).to(points)
-    return offset
 
 
 def turn_points(points: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:

@@ -20,7 +20,7 @@ from lad_drive.models.checkpoints import load_vision_encoder_weights
 from lad_drive.models.diffusion_decoder import DiffusionDecoder
 from lad_drive.models.drivable_head import DrivableHead
 from lad_drive.models.frozen_weights import fully_frozen
-from lad_drive.models.heading_head import HeadingHead, move_points, unmove_points
+from lad_drive.models.heading_head import HeadingHead, turn_points
 from lad_drive.models.heads import ActionDecoder, RegressionHeads
 from lad_drive.models.llm import LanguageModel
 from lad_drive.models.qformer import InstructionQFormer
@@ -230,19 +230,14 @@ class LADDriveModel(nn.Module):
         lcfg = self.cfg.loss
         out: dict[str, torch.Tensor] = {}
         if self.heading_head is not None:
-            # The head learns the window's rotation (and sideways shift); the trajectory heads learn the expert's
-            # path in the expert's own pose (the moved targets moved back), which the head's δ̂ (ŝ) moves at inference.
+            # The head learns the window's rotation; the trajectory heads learn the expert's path in the expert's
+            # own heading (the rotated targets turned back), which the head's δ̂ turns at inference.
             if "heading_offset" not in targets:
                 raise ValueError("model.heading_head needs targets['heading_offset'] (ClipFeatureBuilder.targets)")
             offset = targets["heading_offset"][valid].float()
-            shift = None
-            if self.heading_head.lateral:
-                if "lateral_offset" not in targets:
-                    raise ValueError("model.heading_head.lateral needs targets['lateral_offset'] (ClipFeatureBuilder)")
-                shift = targets["lateral_offset"][valid].float()
             out["loss_heading"] = float(self.cfg.heading_head.loss_weight) * self.heading_head.loss(
-                features["vision_tokens"][valid], offset, shift)
-            gt = unmove_points(gt, offset, shift)
+                features["vision_tokens"][valid], offset)
+            gt = turn_points(gt, -offset)
         if self.drivable_head is not None:
             # The grid as the tokens see it: the moved car's (the augmentation moved the grid with the sensors).
             if "road_bev" not in targets:
@@ -335,12 +330,9 @@ class LADDriveModel(nn.Module):
         rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
         tokens = features["vision_tokens"][valid][pick] if "vision_tokens" in features else None  # the heads' input
         if self.heading_head is not None:
-            delta, shift = self.heading_head.correction(tokens)
-            rows["trajectory"] = move_points(rows["trajectory"], delta, shift)
-            rows["modes"] = move_points(rows["modes"], delta, shift)
+            delta = self.heading_head.correction(tokens)
+            rows["trajectory"], rows["modes"] = turn_points(rows["trajectory"], delta), turn_points(rows["modes"], delta)
             rows["heading_correction"] = delta
-            if shift is not None:
-                rows["lateral_correction"] = shift
         if self.drivable_head is not None and self.drivable_head.filter_modes:
             # After the heading move: the modes are then in the frame of the car the tokens see, as the grid is.
             scan = features["scan_bev"][valid][pick] if "scan_bev" in features else None

@@ -130,9 +130,6 @@ class HeadingHead:
     hidden_dim: int = MISSING
     scale_deg: float = MISSING
     max_correction_deg: float = MISSING
-    lateral: bool = MISSING
-    lateral_scale_m: float = MISSING
-    max_lateral_m: float = MISSING
     loss_weight: float = MISSING
     standardise_eps: float = MISSING
 

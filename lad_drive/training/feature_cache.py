@@ -26,7 +26,7 @@ from lad_drive.data.feature_cache import (
 from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.scan_bev import SCAN_BEV
 from lad_drive.data.shards import ShardWriter, npy_bytes
-from lad_drive.data.yaw_rotation import augment_poses, camera_sizes_of_shards, lateral_shifts, rotate_clip, yaw_offsets
+from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, yaw_offsets
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
 
 ALL_FRAMES = 1 << 30  # a feature builder window longer than any clip
@@ -52,14 +52,14 @@ def cache_shard(
     builder,
     on_clip: Callable[[], None] | None = None,
     mirrored: bool = False,
-    poses: Sequence[tuple[float, float]] = (),
+    yaw_offsets_deg: Sequence[float] = (),
     focal_px: dict | None = None,
 ) -> int:
     """Write the feature shard of one clip shard (atomically: temp name + rename); returns the clip count.
 
     ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them),
-    ``poses`` those of the sensors turned by each (δ degrees, shift metres) of the yaw augmentation (``focal_px``
-    per view), in that order; with ``data.features.scan_bev`` the clip's LiDAR BEV grids too (``scan_bev.npy``)."""
+    ``yaw_offsets_deg`` those of the sensors turned by each offset of the yaw augmentation (``focal_px`` per view),
+    in that order; with ``data.features.scan_bev`` the clip's LiDAR BEV grids too (``scan_bev.npy``)."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
@@ -77,9 +77,9 @@ def cache_shard(
             if mirrored:
                 kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
                     encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
-            if poses:
-                rotated = [encode_clip_tokens(model, builder, rotate_clip(clip, math.radians(d), focal_px, shift_m=m))
-                           for d, m in poses]
+            if yaw_offsets_deg:
+                rotated = [encode_clip_tokens(model, builder, rotate_clip(clip, math.radians(d), focal_px))
+                           for d in yaw_offsets_deg]
                 kept[YAW_TOKENS_MEMBER] = npy_bytes(np.stack(rotated).astype(np.float16))
             writer.write(raw["__key__"], kept)
             if on_clip is not None:
@@ -115,8 +115,8 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     model = EncoderOnly(encoder, int(cfg.model.vision_encoder.get("chunk_size", 64)))
     # Every frame of a clip is cached: training cuts its windows from the whole clip (data.features.train_window).
     features_cfg = OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES})
-    poses = augment_poses(cfg.data.features)
-    sizes = camera_sizes_of_shards(cfg.data.get("shards_dir")) if yaw_offsets(cfg.data.features) else None
+    offsets = yaw_offsets(cfg.data.features)
+    sizes = camera_sizes_of_shards(cfg.data.get("shards_dir")) if offsets else None
     builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False,
                                  camera_sizes=sizes)
     sha = encoder_weights_sha256(encoder)
@@ -129,14 +129,12 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
             for url in urls:
                 target = out_dir / Path(url).name
                 count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored,
-                                    poses=poses if split == "train" else (),
+                                    yaw_offsets_deg=offsets if split == "train" else (),
                                     focal_px=builder.yaw_focal_px)
                 entries.append({"name": target.name, "split": split, "count": count, "source": url})
     source = {"model_vision_encoder": OmegaConf.to_container(cfg.model.vision_encoder, resolve=True),
               "data_features": OmegaConf.to_container(cfg.data.features, resolve=True)}
-    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored,
-                                yaw_offsets_deg=yaw_offsets(cfg.data.features),
-                                lateral_shifts_m=lateral_shifts(cfg.data.features))
+    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored, yaw_offsets_deg=offsets)
 
 
 def cache_needs_mirrored(cfg: DictConfig) -> bool:

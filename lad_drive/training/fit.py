@@ -50,15 +50,12 @@ def check_feature_cache(cfg: DictConfig, encoder: torch.nn.Module) -> None:
 
 
 def check_heading_head(cfg: DictConfig) -> None:
-    """``model.heading_head`` learns the yaw augmentation's angle (and with ``lateral`` its sideways shift): without
-    rotated (shifted) windows its target is always 0."""
-    from lad_drive.data.yaw_rotation import require_rotated_windows, require_shifted_windows
+    """``model.heading_head`` learns the yaw augmentation's angle: without rotated windows its target is always 0."""
+    from lad_drive.data.yaw_rotation import require_rotated_windows
 
     head = cfg.model.get("heading_head")
     if head is not None and bool(head.enabled):
         require_rotated_windows(cfg.data.features, "model.heading_head.enabled")
-        if bool(head.get("lateral", False)):
-            require_shifted_windows(cfg.data.features, "model.heading_head.lateral")
 
 
 def check_drivable_head(cfg: DictConfig) -> None:

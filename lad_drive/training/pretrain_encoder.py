@@ -89,7 +89,7 @@ class PerceptionHeads(nn.Module):
     the encoder tokens."""
 
     def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float,
-                 junction_classes: int, lane_points: int = 0, heading: bool = False, lateral: bool = False):
+                 junction_classes: int, lane_points: int = 0, heading: bool = False):
         super().__init__()
         self.cells = cells
         self.lane_points = int(lane_points)
@@ -106,10 +106,6 @@ class PerceptionHeads(nn.Module):
         self.lane = nn.Linear(embed_dim, 2) if self.lane_points else None
         # The yaw augmentation's angle (the car turned from the expert's heading): what model.heading_head reads.
         self.heading = nn.Linear(embed_dim, 1) if self.has_heading else None
-        # ... and its sideways shift, read from the same query (built only when asked for: the RNG, see above).
-        if lateral and not self.has_heading:
-            raise ValueError("the lateral target is read from the heading query: it needs heading=True")
-        self.lateral = nn.Linear(embed_dim, 1) if lateral else None
 
     def forward(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
         q = self.decoder(self.queries.expand(tokens.shape[0], -1, -1).to(tokens.dtype), tokens)
@@ -120,7 +116,6 @@ class PerceptionHeads(nn.Module):
             **({"lane": self.lane(q[:, g2 + NUM_WAYPOINTS : g2 + NUM_WAYPOINTS + self.lane_points])}
                if self.lane is not None else {}),
             **({"heading": self.heading(q[:, -3]).squeeze(-1)} if self.heading is not None else {}),
-            **({"lateral": self.lateral(q[:, -3]).squeeze(-1)} if self.lateral is not None else {}),
             "light": self.light(q[:, -2]),
             "junction": self.junction(q[:, -1]),
         }
@@ -152,9 +147,8 @@ class EncoderPretrainSystem(pl.LightningModule):
         self.heads = PerceptionHeads(int(self.encoder.embed_dim), int(cfg.bev.cells), int(cfg.head.num_heads),
                                      int(cfg.head.ffn_dim), float(cfg.head.init_std),
                                      len(cfg.get("junction_bins_m", [])) + 1, int(cfg.get("lane_points", 0)),
-                                     bool(cfg.get("heading_target", False)), bool(cfg.get("lateral_target", False)))
+                                     bool(cfg.get("heading_target", False)))
         self.heading_scale = math.radians(float(cfg.get("heading_scale_deg", 8.0)))
-        self.lateral_scale = float(cfg.get("lateral_scale_m", 1.0))
         self.views = list(self.encoder.views)
 
     def _frame_inputs(self, features: Mapping[str, torch.Tensor], chosen: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -207,12 +201,6 @@ class EncoderPretrainSystem(pl.LightningModule):
                 out["heading"].float(), offset / self.heading_scale)
             extra_metrics["heading_error_deg"] = math.degrees(self.heading_scale) * (
                 out["heading"].float() - offset / self.heading_scale).abs().mean().detach()
-        if self.heads.lateral is not None:
-            shift = targets["lateral_offset"].flatten(0, 1)[flat].float()
-            terms["loss_lateral"] = float(w.get("lateral", 0.0)) * F.smooth_l1_loss(
-                out["lateral"].float(), shift / self.lateral_scale)
-            extra_metrics["lateral_error_m"] = self.lateral_scale * (
-                out["lateral"].float() - shift / self.lateral_scale).abs().mean().detach()
         junction_hit = (out["junction"].argmax(-1) == junction)[known].float()
         return {
             **terms,
@@ -288,12 +276,6 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
         from lad_drive.data.yaw_rotation import require_rotated_windows
 
         require_rotated_windows(cfg.data.features, "pretrain.heading_target")
-    if bool(pcfg.get("lateral_target", False)):
-        from lad_drive.data.yaw_rotation import require_shifted_windows
-
-        if not bool(pcfg.get("heading_target", False)):
-            raise ConfigError("pretrain.lateral_target is read from the heading query: set pretrain.heading_target")
-        require_shifted_windows(cfg.data.features, "pretrain.lateral_target")
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
     encoder_cfg = OmegaConf.to_container(cfg.model.vision_encoder, resolve=True)
     system = EncoderPretrainSystem(encoder_cfg, OmegaConf.to_container(pcfg, resolve=True))
