@@ -309,9 +309,7 @@ def _stage_cache_features(cfg: DictConfig, state: PipelineState) -> str:
     features = {k: v for k, v in _plain(cfg.data.features).items() if k != "augment"}
     inputs = {"shards": _shards_fingerprint(cfg, state), "encoder_weights": _encoder_fingerprint(cfg, state),
               "encoder": encoder, "features": features, "mirrored": cache_needs_mirrored(cfg),
-              # (δ degrees, 0) pairs: the form this entry took while a view could also be shifted sideways, kept
-              # so that the caches made then are still up to date
-              "augment_poses": [[d, 0.0] for d in yaw_offsets(cfg.data.features)]}
+              "yaw_offsets_deg": list(yaw_offsets(cfg.data.features))}
     fingerprint = digest(inputs)
     if _skip(cfg) and is_current([out, out / "manifest.json"], fingerprint):
         state.features_dir = str(out)
