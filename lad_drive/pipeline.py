@@ -112,8 +112,8 @@ def check_typed_sections(cfg: DictConfig) -> None:
 
 
 def _dotted(tree: dict, prefix: str = "") -> dict:
-    """``{recorder: {perturbation: {enabled: true}}}`` -> ``{"recorder.perturbation.enabled": True}`` (dotted keys
-    stay as they are), so ``+data.generate.synth_set.recorder.perturbation.enabled=true`` works on the command line."""
+    """``{sensors: {cameras: {width: 320}}}`` -> ``{"sensors.cameras.width": 320}`` (dotted keys stay as they
+    are), so ``+data.generate.synth_set.sensors.cameras.width=320`` works on the command line."""
     out = {}
     for key, value in tree.items():
         name = f"{prefix}{key}"

@@ -111,10 +111,10 @@ def test_synth_overrides_reach_lad_data_as_dotted_keys():
     or hold dotted keys (a YAML file); both become ``lad-data synth --set a.b=v``."""
     from lad_drive.pipeline import _dotted
 
-    nested = {"recorder": {"perturbation": {"enabled": True, "steer": [0.3, 0.6]}}, "sensors.lidar.channels": 16}
-    assert _dotted(nested) == {"recorder.perturbation.enabled": True, "recorder.perturbation.steer": [0.3, 0.6],
+    nested = {"sensors": {"cameras": {"width": 320, "night_weathers": [14, 15]}}, "sensors.lidar.channels": 16}
+    assert _dotted(nested) == {"sensors.cameras.width": 320, "sensors.cameras.night_weathers": [14, 15],
                                "sensors.lidar.channels": 16}
-    cfg = compose(["experiment=tiny", "+data.generate.synth_set.recorder.perturbation.enabled=true"])
+    cfg = compose(["experiment=tiny", "+data.generate.synth_set.recorder.preview_routes=0"])
     from omegaconf import OmegaConf
 
-    assert _dotted(OmegaConf.to_container(cfg.data.generate.synth_set)) == {"recorder.perturbation.enabled": True}
+    assert _dotted(OmegaConf.to_container(cfg.data.generate.synth_set)) == {"recorder.preview_routes": 0}

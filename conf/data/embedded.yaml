@@ -32,8 +32,8 @@ generate:
   workers: 2               # `lad-data synth --workers`
   synth_suite: null         # null: the `synth` default suite (conf/sim)
   synth_set: {}             # extra conf/sim overrides for `lad-data synth --set KEY=VALUE`, e.g.
-                            # {recorder: {perturbation: {enabled: true}}} (on the command line:
-                            # +data.generate.synth_set.recorder.perturbation.enabled=true): recovery demonstrations
+                            # {sensors: {lidar: {channels: 32}}} (on the command line:
+                            # +data.generate.synth_set.sensors.lidar.channels=32)
   testgen_image_size: [200, 150]
   testgen_lidar_points: 1500
 pack:                       # over conf/pack/{default,embedded}.yaml: 64 px crops, 4 train + 2 val shards

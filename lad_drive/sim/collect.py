@@ -17,11 +17,9 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from lad_drive.seeding import stable_seed
 from lad_drive.sim.config import as_sim_config
-from lad_drive.sim.perturbation import SteeringPerturbation
 from lad_drive.sim.recorder import RouteRecorder, route_folder_name
-from lad_drive.sim.types import Control, RouteSpec
+from lad_drive.sim.types import RouteSpec
 
 NAVIGATION_LIST = "navigation_instruction_list.txt"
 NOTICE_LIST = "notice_instruction_list.json"
@@ -62,16 +60,10 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
     name = route_folder_name(spec, world.scene.route.length, seed, index, cfg.recorder)
     recorder = RouteRecorder(Path(root), name, spec, int(cfg.sensors.cameras.jpeg_quality))
     max_ticks = world.max_ticks()
-    perturbation = SteeringPerturbation(cfg.recorder.get("perturbation", {}), world.tick_s,
-                                        stable_seed("perturbation", seed, spec.route_id))
     driven = [world.ego.position.copy()]
     while True:
         control = world.expert_control()
-        measurements = world.measurements()
-        if perturbation.enabled:
-            steer, measurements["perturbed"] = perturbation.steer(control.steer, world.tick)
-            control = Control(steer, control.throttle, control.brake).clipped()
-        recorder.add(obs, measurements, world.actors_data(), world.progress, road_bev=world.road_bev())
+        recorder.add(obs, world.measurements(), world.actors_data(), world.progress, road_bev=world.road_bev())
         obs, done = world.step(control)
         driven.append(world.ego.position.copy())
         if done or world.tick >= max_ticks:

@@ -256,17 +256,6 @@ class Suites:
 
 # --- recorder.yaml ---------------------------------------------------------------------------------------------
 @dataclass
-class Perturbation:
-    enabled: bool = MISSING
-    mode: str = MISSING  # add | replace
-    start_after_s: float = MISSING
-    interval_s: list[float] = MISSING
-    duration_s: list[float] = MISSING
-    steer: list[float] = MISSING
-    max_route_s: float = MISSING
-
-
-@dataclass
 class Recorder:
     min_route_frames: int = MISSING
     drop_failed_routes: bool = MISSING
@@ -276,7 +265,6 @@ class Recorder:
     seed_stride_s: int = MISSING
     preview_routes: int = MISSING
     multiprocessing_context: str = MISSING
-    perturbation: Perturbation = field(default_factory=Perturbation)
 
 
 @dataclass
