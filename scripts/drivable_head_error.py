@@ -56,9 +56,7 @@ def main() -> None:
     with torch.no_grad():
         for batch in datamodule.val_dataloader():
             valid = batch["features"]["frame_mask"]
-            scan = batch["features"].get("scan_bev")  # the LiDAR's BEV grid, for a head with scan_input
-            probs = model.drivable_head(model.encode_frames(batch["features"])[valid],
-                                        None if scan is None else scan[valid]).sigmoid()
+            probs = model.drivable_head(model.encode_frames(batch["features"])[valid]).sigmoid()
             ours.append((probs >= model.drivable_head.threshold).numpy())
             truth.append(batch["targets"]["road_bev"][valid].numpy())
     ours, truth = np.concatenate(ours), np.concatenate(truth)

@@ -2,8 +2,7 @@
 
 Contracts: the embedded world records the drivable area around the car as a 1 m grid in the ego frame
 (``road_bev``, ROAD_BEV_*; the route ahead lies on it), the packer carries it, the yaw augmentation turns it with
-the sensors and the mirror reverses its columns; the head learns it from the frame's vision tokens — and, with ``scan_input``, from
-the LiDAR's own BEV grid (``scan_bev``, made by the feature builder for training and the agent alike) — (unknown cells
+the sensors and the mirror reverses its columns; the head learns it from the frame's vision tokens (unknown cells
 carry no loss, the rest of the model gets no gradient from it); at inference a mode with a waypoint on a cell the
 head calls off-road loses its score and the trajectory is the best mode left — unless every mode leaves the road,
 when the scores stay as they were. Off by default."""
@@ -102,7 +101,7 @@ def test_predict_drives_the_best_mode_left_on_the_road():
     out = model.predict(features, generator=torch.Generator().manual_seed(0))
     assert torch.allclose(out["trajectory"], ref["trajectory"])  # ... so every mode leaves it: nothing changes
     best = ref["mode_scores"].argmax(-1)
-    model.drivable_head.on_road = lambda tokens, modes, scan=None: torch.arange(modes.shape[1])[None].expand(
+    model.drivable_head.on_road = lambda tokens, modes: torch.arange(modes.shape[1])[None].expand(
         modes.shape[0], -1) != best.flatten()[features["frame_mask"].flatten()][:, None]  # all but the best
     out = model.predict(features, generator=torch.Generator().manual_seed(0))
     valid = features["frame_mask"]
@@ -179,78 +178,3 @@ def test_the_agent_can_switch_the_filter_and_its_threshold_per_run():
     assert model.drivable_head.filter_modes is False and model.drivable_head.threshold == 0.3
     with pytest.raises(ConfigError, match="drivable_head"):
         build_agent(tiny_model(), cfg, run)
-
-
-def test_the_scan_grid_counts_ground_and_standing_returns_per_cell():
-    from lad_drive.data.scan_bev import ScanBevSpec
-
-    spec = ScanBevSpec(enabled=True, sensor_height_m=2.5, obstacle_min_height_m=0.2)
-    cloud = np.array([[10.5, 4.5, -2.5, 0.2]] * 3          # three ground returns in the cell of (10.5, 4.5) m
-                     + [[10.5, 4.5, -2.0, 0.5],            # one 0.5 m above the ground: standing
-                        [30.0, 0.0, -2.5, 0.2],            # beyond the grid
-                        [-8.5, 0.0, -2.5, 0.2]], np.float32)
-    grid = spec.grid(cloud)
-    i, j = int(10 - ROAD_BEV_LO[0]), int(4 - ROAD_BEV_LO[1])
-    assert grid.shape == (2, ROAD_BEV_CELLS, ROAD_BEV_CELLS) and grid.dtype == np.float32
-    assert grid[0, i, j] == pytest.approx(math.log(4.0)) and grid[1, i, j] == pytest.approx(math.log(2.0))
-    assert float(grid.sum()) == pytest.approx(math.log(4.0) + math.log(2.0))
-    assert spec.grids([cloud, cloud[:0]]).shape == (2, 2, ROAD_BEV_CELLS, ROAD_BEV_CELLS)
-    mirrored = spec.grid(mirror_clip({"lidar": [cloud]})["lidar"][0])  # the raw path mirrors the points ...
-    carried = mirror_clip({"scan_bev": grid[None]})["scan_bev"][0]   # ... a cached clip its grid: the same
-    assert np.array_equal(mirrored, carried)
-    from lad_drive.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="obstacle_min_height_m"):
-        ScanBevSpec.from_config({"scan_bev": {"enabled": True, "obstacle_min_height_m": 0.0}})
-
-
-def test_the_builder_makes_the_scan_grid_for_training_and_the_agent_alike():
-    """The raw path makes it from the clip's clouds, a feature-cache clip carries it (a rotation's unknown cells read
-    empty), and the agent's buffer of cached tokens hands it over per frame — one definition everywhere."""
-    from lad_drive.data.features import ClipFeatureBuilder
-    from lad_drive.data.yaw_rotation import rotate_clip
-    from lad_drive.errors import ConfigError
-
-    cfg = {"cameras": [], "lidar_max_points": 16, "scan_bev": {"enabled": True}}
-    builder = ClipFeatureBuilder(cfg, tokenizer=lambda text, **_: {"input_ids": [1, 2]})
-    cloud = np.array([[10.5, 4.5, -2.5, 0.2], [5.0, -3.0, -1.0, 0.5]], np.float32)
-    clip = {"speed": np.ones(2, np.float32), "yaw": np.zeros(2), "target_point": np.zeros((2, 2), np.float32),
-            "lidar": [cloud, cloud[:1]], "instruction": "go"}
-    raw = builder.features(clip)["scan_bev"]
-    assert raw.shape == (2, 2, ROAD_BEV_CELLS, ROAD_BEV_CELLS) and torch.equal(raw[0], torch.from_numpy(
-        builder.scan_bev.grid(cloud)))
-    cached = {**{k: v for k, v in clip.items() if k != "lidar"}, "vision_tokens": np.zeros((2, 3, 4), np.float32),
-              "scan_bev": raw.numpy()}
-    assert torch.equal(builder.features(cached)["scan_bev"], raw)
-    turned = rotate_clip({**cached, "vision_tokens_yaw": np.zeros((1, 2, 3, 4), np.float32)}, math.radians(20.0),
-                         None, token_index=0)
-    moved = builder.features(turned)["scan_bev"]
-    assert torch.isfinite(moved).all() and float(moved.sum()) > 0  # corners from outside the grid read as 0
-    frames = [{"vision_tokens": np.zeros((3, 4), np.float32), "speed": 1.0, "yaw": 0.0,
-               "target_point": np.zeros(2, np.float32), "scan_bev": g} for g in raw.numpy()]
-    assert torch.equal(builder.features_from_frames(frames, "go")["scan_bev"][0], raw)
-    with pytest.raises(ConfigError, match="LiDAR"):
-        ClipFeatureBuilder({**cfg, "use_lidar": False})
-
-
-def test_the_head_can_read_the_scan_grid_beside_the_tokens():
-    from lad_drive.config import compose
-    from lad_drive.errors import ConfigError
-    from lad_drive.training.fit import check_drivable_head
-
-    model = tiny_model([*ON, "model.drivable_head.scan_input=true"])
-    features, targets = random_batch(model)
-    targets["road_bev"] = _road_ahead(targets["end_flag"].shape)
-    with pytest.raises(ValueError, match="scan_bev"):
-        model.training_loss(features, targets, lambda_action=1.0)
-    features["scan_bev"] = torch.rand(*features["frame_mask"].shape, 2, ROAD_BEV_CELLS, ROAD_BEV_CELLS)
-    losses = model.training_loss(features, targets, lambda_action=1.0)
-    assert losses["loss_drivable"] > 0 and torch.isfinite(losses["loss"])
-    head = model.drivable_head.eval()
-    tokens = torch.randn(3, *model.encode_frames(features)[features["frame_mask"]].shape[1:])
-    scan = torch.rand(3, 2, ROAD_BEV_CELLS, ROAD_BEV_CELLS)
-    assert not torch.allclose(head(tokens, scan), head(tokens, torch.zeros_like(scan)))  # the grid is read
-    check_drivable_head(compose(["experiment=tiny", "model.drivable_head.scan_input=true",
-                                 "data.features.scan_bev.enabled=true"]))
-    with pytest.raises(ConfigError, match="scan_bev"):
-        check_drivable_head(compose(["experiment=tiny", "model.drivable_head.scan_input=true"]))

@@ -246,35 +246,6 @@ def test_mirror_augmentation_caches_the_mirrored_tokens_and_trains_on_them(train
     assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])
 
 
-def test_the_scan_grid_is_cached_beside_the_tokens_and_the_drivable_head_trains_on_it(trained, tmp_path, lad_roots):
-    """With ``data.features.scan_bev.enabled`` the cache stores each clip's LiDAR BEV grids (the clouds are
-    dropped), equal to the builder's grids of the clip; a drivable head with ``scan_input`` then fits on that cache."""
-    import webdataset as wds
-
-    from lad_drive.data.feature_cache import decode_feature_clip, read_cache_manifest
-    from lad_drive.data.reader import decode_clip
-    from lad_drive.data.scan_bev import ScanBevSpec
-    from lad_drive.training.feature_cache import build_feature_cache
-
-    root, _, _ = trained
-    lad_roots(root, tmp_path / "outputs")
-    cfg = _with_saved_encoder(root, tmp_path, ["data.features.scan_bev.enabled=true",
-                                               "model.drivable_head.enabled=true", "model.drivable_head.scan_input=true"])
-    cache = tmp_path / "features"
-    build_feature_cache(cfg, cache, progress=False)
-    entry = read_cache_manifest(cache)["shards"][0]
-    cached = decode_feature_clip(next(iter(wds.WebDataset([str(cache / entry["name"])], shardshuffle=False,
-                                                          empty_check=False))))
-    source = decode_clip(next(iter(wds.WebDataset([entry["source"]], shardshuffle=False, empty_check=False))))
-    expected = ScanBevSpec.from_config(cfg.data.features).grids(source["lidar"])
-    assert "lidar" not in cached and cached["scan_bev"].shape == expected.shape
-    np.testing.assert_allclose(cached["scan_bev"], expected, atol=1e-2)
-    with open_dict(cfg):
-        cfg.data.features_dir = str(cache)
-    result = _fit(cfg)
-    assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])
-
-
 def test_yaw_augmentation_caches_the_rotated_tokens_and_trains_on_them(trained, tmp_path, lad_roots):
     """With ``augment.yaw.probability`` > 0 the cache also stores the encoder's tokens of the sensors turned by
     every offset ([K, T, N, C], train shards only: validation never rotates), equal to encoding the rotated clip; the

@@ -49,11 +49,6 @@ features:
   image_sizes: null         # null: the pack-time sizes; {view: [H, W]} resizes in the workers
   use_lidar: true
   lidar_max_points: 4096    # points per frame after shuffling (paper: 40000)
-  scan_bev:                 # the LiDAR's BEV grid on the drivable-area layout (lad_drive/data/scan_bev.py), made for
-                            # model.drivable_head.scan_input and cached beside the tokens
-    enabled: false
-    sensor_height_m: 2.5    # the clouds' origin is the sensor, this far above the ground (LMDrive's rig: 2.5 m)
-    obstacle_min_height_m: 0.2   # a return this far above the ground counts as standing (kerb, wall, vehicle)
   max_instruction_tokens: 64
   max_frames: ${..max_frames}
   train_window: random_end  # which frames make a sample: random_end (a window ending anywhere) | head (first frames)

@@ -32,11 +32,6 @@ features:
   image_sizes: {front: [224, 224], left: [128, 128], right: [128, 128], rear: [128, 128], center: [128, 128]}
   use_lidar: true
   lidar_max_points: 40000
-  scan_bev:                 # the LiDAR's BEV grid on the drivable-area layout (lad_drive/data/scan_bev.py), made for
-                            # model.drivable_head.scan_input and cached beside the tokens
-    enabled: false
-    sensor_height_m: 2.5    # the clouds' origin is the sensor, this far above the ground (LMDrive's rig: 2.5 m)
-    obstacle_min_height_m: 0.2   # a return this far above the ground counts as standing (kerb, wall, vehicle)
   max_instruction_tokens: 64
   max_frames: ${..max_frames}
   train_window: random_end  # which frames make a sample: random_end (a window ending anywhere) | head (first frames)

@@ -95,7 +95,6 @@ drivable_head:               # not in the paper (docs/model.md, "Drivable area")
   filter_modes: true         # false: learn the grid, drive the decoder's own choice
   threshold: 0.5             # a cell below this road probability is off-road
   standardise_eps: 1.0e-5
-  scan_input: false          # true: also read the LiDAR's BEV grid (needs data.features.scan_bev.enabled), §14
 
 diffusion:
   d_model: 128

@@ -207,10 +207,9 @@ class LADDriveAgent:
 
         frame = self.preprocessor.frame(obs)
         tokens, queries = self.encode(frame, instruction)
-        scan = self.builder.scan_bev.grid(frame["lidar"]) if self.builder.scan_bev.enabled else None
         committed = self.buffer.push(
             BufferEntry(tokens, float(frame["speed"]), float(frame["yaw"]), frame["target_point"], timestamp,
-                        frame_queries=queries, scan_bev=scan)
+                        frame_queries=queries)
         )
         info = TickInfo(self._ticks, timestamp, instruction, len(self.buffer), committed, reset, frame.get("lidar"),
                         frame["target_point"])

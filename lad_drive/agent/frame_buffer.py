@@ -36,19 +36,14 @@ class BufferEntry:
     # [Q, H] the Q-Former's LLM tokens of this frame under the buffer's instruction (computed once, when it
     # arrived; None when the agent does not cache them): they depend only on this frame and the instruction
     frame_queries: torch.Tensor | None = None
-    # [2, C, C] the LiDAR's BEV grid of this frame (lad_drive.data.scan_bev), when the features carry it
-    scan_bev: np.ndarray | None = None
 
     def as_frame(self) -> dict:
-        frame = {
+        return {
             "vision_tokens": self.vision_tokens,
             "speed": self.speed,
             "yaw": self.yaw,
             "target_point": self.target_point,
         }
-        if self.scan_bev is not None:
-            frame["scan_bev"] = self.scan_bev
-        return frame
 
 
 class FrameBuffer:

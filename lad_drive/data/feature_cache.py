@@ -1,6 +1,5 @@
 """Feature shards, the format: per clip, the clip shard's metadata and per-clip arrays (``meta.json``,
-``waypoints.npy``, …) plus ``vision_tokens.npy`` (float16 [T, N, C]) and, when the features use it, the LiDAR's
-BEV grid ``scan_bev.npy`` (float16 [T, 2, C, C]); camera JPEGs and LiDAR clouds are dropped.
+``waypoints.npy``, …) plus ``vision_tokens.npy`` (float16 [T, N, C]); camera JPEGs and LiDAR clouds are dropped.
 ``manifest.json`` records the sha256 of the encoder *weights*. Building the cache (running the frozen encoder) is
 ``lad_drive.training.feature_cache``.
 """
@@ -17,7 +16,6 @@ import numpy as np
 
 from lad_drive.data.mirror import MIRRORED_TOKENS
 from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
-from lad_drive.data.scan_bev import SCAN_BEV
 from lad_drive.data.yaw_rotation import YAW_TOKENS
 from lad_drive.errors import ConfigError
 
@@ -58,8 +56,6 @@ def decode_feature_clip(sample: dict) -> dict:
         if member is not None:
             clip[name] = np.load(io.BytesIO(member), allow_pickle=False).astype(dtype, copy=False)
     clip["vision_tokens"] = np.load(io.BytesIO(sample[TOKENS_MEMBER]), allow_pickle=False)
-    if f"{SCAN_BEV}.npy" in sample:
-        clip[SCAN_BEV] = np.load(io.BytesIO(sample[f"{SCAN_BEV}.npy"]), allow_pickle=False).astype(np.float32)
     if MIRRORED_TOKENS_MEMBER in sample:
         clip[MIRRORED_TOKENS] = np.load(io.BytesIO(sample[MIRRORED_TOKENS_MEMBER]), allow_pickle=False)
     if YAW_TOKENS_MEMBER in sample:

@@ -27,7 +27,6 @@ from lad_drive.constants import (
 from lad_drive.data.frames import wrap_angle
 from lad_drive.data.mirror import mirror_clip, mirrorable
 from lad_drive.data.paraphrase import Paraphraser
-from lad_drive.data.scan_bev import SCAN_BEV, ScanBevSpec
 from lad_drive.data.yaw_rotation import choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
@@ -127,9 +126,6 @@ class ClipFeatureBuilder:
             self.image_sizes[view] = None if size is None else (int(size[0]), int(size[1]))
         self.lidar_max_points = int(select(cfg, "lidar_max_points", 40000))
         self.use_lidar = bool(select(cfg, "use_lidar", True)) and self.lidar_max_points > 0
-        self.scan_bev = ScanBevSpec.from_config(cfg)  # the LiDAR's own BEV grid (model.drivable_head.scan_input)
-        if self.scan_bev.enabled and not self.use_lidar:
-            raise ConfigError("data.features.scan_bev.enabled needs the LiDAR (data.features.use_lidar, lidar_max_points)")
         self.max_instruction_tokens = int(select(cfg, "max_instruction_tokens", 64))
         self.max_frames = int(select(cfg, "max_frames", 40))
         self.seed = int(select(cfg, "seed", 0))
@@ -244,8 +240,6 @@ class ClipFeatureBuilder:
                 out[f"rgb_{view}"] = self._images(np.asarray(clip[f"rgb_{view}"][:t]), view, gen)
             if self.use_lidar:
                 out["lidar"], out["lidar_num_points"] = self._lidar(clip["lidar"][:t], clip.get("key", ""))
-        if self.scan_bev.enabled:
-            out[SCAN_BEV] = self._scan_bev(clip, t)
         out["ego_status"] = torch.from_numpy(ego_status(clip["speed"][:t], clip["yaw"][:t], self.ego_yaw))
         out["target_point"] = torch.as_tensor(np.asarray(clip["target_point"][:t], dtype=np.float32).reshape(t, 2))
         out["frame_mask"] = torch.ones(t, dtype=torch.bool)
@@ -292,17 +286,6 @@ class ClipFeatureBuilder:
             counts[i] = len(pts)
         return torch.from_numpy(out), torch.from_numpy(counts)
 
-    def _scan_bev(self, clip: Mapping[str, Any], t: int) -> torch.Tensor:
-        """float32 [T, 2, C, C]: the clip's grids when it carries them (a feature-cache clip, the agent's buffer;
-        cells a rotation moved out of view read as empty), else made from its clouds."""
-        if clip.get(SCAN_BEV) is not None:
-            grids = np.nan_to_num(np.asarray(clip[SCAN_BEV][:t], dtype=np.float32), nan=0.0)
-        elif clip.get("lidar") is not None:
-            grids = self.scan_bev.grids(clip["lidar"][:t])
-        else:
-            raise ConfigError("data.features.scan_bev.enabled needs the clip's LiDAR, or a feature cache built with it")
-        return torch.from_numpy(np.ascontiguousarray(grids))
-
     # --- targets ------------------------------------------------------------------------------------------
 
     def targets(self, clip: Mapping[str, Any]) -> dict[str, torch.Tensor]:
@@ -342,8 +325,7 @@ class ClipFeatureBuilder:
 
         Each frame carries ``rgb_<view>`` uint8 [H,W,3] (pack-time crops), ``lidar`` float32 [N,4] (ego axes),
         ``speed`` (m/s), ``yaw`` (rad, CCW, any fixed reference) and ``target_point`` [2] (ego frame); or
-        ``vision_tokens`` [N,C] when the agent caches encoder outputs (then ``scan_bev`` [2,C,C] too, when the
-        builder makes it).
+        ``vision_tokens`` [N,C] when the agent caches encoder outputs.
         """
         frames = list(frames)[-self.max_frames :]
         if not frames:
@@ -357,8 +339,6 @@ class ClipFeatureBuilder:
         }
         if all("vision_tokens" in f for f in frames):
             clip["vision_tokens"] = np.stack([np.asarray(f["vision_tokens"], dtype=np.float32) for f in frames])
-            if self.scan_bev.enabled:
-                clip[SCAN_BEV] = np.stack([np.asarray(f[SCAN_BEV], dtype=np.float32) for f in frames])
             return clip
         for view in self.cameras:
             clip[f"rgb_{view}"] = np.stack([np.asarray(f[f"rgb_{view}"], dtype=np.uint8) for f in frames])

@@ -81,9 +81,8 @@ def mirror_clip(clip: Mapping[str, Any], supervise_trajectory: bool = True) -> d
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = _negate_y(clip[name])
-    for name in ("road_bev", "scan_bev"):  # grids whose columns are y from -16 to +16 m: reversing them negates y
-        if clip.get(name) is not None:
-            out[name] = np.ascontiguousarray(np.asarray(clip[name])[..., ::-1])
+    if clip.get("road_bev") is not None:  # columns are y from -16 to +16 m: reversing them negates y
+        out["road_bev"] = np.ascontiguousarray(np.asarray(clip["road_bev"])[..., ::-1])
     for name in ("yaw", "yaw_rate"):
         if name in clip:
             out[name] = -np.asarray(clip[name])

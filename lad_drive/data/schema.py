@@ -46,19 +46,11 @@ class Augment:
 
 
 @dataclass
-class ScanBev:
-    enabled: bool = MISSING
-    sensor_height_m: float = MISSING
-    obstacle_min_height_m: float = MISSING
-
-
-@dataclass
 class Features:
     cameras: list[str] = MISSING
     image_sizes: dict[str, list[int]] | None = MISSING  # null: the pack-time sizes
     use_lidar: bool = MISSING
     lidar_max_points: int = MISSING
-    scan_bev: ScanBev = field(default_factory=ScanBev)
     max_instruction_tokens: int = MISSING
     max_frames: int = MISSING
     train_window: str = MISSING  # random_end | head

@@ -74,9 +74,9 @@ def rotate_images(images: np.ndarray, delta_rad: float, focal_px: float) -> np.n
 
 
 def move_grid(grids: np.ndarray, delta_rad: float) -> np.ndarray:
-    """Ego-frame grids [..., C, C] (ROAD_BEV_LO … ROAD_BEV_HI, row = x, column = y; e.g. [T, C, C] road grids or
-    [T, channels, C, C] scan grids) seen from the car turned left by ``delta_rad``: each new cell takes the old cell
-    under its centre (nearest); cells whose centre falls outside the old grid are NaN (unknown)."""
+    """Ego-frame grids [..., C, C] (ROAD_BEV_LO … ROAD_BEV_HI, row = x, column = y; e.g. [T, C, C] road grids)
+    seen from the car turned left by ``delta_rad``: each new cell takes the old cell under its centre (nearest);
+    cells whose centre falls outside the old grid are NaN (unknown)."""
     grids = np.asarray(grids, dtype=np.float32)
     cells = grids.shape[-1]
     centres = grid_centres(ROAD_BEV_LO, ROAD_BEV_HI, cells)
@@ -119,9 +119,8 @@ def rotate_clip(clip: Mapping[str, Any], delta_rad: float, focal_px: Mapping[str
     for name in ("waypoints", "target_point", "route_ahead"):
         if name in clip:
             out[name] = move(clip[name])
-    for name in ("road_bev", "scan_bev"):  # the drivable-area grids [T, C, C] and the LiDAR's [T, channels, C, C]
-        if clip.get(name) is not None:
-            out[name] = move_grid(clip[name], delta_rad)
+    if clip.get("road_bev") is not None:  # the drivable-area grids [T, C, C]
+        out["road_bev"] = move_grid(clip["road_bev"], delta_rad)
     if clip.get("lidar") is not None:
         out["lidar"] = [move(points) for points in clip["lidar"]]
     if clip.get("actors") is not None:

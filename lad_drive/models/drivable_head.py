@@ -15,20 +15,15 @@ import torch
 from torch import nn
 
 from lad_drive.constants import ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO
-from lad_drive.data.scan_bev import SCAN_BEV_CHANNELS
 from lad_drive.models.heading_head import TokenReadout
 
 
 class DrivableHead(TokenReadout):
     """[F, N, C] vision tokens → drivable-area logits [F, ROAD_BEV_CELLS, ROAD_BEV_CELLS] (row = x forward,
-    column = y left, ROAD_BEV_LO … ROAD_BEV_HI in the ego frame of the car the tokens see). With ``scan_input`` it
-    also reads the frame's LiDAR BEV grid (``scan_bev`` [F, 2, C, C], lad_drive.data.scan_bev): the road's edges and
-    ground returns at the grid's own resolution, which the encoder's pooled tokens blur (docs/results.md §14)."""
+    column = y left, ROAD_BEV_LO … ROAD_BEV_HI in the ego frame of the car the tokens see)."""
 
     def __init__(self, cfg, num_tokens: int, vision_dim: int):
-        self.scan_input = bool(cfg.get("scan_input", False))
-        super().__init__("model.drivable_head", cfg, num_tokens, vision_dim, outputs=ROAD_BEV_CELLS**2,
-                         extra_inputs=SCAN_BEV_CHANNELS * ROAD_BEV_CELLS**2 if self.scan_input else 0)
+        super().__init__("model.drivable_head", cfg, num_tokens, vision_dim, outputs=ROAD_BEV_CELLS**2)
         self.filter_modes = bool(cfg.filter_modes)
         self.threshold = float(cfg.threshold)  # a waypoint's cell is off-road below this probability
         # Grid cells the head has learnt from: 0 means it never saw a grid (data without road_bev, e.g. the data
@@ -38,16 +33,13 @@ class DrivableHead(TokenReadout):
         self.register_buffer("cell", (torch.tensor(ROAD_BEV_HI) - torch.tensor(ROAD_BEV_LO)) / ROAD_BEV_CELLS,
                              persistent=False)
 
-    def forward(self, tokens: torch.Tensor, scan: torch.Tensor | None = None) -> torch.Tensor:
-        if self.scan_input and scan is None:
-            raise ValueError("model.drivable_head.scan_input needs the features' scan_bev "
-                             "(data.features.scan_bev.enabled: true)")
-        return self.readout(tokens, scan if self.scan_input else None).view(-1, ROAD_BEV_CELLS, ROAD_BEV_CELLS)
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        return self.readout(tokens).view(-1, ROAD_BEV_CELLS, ROAD_BEV_CELLS)
 
-    def loss(self, tokens: torch.Tensor, road: torch.Tensor, scan: torch.Tensor | None = None) -> torch.Tensor:
+    def loss(self, tokens: torch.Tensor, road: torch.Tensor) -> torch.Tensor:
         """Binary cross-entropy against the frames' grids [F, C, C] (1 = road; NaN cells, where the grid is unknown
         or rotated out of view, carry no loss; 0 when none is known)."""
-        logits = self(tokens, scan)
+        logits = self(tokens)
         known = torch.isfinite(road)
         if self.training:
             self.cells_seen += known.sum()
@@ -55,10 +47,10 @@ class DrivableHead(TokenReadout):
             return logits.sum() * 0.0
         return nn.functional.binary_cross_entropy_with_logits(logits[known], road[known].float())
 
-    def on_road(self, tokens: torch.Tensor, modes: torch.Tensor, scan: torch.Tensor | None = None) -> torch.Tensor:
+    def on_road(self, tokens: torch.Tensor, modes: torch.Tensor) -> torch.Tensor:
         """Bool [F, K]: every waypoint of mode k [F, K, W, 2] (ego frame) lies on a cell the head calls drivable;
         waypoints outside the grid count as drivable (the head cannot tell)."""
-        probs = self(tokens, scan).sigmoid()
+        probs = self(tokens).sigmoid()
         index = torch.floor((modes.float() - self.lo) / self.cell).long()
         inside = ((index >= 0) & (index < ROAD_BEV_CELLS)).all(-1)
         index = index.clamp(0, ROAD_BEV_CELLS - 1)
@@ -66,14 +58,13 @@ class DrivableHead(TokenReadout):
         road = probs[frames, index[..., 0], index[..., 1]] >= self.threshold
         return (road | ~inside).all(-1)
 
-    def filter(self, tokens: torch.Tensor, modes: torch.Tensor, scores: torch.Tensor,
-               scan: torch.Tensor | None = None) -> torch.Tensor:
+    def filter(self, tokens: torch.Tensor, modes: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
         """The mode scores [F, K] with the modes that leave the road zeroed and the rest renormalised; a frame
         whose every mode leaves the road keeps its scores (the filter never leaves the car without a plan), and so
         does every frame when the head never learnt a grid."""
         if float(self.cells_seen) == 0.0:
             return scores
-        keep = self.on_road(tokens, modes, scan)
+        keep = self.on_road(tokens, modes)
         keep = keep | ~keep.any(-1, keepdim=True)
         kept = scores * keep
         return kept / kept.sum(-1, keepdim=True).clamp(min=1e-12)

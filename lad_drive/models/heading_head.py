@@ -22,24 +22,20 @@ class TokenReadout(nn.Module):
     """A small head on the frame's frozen vision tokens [F, N, C]: each (token, channel) standardised by the running
     statistics of the training frames (they vary by a few per cent of their size, docs/results.md §8; the statistics
     travel in the checkpoint), then Linear(N·C, hidden) → GELU → Linear(hidden, outputs). The heading and the
-    drivable-area head are both one; the drivable-area head may read the LiDAR's BEV grid beside the tokens."""
+    drivable-area head are both one."""
 
-    def __init__(self, what: str, cfg, num_tokens: int, vision_dim: int, outputs: int, extra_inputs: int = 0):
+    def __init__(self, what: str, cfg, num_tokens: int, vision_dim: int, outputs: int):
         super().__init__()
         if num_tokens <= 0:
             raise ValueError(f"{what} needs the vision encoder's token count")
-        width = int(num_tokens) * int(vision_dim) + int(extra_inputs)  # extra: per-frame inputs beside the tokens
+        width = int(num_tokens) * int(vision_dim)
         self.standardiser = RunningStandardiser(width, float(cfg.standardise_eps))
         self.mlp = nn.Sequential(nn.Linear(width, int(cfg.hidden_dim)), nn.GELU(),
                                  nn.Linear(int(cfg.hidden_dim), int(outputs)))
 
-    def readout(self, tokens: torch.Tensor, extra: torch.Tensor | None = None) -> torch.Tensor:
-        """[F, outputs] of every frame's tokens [F, N, C] (and ``extra_inputs`` more per frame, [F, ...]), in
-        float32."""
-        rows = tokens.float().flatten(1)
-        if extra is not None:
-            rows = torch.cat([rows, extra.float().flatten(1)], dim=1)
-        return self.mlp(self.standardiser(rows))
+    def readout(self, tokens: torch.Tensor) -> torch.Tensor:
+        """[F, outputs] of every frame's tokens [F, N, C], in float32."""
+        return self.mlp(self.standardiser(tokens.float().flatten(1)))
 
 
 class HeadingHead(TokenReadout):

@@ -242,9 +242,8 @@ class LADDriveModel(nn.Module):
             # The grid as the tokens see it: the moved car's (the augmentation moved the grid with the sensors).
             if "road_bev" not in targets:
                 raise ValueError("model.drivable_head needs targets['road_bev'] (ClipFeatureBuilder.targets)")
-            scan = features["scan_bev"][valid] if "scan_bev" in features else None
             out["loss_drivable"] = float(self.cfg.drivable_head.loss_weight) * self.drivable_head.loss(
-                features["vision_tokens"][valid], targets["road_bev"][valid], scan)
+                features["vision_tokens"][valid], targets["road_bev"][valid])
         labels = targets["lateral_action"][valid]
         if self.kind == "diffusion":
             keep = wp_mask.any(dim=-1)
@@ -335,8 +334,7 @@ class LADDriveModel(nn.Module):
             rows["heading_correction"] = delta
         if self.drivable_head is not None and self.drivable_head.filter_modes:
             # After the heading move: the modes are then in the frame of the car the tokens see, as the grid is.
-            scan = features["scan_bev"][valid][pick] if "scan_bev" in features else None
-            rows["mode_scores"] = self.drivable_head.filter(tokens, rows["modes"], rows["mode_scores"], scan)
+            rows["mode_scores"] = self.drivable_head.filter(tokens, rows["modes"], rows["mode_scores"])
             rows["trajectory"] = _best_mode(rows["modes"], rows["mode_scores"])
         if last_frame_only:
             return {k: v[:, None] for k, v in rows.items()}

@@ -142,7 +142,6 @@ class DrivableHead:
     filter_modes: bool = MISSING
     threshold: float = MISSING
     standardise_eps: float = MISSING
-    scan_input: bool = MISSING
 
 
 @dataclass

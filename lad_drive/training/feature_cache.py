@@ -24,7 +24,6 @@ from lad_drive.data.feature_cache import (
     write_cache_manifest,
 )
 from lad_drive.data.mirror import mirror_clip
-from lad_drive.data.scan_bev import SCAN_BEV
 from lad_drive.data.shards import ShardWriter, npy_bytes
 from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, yaw_offsets
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
@@ -59,7 +58,7 @@ def cache_shard(
 
     ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them),
     ``yaw_offsets_deg`` those of the sensors turned by each offset of the yaw augmentation (``focal_px`` per view),
-    in that order; with ``data.features.scan_bev`` the clip's LiDAR BEV grids too (``scan_bev.npy``)."""
+    in that order."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
@@ -72,8 +71,6 @@ def cache_shard(
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
             kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
-            if SCAN_BEV in features:  # the LiDAR's BEV grid outlives its clouds (the augmentations move it)
-                kept[f"{SCAN_BEV}.npy"] = npy_bytes(features[SCAN_BEV].numpy().astype(np.float16))
             if mirrored:
                 kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
                     encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))

@@ -59,16 +59,11 @@ def check_heading_head(cfg: DictConfig) -> None:
 
 
 def check_drivable_head(cfg: DictConfig) -> None:
-    """``model.drivable_head`` learns the embedded world's drivable-area grids; LMDrive's data has none. With
-    ``scan_input`` it reads the LiDAR's BEV grid, which the features must then make."""
+    """``model.drivable_head`` learns the embedded world's drivable-area grids; LMDrive's data has none."""
     head = cfg.model.get("drivable_head")
     if head is not None and bool(head.enabled) and str(cfg.data.get("source", "")) == "lmdrive":
         raise ConfigError("model.drivable_head learns the embedded world's road_bev grids, which LMDrive data does "
                           "not have: set model.drivable_head.enabled=false")
-    if head is not None and bool(head.enabled) and bool(head.get("scan_input", False)) \
-            and not bool(cfg.data.features.get("scan_bev", {}).get("enabled", False)):
-        raise ConfigError("model.drivable_head.scan_input reads the LiDAR's BEV grid: set "
-                          "data.features.scan_bev.enabled=true")
 
 
 def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dict | None = None):
