@@ -195,8 +195,8 @@ def camera_sizes_of_shards(shards_dir: str | None) -> CameraSizes:
     return CameraSizes.from_config(cameras)
 
 
-def choose_offset(offsets: Sequence[Any], probability: float, draw: float, pick: float) -> int | None:
-    """Index of the offset (pose) to apply for uniform draws ``draw`` (rotate when < probability) and ``pick``."""
+def choose_offset(offsets: Sequence[float], probability: float, draw: float, pick: float) -> int | None:
+    """Index of the yaw offset to apply for uniform draws ``draw`` (rotate when < probability) and ``pick``."""
     if not offsets or draw >= probability:
         return None
     return min(int(pick * len(offsets)), len(offsets) - 1)
