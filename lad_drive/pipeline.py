@@ -300,16 +300,15 @@ def _stage_pretrain_encoder(cfg: DictConfig, state: PipelineState) -> dict | str
 def _stage_cache_features(cfg: DictConfig, state: PipelineState) -> str:
     """Encode every clip once with the frozen encoder (``lad-data cache-features``): training then reads encoder
     tokens instead of decoding cameras and LiDAR and running the encoder at every step. Up to date for the same
-    encoder bytes, shards, encoder architecture, features and augmented views (mirrored, yaw-rotated)."""
+    encoder bytes, shards, encoder architecture, features and augmented views (yaw-rotated)."""
     from lad_drive.data.yaw_rotation import yaw_offsets
-    from lad_drive.training.feature_cache import build_feature_cache, cache_needs_mirrored
+    from lad_drive.training.feature_cache import build_feature_cache
 
     out = Path(str(cfg.pipeline.feature_cache_dir))
     encoder = {k: v for k, v in _plain(cfg.model.vision_encoder).items() if k != "checkpoint"}
     features = {k: v for k, v in _plain(cfg.data.features).items() if k != "augment"}
     inputs = {"shards": _shards_fingerprint(cfg, state), "encoder_weights": _encoder_fingerprint(cfg, state),
-              "encoder": encoder, "features": features, "mirrored": cache_needs_mirrored(cfg),
-              "yaw_offsets_deg": list(yaw_offsets(cfg.data.features))}
+              "encoder": encoder, "features": features, "yaw_offsets_deg": list(yaw_offsets(cfg.data.features))}
     fingerprint = digest(inputs)
     if _skip(cfg) and is_current([out, out / "manifest.json"], fingerprint):
         state.features_dir = str(out)

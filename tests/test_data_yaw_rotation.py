@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from test_data_mirror import sensor_clip
 
+from lad_drive.constants import LATERAL_ACTION_INDEX as A
 from lad_drive.data.features import ClipFeatureBuilder, ego_status
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.yaw_rotation import (
@@ -27,6 +27,26 @@ from lad_drive.data.yaw_rotation import (
 from lad_drive.errors import ConfigError
 
 DELTA = math.radians(8.0)
+T = 3
+
+
+def sensor_clip(rng: np.random.Generator) -> dict:
+    return {
+        "key": "c0", "instruction": "Turn left at the next intersection, then keep right.",
+        "speed": np.full(T, 5.0, np.float32), "yaw": np.array([0.0, 0.1, 0.25], np.float32),
+        "yaw_rate": np.array([0.5, 1.0, 1.5], np.float32),
+        "waypoints": rng.normal(size=(T, 5, 2)).astype(np.float32),
+        "waypoint_mask": np.ones((T, 5), bool),
+        "target_point": rng.normal(size=(T, 2)).astype(np.float32),
+        "route_ahead": rng.normal(size=(T, 5, 2)).astype(np.float32),
+        "lateral_action": np.array([A["LEFT"], A["CHANGELANERIGHT"], -1]),
+        "gt_command": np.array([1, 6, -1]),  # CARLA RoadOption: LEFT, CHANGELANERIGHT, VOID
+        "light_state": np.array([0, 1, 2]),
+        **{f"rgb_{v}": rng.integers(0, 255, size=(T, 4, 6, 3), dtype=np.uint8)
+           for v in ("front", "left", "right", "rear", "center")},
+        "lidar": [rng.normal(size=(7, 4)).astype(np.float32) for _ in range(T)],
+        "actors": [np.array([[10.0, 2.0, 0.3, 4.5, 2.0, 3.0, 0.0]], np.float32)] * T,
+    }
 
 
 def test_a_point_ahead_is_to_the_right_of_a_car_turned_left():

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from lad_drive.data.mirror import mirror_instruction
-from lad_drive.eval.intent import BOTH_TURNS_RULES, endpoint_spread, tally_by_wording
+from lad_drive.eval.intent import BOTH_TURNS_RULES, endpoint_spread, mirror_instruction, tally_by_wording
 
 
 def test_the_mirror_of_an_instruction_is_the_same_template_for_the_other_side():

@@ -2,10 +2,10 @@
 
 Contracts: the embedded world records the drivable area around the car as a 1 m grid in the ego frame
 (``road_bev``, ROAD_BEV_*; the route ahead lies on it), the packer carries it, the yaw augmentation turns it with
-the sensors and the mirror reverses its columns; the head learns it from the frame's vision tokens (unknown cells
-carry no loss, the rest of the model gets no gradient from it); at inference a mode with a waypoint on a cell the
-head calls off-road loses its score and the trajectory is the best mode left — unless every mode leaves the road,
-when the scores stay as they were. Off by default."""
+the sensors; the head learns it from the frame's vision tokens (unknown cells carry no loss, the rest of the model
+gets no gradient from it); at inference a mode with a waypoint on a cell the head calls off-road loses its score and
+the trajectory is the best mode left — unless every mode leaves the road, when the scores stay as they were. Off by
+default."""
 
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ import torch
 from test_model_support import one_torch_thread, random_batch, tiny_model  # noqa: F401
 
 from lad_drive.constants import ROAD_BEV_CELLS, ROAD_BEV_LO
-from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.yaw_rotation import move_grid
 
 ON = ["model.drivable_head.enabled=true"]
@@ -109,7 +108,7 @@ def test_predict_drives_the_best_mode_left_on_the_road():
     assert torch.allclose(out["mode_scores"][valid].sum(-1), torch.ones(int(valid.sum())))
 
 
-def test_the_grid_turns_with_the_sensors_and_mirrors_with_the_drive():
+def test_the_grid_turns_with_the_sensors():
     grid = np.zeros((1, ROAD_BEV_CELLS, ROAD_BEV_CELLS), np.float32)
     i, j = int(10 - ROAD_BEV_LO[0]), int(4 - ROAD_BEV_LO[1])  # the cell of (x, y) = (10.5, 4.5) m
     grid[0, i, j] = 1.0
@@ -119,8 +118,6 @@ def test_the_grid_turns_with_the_sensors_and_mirrors_with_the_drive():
         -10.5 * math.sin(math.radians(20)) + 4.5 * math.cos(math.radians(20))
     assert turned[0, int(math.floor(x - ROAD_BEV_LO[0])), int(math.floor(y - ROAD_BEV_LO[1]))] == 1.0
     assert np.isnan(turned).any() and np.nansum(turned) >= 1.0  # corners turned in from outside are unknown
-    mirrored = mirror_clip({"road_bev": grid})["road_bev"]
-    assert mirrored[0, i, int(-4 - ROAD_BEV_LO[1]) - 1] == 1.0  # y = 4.5 -> -4.5
 
 
 def test_the_world_records_the_drivable_area_the_route_runs_on(tmp_path):

@@ -209,43 +209,6 @@ def test_clis_turn_bad_input_into_one_line_errors(lad_env, capsys):
     assert "no manifest in data.shards_dir" in err and "Traceback" not in err
 
 
-def test_mirror_augmentation_caches_the_mirrored_tokens_and_trains_on_them(trained, tmp_path, lad_roots):
-    """With ``augment.mirror_probability`` > 0 the cache also stores the encoder's tokens of the mirrored sensors
-    (the encoder is not flip-equivariant), and a fit on that cache draws mirrored windows."""
-    import webdataset as wds
-
-    from lad_drive.data.feature_cache import decode_feature_clip, read_cache_manifest
-    from lad_drive.data.features import ClipFeatureBuilder
-    from lad_drive.data.mirror import MIRRORED_TOKENS, mirror_clip
-    from lad_drive.data.reader import decode_clip
-    from lad_drive.models.checkpoints import build_encoder
-    from lad_drive.models.tokenizer import build_tokenizer
-    from lad_drive.training.feature_cache import ALL_FRAMES, EncoderOnly, build_feature_cache, encode_clip_tokens
-
-    root, _, _ = trained
-    lad_roots(root, tmp_path / "outputs")
-    cfg = _with_saved_encoder(root, tmp_path, ["data.features.augment.mirror_probability=0.5"])
-    cache = tmp_path / "features"
-    build_feature_cache(cfg, cache, progress=False)
-    manifest = read_cache_manifest(cache)
-    assert manifest["mirrored"] is True
-    entry = manifest["shards"][0]
-    raw = next(iter(wds.WebDataset([str(cache / entry["name"])], shardshuffle=False, empty_check=False)))
-    cached = decode_feature_clip(raw)
-    assert cached[MIRRORED_TOKENS].shape == cached["vision_tokens"].shape
-    source = next(iter(wds.WebDataset([entry["source"]], shardshuffle=False, empty_check=False)))
-    builder = ClipFeatureBuilder(OmegaConf.merge(cfg.data.features, {"max_frames": ALL_FRAMES}),
-                                 build_tokenizer(cfg.model.tokenizer, cfg.model.llm))
-    model = EncoderOnly(build_encoder(cfg.model), 64)
-    expected = encode_clip_tokens(model, builder, mirror_clip(decode_clip(source)))
-    np.testing.assert_allclose(cached[MIRRORED_TOKENS].astype(np.float32), expected, atol=2e-2, rtol=1e-2)
-    assert not np.allclose(cached[MIRRORED_TOKENS], cached["vision_tokens"])
-    with open_dict(cfg):
-        cfg.data.features_dir = str(cache)
-    result = _fit(cfg)
-    assert result["global_step"] == 2 and np.isfinite(result["metrics"]["val/loss"])
-
-
 def test_yaw_augmentation_caches_the_rotated_tokens_and_trains_on_them(trained, tmp_path, lad_roots):
     """With ``augment.yaw.probability`` > 0 the cache also stores the encoder's tokens of the sensors turned by
     every offset ([K, T, N, C], train shards only: validation never rotates), equal to encoding the rotated clip; the

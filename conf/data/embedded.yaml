@@ -58,8 +58,6 @@ features:
   augment:
     enabled: false          # LMDrive configured RandomResize [0.95, 1.05] but never applied it
     scale_jitter: [0.95, 1.05]
-    mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too
-    mirror_trajectories: true # false: mirrored clips train the action head only (their waypoints are masked)
     paraphrase_probability: 0.0  # training windows whose instruction is re-drawn from its id's paraphrases
                                  # (lad_drive/data/paraphrase.py): every wording under every manoeuvre
     yaw:                      # the car's heading turned by an offset: the road seen at an angle and the expert's path

@@ -41,8 +41,6 @@ features:
   augment:
     enabled: true
     scale_jitter: [0.95, 1.05]
-    mirror_probability: 0.0   # left-right mirrored clips in training (lad_drive/data/mirror.py); > 0 caches mirrored tokens too
-    mirror_trajectories: true # false: mirrored clips train the action head only (their waypoints are masked)
     paraphrase_probability: 0.0  # training windows whose instruction is re-drawn from its id's paraphrases
                                  # (lad_drive/data/paraphrase.py): every wording under every manoeuvre
     yaw:                      # the car's heading turned by an offset (lad_drive/data/yaw_rotation.py; docs/data.md)

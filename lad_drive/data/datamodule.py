@@ -103,18 +103,15 @@ class _SampleStage:
         rank, _, worker, _ = wds.utils.pytorch_worker_info()
         gen = torch.Generator()
         gen.manual_seed(stable_seed("augment", self.seed, self.epoch, rank, worker))
-        # The wording draws on a stream of its own: with or without paraphrases the same windows are mirrored and
-        # rotated (and encoder pretraining, which reads no instruction, is the same to the bit).
+        # The wording draws on a stream of its own: with or without paraphrases the same windows are rotated (and
+        # encoder pretraining, which reads no instruction, is the same to the bit).
         words = torch.Generator()
         words.manual_seed(stable_seed("paraphrase", self.seed, self.epoch, rank, worker))
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
-                # The paraphrase first: it reads the placeholders back from the id's own (unmirrored) wording.
                 window = self.builder.maybe_paraphrase(window, words)
-                mirrored = self.builder.maybe_mirror(window, gen)
-                # Either mirrored or yaw-rotated, never both: a feature cache holds tokens of each alone.
-                window = mirrored if mirrored is not window else self.builder.maybe_rotate(window, gen)
+                window = self.builder.maybe_rotate(window, gen)
                 sample = self.builder.sample(window, generator=gen if self.builder.train else None)
                 sample["key"] = sample["key"] or str(raw.get("__key__", ""))
                 if start:  # a window that does not start the clip is a sample of its own

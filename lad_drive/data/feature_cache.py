@@ -14,15 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from lad_drive.data.mirror import MIRRORED_TOKENS
 from lad_drive.data.reader import OPTIONAL_PER_CLIP_ARRAYS, PER_CLIP_ARRAYS
 from lad_drive.data.yaw_rotation import YAW_TOKENS
 from lad_drive.errors import ConfigError
 
 CACHE_SCHEMA = "lad-drive-features/1"
 TOKENS_MEMBER = "vision_tokens.npy"
-# Tokens of the left-right mirrored sensors (lad_drive.data.mirror), written when mirror augmentation is on.
-MIRRORED_TOKENS_MEMBER = f"{MIRRORED_TOKENS}.npy"
 # Tokens of the yaw-rotated sensors [K, T, N, C] (lad_drive.data.yaw_rotation), written when yaw augmentation is on.
 YAW_TOKENS_MEMBER = f"{YAW_TOKENS}.npy"
 MANIFEST_NAME = "manifest.json"
@@ -56,21 +53,18 @@ def decode_feature_clip(sample: dict) -> dict:
         if member is not None:
             clip[name] = np.load(io.BytesIO(member), allow_pickle=False).astype(dtype, copy=False)
     clip["vision_tokens"] = np.load(io.BytesIO(sample[TOKENS_MEMBER]), allow_pickle=False)
-    if MIRRORED_TOKENS_MEMBER in sample:
-        clip[MIRRORED_TOKENS] = np.load(io.BytesIO(sample[MIRRORED_TOKENS_MEMBER]), allow_pickle=False)
     if YAW_TOKENS_MEMBER in sample:
         clip[YAW_TOKENS] = np.load(io.BytesIO(sample[YAW_TOKENS_MEMBER]), allow_pickle=False)
     return clip
 
 
 def write_cache_manifest(out_dir: Path, shards: Iterable[dict], encoder_sha256: str, source: dict,
-                         mirrored: bool = False, yaw_offsets_deg: Iterable[float] = ()) -> Path:
+                         yaw_offsets_deg: Iterable[float] = ()) -> Path:
     """The cache's manifest: its encoder, and which augmented tokens each training clip holds (``vision_tokens_yaw``:
     one per yaw offset)."""
     manifest = {
         "schema": CACHE_SCHEMA,
         "encoder_sha256": encoder_sha256,
-        "mirrored": bool(mirrored),
         "yaw_offsets_deg": [float(d) for d in yaw_offsets_deg],
         "shards": list(shards),
         "source": source,

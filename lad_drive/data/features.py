@@ -25,7 +25,6 @@ from lad_drive.constants import (
     ROAD_BEV_CELLS,
 )
 from lad_drive.data.frames import wrap_angle
-from lad_drive.data.mirror import mirror_clip, mirrorable
 from lad_drive.data.paraphrase import Paraphraser
 from lad_drive.data.yaw_rotation import choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
@@ -48,12 +47,6 @@ def augment_probability(features_cfg: Any, key: str) -> float:
     if not 0.0 <= p <= 1.0:
         raise ConfigError(f"data.features.augment.{key} must be in [0, 1], got {p}")
     return p
-
-
-def mirror_probability(features_cfg: Any) -> float:
-    """``augment.mirror_probability`` (0 = no mirror augmentation); the feature cache reads it too (it must then
-    hold the mirrored tokens)."""
-    return augment_probability(features_cfg, "mirror_probability")
 
 
 def checked_ego_yaw(policy: str) -> str:
@@ -142,10 +135,8 @@ class ClipFeatureBuilder:
             if not 0 < lo <= hi:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
             self.scale_jitter = (lo, hi)
-        self.mirror_probability = mirror_probability(cfg)
         self.paraphrase_probability = augment_probability(cfg, "paraphrase_probability")
         self._paraphraser = Paraphraser() if train and self.paraphrase_probability > 0.0 else None
-        self.mirror_trajectories = bool(select(augment, "mirror_trajectories", True))
         self.yaw_offsets = yaw_offsets(cfg)
         yaw_cfg = select(augment, "yaw", {}) or {}
         self.yaw_probability = float(select(yaw_cfg, "probability", 0.0) or 0.0)
@@ -201,18 +192,6 @@ class ClipFeatureBuilder:
         if self._paraphraser is None or float(torch.rand((), generator=generator)) >= self.paraphrase_probability:
             return clip
         return self._paraphraser(clip, generator)
-
-    def maybe_mirror(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
-        """In training, the left-right mirrored clip with probability ``augment.mirror_probability``
-        (lad_drive.data.mirror), when mirroring keeps it true (``mirrorable``); validation and the agent never
-        mirror."""
-        if not (self.train and self.mirror_probability > 0.0):
-            return clip
-        if float(torch.rand((), generator=generator)) >= self.mirror_probability:
-            return clip
-        if not mirrorable(clip):
-            return clip
-        return mirror_clip(clip, supervise_trajectory=self.mirror_trajectories)
 
     def maybe_rotate(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
         """In training, with probability ``augment.yaw.probability``, the clip seen with the car's heading turned by

@@ -39,8 +39,6 @@ class Yaw:
 class Augment:
     enabled: bool = MISSING
     scale_jitter: list[float] = MISSING
-    mirror_probability: float = MISSING
-    mirror_trajectories: bool = MISSING
     paraphrase_probability: float = MISSING
     yaw: Yaw = field(default_factory=Yaw)
 

@@ -24,12 +24,19 @@ import numpy as np
 import torch
 
 from lad_drive.constants import LATERAL_ACTION_INDEX, NUM_LATERAL_ACTIONS
-from lad_drive.data.mirror import mirror_instruction
 from lad_drive.errors import ConfigError
 
 LEFT, RIGHT = LATERAL_ACTION_INDEX["LEFT"], LATERAL_ACTION_INDEX["RIGHT"]
 # Instruction rules whose junction has both a left and a right turn (LMDrive Turn-02/03: 4-way, Turn-04: T).
 BOTH_TURNS_RULES = re.compile(r"^Turn-0[234]-[LR]")
+_SIDE_WORDS = re.compile(r"\b(left|right|Left|Right|LEFT|RIGHT)\b")
+_WORD_MIRROR = {"left": "right", "right": "left", "Left": "Right", "Right": "Left", "LEFT": "RIGHT", "RIGHT": "LEFT"}
+
+
+def mirror_instruction(text: str) -> str:
+    """The same instruction for the other side: every 'left' becomes 'right' and back (case kept)."""
+    return _SIDE_WORDS.sub(lambda m: _WORD_MIRROR[m.group(0)], text)
+
 
 def endpoint_spread(endpoints: torch.Tensor) -> torch.Tensor:
     """[N, A, 2] endpoints (one per forced action) -> [N] largest pairwise distance."""

@@ -18,12 +18,10 @@ from torch import nn
 
 from lad_drive.data.feature_cache import (
     DROPPED_MEMBER_PREFIXES,
-    MIRRORED_TOKENS_MEMBER,
     TOKENS_MEMBER,
     YAW_TOKENS_MEMBER,
     write_cache_manifest,
 )
-from lad_drive.data.mirror import mirror_clip
 from lad_drive.data.shards import ShardWriter, npy_bytes
 from lad_drive.data.yaw_rotation import camera_sizes_of_shards, rotate_clip, yaw_offsets
 from lad_drive.models.checkpoints import build_encoder, encoder_weights_sha256
@@ -50,15 +48,13 @@ def cache_shard(
     model: nn.Module,
     builder,
     on_clip: Callable[[], None] | None = None,
-    mirrored: bool = False,
     yaw_offsets_deg: Sequence[float] = (),
     focal_px: dict | None = None,
 ) -> int:
     """Write the feature shard of one clip shard (atomically: temp name + rename); returns the clip count.
 
-    ``mirrored`` also stores the tokens of the left-right mirrored sensors (mirror augmentation needs them),
-    ``yaw_offsets_deg`` those of the sensors turned by each offset of the yaw augmentation (``focal_px`` per view),
-    in that order."""
+    ``yaw_offsets_deg`` also stores the tokens of the sensors turned by each offset of the yaw augmentation
+    (``focal_px`` per view), in that order."""
     import webdataset as wds
 
     from lad_drive.data.reader import decode_clip
@@ -71,9 +67,6 @@ def cache_shard(
             kept = {k: v for k, v in raw.items()
                     if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
             kept[TOKENS_MEMBER] = npy_bytes(tokens.astype(np.float16))
-            if mirrored:
-                kept[MIRRORED_TOKENS_MEMBER] = npy_bytes(
-                    encode_clip_tokens(model, builder, mirror_clip(clip)).astype(np.float16))
             if yaw_offsets_deg:
                 rotated = [encode_clip_tokens(model, builder, rotate_clip(clip, math.radians(d), focal_px))
                            for d in yaw_offsets_deg]
@@ -117,7 +110,6 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
     builder = ClipFeatureBuilder(features_cfg, build_tokenizer(cfg.model.tokenizer, cfg.model.llm), train=False,
                                  camera_sizes=sizes)
     sha = encoder_weights_sha256(encoder)
-    mirrored = cache_needs_mirrored(cfg)
     entries = []
     urls_by_split = {split: expand_shards(cfg.data.get(f"{split}_urls"), f"data.{split}_urls") for split in splits}
     total = sum(manifest_sample_count(u) or 0 for u in urls_by_split.values()) or None
@@ -125,18 +117,10 @@ def build_feature_cache(cfg: DictConfig, out_dir: str | Path, splits: Sequence[s
         for split, urls in urls_by_split.items():
             for url in urls:
                 target = out_dir / Path(url).name
-                count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1), mirrored=mirrored,
+                count = cache_shard(url, target, model, builder, on_clip=lambda: bar.update(1),
                                     yaw_offsets_deg=offsets if split == "train" else (),
                                     focal_px=builder.yaw_focal_px)
                 entries.append({"name": target.name, "split": split, "count": count, "source": url})
     source = {"model_vision_encoder": OmegaConf.to_container(cfg.model.vision_encoder, resolve=True),
               "data_features": OmegaConf.to_container(cfg.data.features, resolve=True)}
-    return write_cache_manifest(out_dir, entries, sha, source, mirrored=mirrored, yaw_offsets_deg=offsets)
-
-
-def cache_needs_mirrored(cfg: DictConfig) -> bool:
-    """Mirror augmentation on (``data.features.augment.mirror_probability`` > 0): the cache must hold the
-    mirrored tokens too."""
-    from lad_drive.data.features import mirror_probability
-
-    return mirror_probability(cfg.data.features) > 0.0
+    return write_cache_manifest(out_dir, entries, sha, source, yaw_offsets_deg=offsets)
