@@ -16,7 +16,6 @@ from omegaconf import OmegaConf
 from lad_drive.constants import IMAGENET_MEAN, IMAGENET_STD
 from lad_drive.data.collate import collate_clips
 from lad_drive.data.features import ClipFeatureBuilder, ego_status, scale_about_centre
-from lad_drive.errors import ConfigError
 
 VIEWS = ("front", "left", "right", "rear", "center")
 
@@ -119,21 +118,6 @@ def test_ego_status_is_relative_to_the_window_start():
     # Wrap-around: a yaw jump across ±pi is a small change.
     e = ego_status([1, 1], [math.pi - 0.05, -math.pi + 0.05])
     assert np.allclose(e[1, 1:], [math.sin(0.1), math.cos(0.1)], atol=1e-6)
-
-
-def test_ego_yaw_none_keeps_the_speed_and_hides_the_cars_own_turning():
-    """``data.features.ego_yaw: none``: the same [T, 3] layout (the decoder's ego width is unchanged), Δyaw := 0,
-    so a drift the car has made is no input the trajectory could continue."""
-    e = ego_status([3.0, 4.0], [0.3, 0.6], "none")
-    assert np.allclose(e, [[3, 0, 1], [4, 0, 1]])
-    clip = make_clip(num_frames=4)
-    clip["yaw"] = np.linspace(0.0, 0.4, 4)
-    turned = ClipFeatureBuilder(feature_cfg(), tokenizer=word_tokenizer()).features(clip)["ego_status"]
-    hidden = ClipFeatureBuilder(feature_cfg(ego_yaw="none"), tokenizer=word_tokenizer()).features(clip)["ego_status"]
-    assert turned[-1, 1] > 0.3 and torch.equal(hidden[:, 1:], torch.tensor([[0.0, 1.0]]).expand(4, 2))
-    assert torch.equal(hidden[:, 0], turned[:, 0])
-    with pytest.raises(ConfigError, match="ego_yaw"):
-        ClipFeatureBuilder(feature_cfg(ego_yaw="heading"), tokenizer=word_tokenizer())
 
 
 def test_targets_and_end_flag():

@@ -35,7 +35,6 @@ features:
   max_instruction_tokens: 64
   max_frames: ${..max_frames}
   train_window: random_end  # which frames make a sample: random_end (a window ending anywhere) | head (first frames)
-  ego_yaw: window           # ego status Δyaw: window (from the window's first frame) | none (speed only)
   eval_window: chunks       # chunks (every frame once, windows ending at the clip's end) | head
   seed: ${seed}
   augment:

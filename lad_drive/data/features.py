@@ -36,7 +36,6 @@ EGO_STATUS_DIM = 3  # speed, sin Δyaw, cos Δyaw
 #   random_end one window of up to ``max_frames`` frames ending at a uniformly drawn frame (training)
 #   chunks     consecutive windows of ``max_frames`` frames ending at the last frame (every frame once; eval)
 WINDOW_POLICIES = ("head", "random_end", "chunks")
-EGO_YAW_POLICIES = ("window", "none")  # Δyaw from the window's first frame | no yaw (speed only, Δyaw := 0)
 
 
 def augment_probability(features_cfg: Any, key: str) -> float:
@@ -49,23 +48,12 @@ def augment_probability(features_cfg: Any, key: str) -> float:
     return p
 
 
-def checked_ego_yaw(policy: str) -> str:
-    """``data.features.ego_yaw``, or a ConfigError naming the choices."""
-    if policy not in EGO_YAW_POLICIES:
-        raise ConfigError(f"data.features.ego_yaw must be one of {list(EGO_YAW_POLICIES)}, got {policy!r}")
-    return policy
-
-
-def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.ndarray,
-               yaw_policy: str = "window") -> np.ndarray:
+def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.ndarray) -> np.ndarray:
     """``[T, 3]`` = (speed, sin Δyaw, cos Δyaw), Δyaw = yaw_t − yaw of the window's first frame.
 
     The one definition used by the dataset (window = clip) and by the agent (window = its buffer, oldest frame
     first): upstream used the window start in training but the current frame at inference (quirk #6).
-    ``yaw_policy="none"`` keeps the layout but sets Δyaw to 0: the car's own recent turning is then no input, so
-    the trajectory cannot continue a drift it reads from it (a copycat shortcut; docs/results.md §9).
     """
-    checked_ego_yaw(yaw_policy)
     speed = np.asarray(speed, dtype=np.float64).reshape(-1)
     yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
     if speed.shape != yaw.shape:
@@ -73,8 +61,6 @@ def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.nd
     if yaw.size == 0:
         return np.zeros((0, EGO_STATUS_DIM), dtype=np.float32)
     dyaw = np.asarray(wrap_angle(yaw - yaw[0]), dtype=np.float64).reshape(-1)
-    if yaw_policy == "none":
-        dyaw = np.zeros_like(dyaw)
     return np.stack([speed, np.sin(dyaw), np.cos(dyaw)], axis=-1).astype(np.float32)
 
 
@@ -143,7 +129,6 @@ class ClipFeatureBuilder:
         self.yaw_focal_px = None
         if self.yaw_offsets and camera_sizes is not None:
             self.yaw_focal_px = view_focal_lengths(camera_sizes, float(select(yaw_cfg, "camera_fov_deg", 100.0)))
-        self.ego_yaw = checked_ego_yaw(str(select(cfg, "ego_yaw", "window")))
         self.tokenizer = tokenizer
         self.train = train
         self._mean = torch.tensor(IMAGENET_MEAN, dtype=torch.float32).view(1, 3, 1, 1)
@@ -219,7 +204,7 @@ class ClipFeatureBuilder:
                 out[f"rgb_{view}"] = self._images(np.asarray(clip[f"rgb_{view}"][:t]), view, gen)
             if self.use_lidar:
                 out["lidar"], out["lidar_num_points"] = self._lidar(clip["lidar"][:t], clip.get("key", ""))
-        out["ego_status"] = torch.from_numpy(ego_status(clip["speed"][:t], clip["yaw"][:t], self.ego_yaw))
+        out["ego_status"] = torch.from_numpy(ego_status(clip["speed"][:t], clip["yaw"][:t]))
         out["target_point"] = torch.as_tensor(np.asarray(clip["target_point"][:t], dtype=np.float32).reshape(t, 2))
         out["frame_mask"] = torch.ones(t, dtype=torch.bool)
         ids = tokenize_instruction(self.tokenizer, str(clip.get("instruction", "")), self.max_instruction_tokens)

@@ -52,7 +52,6 @@ class Features:
     max_instruction_tokens: int = MISSING
     max_frames: int = MISSING
     train_window: str = MISSING  # random_end | head
-    ego_yaw: str = MISSING  # window | none
     eval_window: str = MISSING  # chunks | head
     seed: int = MISSING
     augment: Augment = field(default_factory=Augment)
