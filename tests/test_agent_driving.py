@@ -9,7 +9,6 @@ training setup does not match the agent config is refused with a clear error.
 from __future__ import annotations
 
 import copy
-import dataclasses
 
 import numpy as np
 import pytest
@@ -180,43 +179,12 @@ def test_default_history_is_the_checkpoints_training_window(tiny_model):
         build_agent(tiny_model, _agent_cfg(**{"buffer.max_frames": 20}), run_cfg)
 
 
-def test_score_smoothing_drives_the_mode_with_the_highest_running_score(tiny_model):
-    """``inference.score_smoothing`` = a: the driven mode is the argmax of s_t = a·s_{t-1} + (1 − a)·score_t (per
-    anchor, restarted by an instruction change); a = 0 is the model's own per-tick argmax."""
-    a = 0.7
-    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0, "inference.score_smoothing": a}),
-                        RUN_CFG)
-    running = None
-    for t in range(12):
-        obs = _observation(t) if t < 8 else _observation(t, instruction_id=5, text="turn right at the intersection")
-        agent.step(obs)
-        scores = np.asarray(agent.last.mode_scores, dtype=np.float64)
-        running = scores if running is None or t == 8 else a * running + (1 - a) * scores
-        np.testing.assert_array_equal(agent.last.trajectory, agent.last.modes[int(np.argmax(running))])
-    plain = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0}), RUN_CFG)
-    plain.step(_observation(0))
-    np.testing.assert_array_equal(plain.last.trajectory, plain.last.modes[int(np.argmax(plain.last.mode_scores))])
-    with pytest.raises(ConfigError, match="score_smoothing"):
-        build_agent(tiny_model, _agent_cfg(**{"inference.score_smoothing": 1.0}), RUN_CFG)
-
-
-def test_fixed_noise_draws_the_same_diffusion_noise_every_tick(tiny_model):
-    """With ``inference.fixed_noise`` the same observation gives the same modes on every tick (one noise draw per
-    route); without it each tick draws new noise."""
-    def modes(fixed: bool):
-        agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0,
-                                                      "inference.fixed_noise": fixed,
-                                                      "buffer.max_frames": 1}), RUN_CFG)
-        out = []
-        for t in range(3):
-            agent.step(dataclasses.replace(_observation(0), tick=t))  # the same scene on every tick
-            out.append(agent.last.modes.copy())
-        return out
-
-    fixed = modes(True)
-    np.testing.assert_allclose(fixed[1], fixed[2], atol=1e-6)
-    free = modes(False)
-    assert not np.allclose(free[1], free[2], atol=1e-6)
+def test_the_agent_drives_the_highest_confidence_mode_of_each_tick(tiny_model):
+    """The paper's per-tick argmax: the driven trajectory is the newest frame's best-scored mode."""
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0}), RUN_CFG)
+    for t in range(3):
+        agent.step(_observation(t))
+        np.testing.assert_array_equal(agent.last.trajectory, agent.last.modes[int(np.argmax(agent.last.mode_scores))])
 
 
 def test_the_safety_brake_stops_the_car_and_leaves_the_steer_to_the_plan(tiny_model):

@@ -45,9 +45,6 @@ inference:
   autocast_bf16: false         # bf16 autocast on CPU; measured slower than fp32 for the tiny model (benchmarks/agent_tick.py)
   cache_frame_queries: true    # run the Q-Former once per frame and keep its tokens in the buffer (exact: a frame's
                                # tokens depend only on it and the instruction); false recomputes the window every tick
-  score_smoothing: 0.0          # drive the mode whose confidence, averaged over ticks (s = a*s_prev + (1-a)*score,
-                               # per anchor), is highest; 0 = the paper's per-tick argmax (docs/results.md §8)
-  fixed_noise: false           # reseed the diffusion noise with the route's seed every tick (the same draw each tick)
   # Precision of the heads (backbone untouched), lad_drive/models/inference.py; benchmarks/decoder_latency.py
   # times every combination at paper size.
   head_dtype: float32          # float32 | bfloat16: per-frame matrix-vector work (action decoder, regression heads,

@@ -75,8 +75,6 @@ class LADDriveAgent:
             self.base_seed = int(inference["seed"])
             self.autocast_bf16 = bool(inference["autocast_bf16"])
             self.cache_frame_queries = bool(inference["cache_frame_queries"])
-            self.score_smoothing = float(inference.get("score_smoothing", 0.0))
-            self.fixed_noise = bool(inference.get("fixed_noise", False))
             head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
@@ -88,8 +86,6 @@ class LADDriveAgent:
             raise ConfigError(f"agent config lacks {exc.args[0]!r} (see conf/agent/default.yaml)") from None
         if self.tick_s <= 0:
             raise ConfigError(f"agent.inference.tick_s must be > 0, got {self.tick_s}")
-        if not 0.0 <= self.score_smoothing < 1.0:
-            raise ConfigError(f"agent.inference.score_smoothing must be in [0, 1), got {self.score_smoothing}")
         if threads > 0:
             torch.set_num_threads(threads)
         if self.buffer.max_frames > builder.max_frames:
@@ -121,7 +117,6 @@ class LADDriveAgent:
         self.noise_seed = self.base_seed if seed is None else int(seed)
         self.generator.manual_seed(self.noise_seed)
         self._instruction_key: tuple | None = None
-        self._smoothed_scores: np.ndarray | None = None
         self._ticks = 0
         self.last: TickInfo | None = None
 
@@ -165,8 +160,6 @@ class LADDriveAgent:
         queries = self.buffer.frame_queries() if self.cache_frame_queries else None
         if queries is not None:
             features["frame_queries"] = queries.to(self.device)
-        if self.fixed_noise:
-            self.generator.manual_seed(self.noise_seed)  # the same draw every tick: modes move with the scene only
         with self._autocast():
             out = self.model.predict(features, generator=self.generator, last_frame_only=True)
         result = {"trajectory": out["trajectory"][0, -1].float().cpu().numpy()}
@@ -174,21 +167,6 @@ class LADDriveAgent:
             if key in out and out[key] is not None:
                 result[key] = out[key][0, -1].float().cpu().numpy()
         return result
-
-    def _select(self, prediction: dict) -> np.ndarray:
-        """The trajectory to drive: the model's highest-confidence mode, or with ``inference.score_smoothing`` = a
-        the highest of the scores averaged over ticks (s_t = a·s_{t-1} + (1 − a)·score_t, per anchor). Mode k of
-        every tick refines anchor k, so a mode keeps its identity across ticks; near-even scores otherwise flip the
-        choice tick to tick between a straight mode and a turn (docs/results.md §8)."""
-        scores = prediction.get("mode_scores")
-        if self.score_smoothing == 0.0 or scores is None or prediction.get("modes") is None:
-            return prediction["trajectory"]
-        scores = np.asarray(scores, dtype=np.float64)
-        if self._smoothed_scores is None or self._smoothed_scores.shape != scores.shape:
-            self._smoothed_scores = scores
-        else:
-            self._smoothed_scores = self.score_smoothing * self._smoothed_scores + (1.0 - self.score_smoothing) * scores
-        return np.asarray(prediction["modes"][int(np.argmax(self._smoothed_scores))])
 
     def step(self, obs: Any, timestamp: float | None = None) -> Control:
         """Drive one tick. ``timestamp`` (s) defaults to ``obs.tick * inference.tick_s``."""
@@ -201,8 +179,6 @@ class LADDriveAgent:
             self.buffer.reset()
         elif self.cache_frame_queries and len(self.buffer) and changed:
             self._requery(instruction)  # the kept history's cached Q-Former tokens were for the old instruction
-        if changed:
-            self._smoothed_scores = None  # a new instruction asks for a new manoeuvre: no memory of the old one
         self._instruction_key = key
 
         frame = self.preprocessor.frame(obs)
@@ -221,7 +197,7 @@ class LADDriveAgent:
             return info.control
 
         prediction = self.predict(instruction)
-        info.trajectory = self._select(prediction)
+        info.trajectory = prediction["trajectory"]  # the highest-confidence mode of this tick (the paper's argmax)
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
         info.action_probs = prediction.get("action_probs")

@@ -55,8 +55,6 @@ class Inference:
     seed: int = MISSING
     autocast_bf16: bool = MISSING
     cache_frame_queries: bool = MISSING
-    score_smoothing: float = MISSING
-    fixed_noise: bool = MISSING
     head_dtype: str = MISSING
     decoder_dtype: str = MISSING
     pack_weights: bool = MISSING
