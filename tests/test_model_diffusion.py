@@ -125,22 +125,6 @@ def test_ffn_block_residual_follows_the_switch(parity):
     torch.testing.assert_close(seen["norm_in"], expected)
 
 
-def test_context_film_scales_every_mode_by_the_context():
-    """``diffusion.context_film``: h′ (mean over its tokens) also scales and shifts every mode's features, so the
-    context changes modes differently (a product), not only by one added vector; off, no such module exists."""
-    assert RefinementLayer(tiny_cfg().diffusion, 16, use_state_intent=False, upstream_parity=False).context_film is None
-    torch.manual_seed(0)
-    cfg = tiny_cfg(["model.diffusion.context_film=true"]).diffusion
-    layer = RefinementLayer(cfg, 16, use_state_intent=False, upstream_parity=False).eval()
-    seen = {}
-    layer.context_film.register_forward_hook(lambda mod, args, out: seen.update(f=args[0], row=args[1], out=out))
-    z_a, context = torch.randn(2, 3, 16), torch.randn(2, 2, 16)
-    layer(z_a, context, None, torch.randn(2, 16), torch.zeros(2, 3, 5, 2))
-    torch.testing.assert_close(seen["row"], context.mean(dim=1))
-    scale, shift = layer.context_film.net(seen["row"])[:, None].chunk(2, dim=-1)
-    torch.testing.assert_close(seen["out"], seen["f"] * (1 + scale) + shift)
-
-
 def test_upstream_parity_uses_the_released_box_and_frame():
     model = tiny_model(["model.diffusion.upstream_parity=true"])
     features, targets = random_batch(model)

@@ -110,7 +110,6 @@ diffusion:
   ego_dim: 3                 # speed, sin dyaw, cos dyaw (contract C2)
   num_modes: 20              # placeholder anchors only; real K comes from anchors.npy
   intent_film: false         # true: z_si also scales/shifts every mode's features (FiLM) after the attention (not in the paper)
-  context_film: false        # true: h′ (the visual-language context) also scales/shifts every mode's features (not in the paper)
   upstream_parity: false     # reproduce the released forward (FFN w/o residual, fixed box, [50, 0] @ 100 steps)
   deterministic: false       # true = zero noise at inference
   inference_seed: 0          # seed of the default generator when predict() gets none

@@ -2,10 +2,10 @@
 state-intent vector c = ego ⊕ p̂.
 
 Per refinement layer: MHCA(z_a, h′, h′) → MHCA(·, z_si, z_si) → FFN → timestep scale/shift (FiLM) [→ z_si scale/shift
-with ``intent_film``] [→ h′ scale/shift with ``context_film``] → offset head
-(added to the layer's input trajectory) and confidence head. ``num_layers`` such layers, each with its own
-weights, form the cascade (the second refines the first's detached output); the same decoder is reused at every
-denoising step. ``upstream_parity`` reproduces the released FFN without residual; the default is LN(f + FFN(f)).
+with ``intent_film``] → offset head (added to the layer's input trajectory) and confidence head. ``num_layers``
+such layers, each with its own weights, form the cascade (the second refines the first's detached output); the
+same decoder is reused at every denoising step. ``upstream_parity`` reproduces the released FFN without residual;
+the default is LN(f + FFN(f)).
 
 Written as the paper describes it, in one dtype; the deployment path (conditioning computed once per frame, the
 single-key attention shortcut, per-mode dtypes, packed weights) is ``lad_drive/models/inference.py``, which transforms
@@ -143,9 +143,6 @@ class RefinementLayer(nn.Module):
         # ``intent_film``: z_si also scales and shifts every mode's features. Attention over z_si's single token
         # only *adds* one vector to all modes, which the decoder can learn to ignore; a product cannot be ignored.
         self.intent_film = TimestepFiLM(d) if use_state_intent and bool(cfg.get("intent_film", False)) else None
-        # ``context_film``: the same for the visual-language context h′ (its mean over tokens). With intent_film alone
-        # the decoder draws its trajectories from p̂ and the ego status and ignores h′ (docs/results.md §8).
-        self.context_film = TimestepFiLM(d) if bool(cfg.get("context_film", False)) else None
         self.confidence_head = ConfidenceHead(d, float(cfg.confidence_prior))
         self.offset_head = OffsetHead(d)
 
@@ -158,18 +155,15 @@ class RefinementLayer(nn.Module):
         if self.state_intent_attention is not None:
             attended = self.state_intent_attention(f, z_si, z_si, need_weights=False)[0]
             f = self.norm2(f + self.dropout(attended))
-        f = self.modulate(f, t_emb, z_si, context)
+        f = self.modulate(f, t_emb, z_si)
         return points + self.offset_head(f), self.confidence_head(f)
 
-    def modulate(self, f: torch.Tensor, t_emb: torch.Tensor, z_si: torch.Tensor | None,
-                 context: torch.Tensor) -> torch.Tensor:
-        """What follows the two attentions: the FFN, then the timestep FiLM (and the intent / context FiLMs)."""
+    def modulate(self, f: torch.Tensor, t_emb: torch.Tensor, z_si: torch.Tensor | None) -> torch.Tensor:
+        """What follows the two attentions: the FFN, then the timestep FiLM (and the intent FiLM)."""
         f = self.norm3(f + self.ffn(f) if self.ffn_residual else self.ffn(f))
         f = self.time_film(f, t_emb)
         if self.intent_film is not None:
             f = self.intent_film(f, z_si[:, 0])
-        if self.context_film is not None:
-            f = self.context_film(f, context.mean(dim=1))
         return f
 
 

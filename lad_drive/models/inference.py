@@ -230,7 +230,7 @@ class FastDiffusionDecoder(DiffusionDecoder):
             f = layer.norm1(z_a + cross_attend(layer.context_attention, z_a, h, context_value))
             if layer.state_intent_attention is not None:
                 f = layer.norm2(f + cross_attend(layer.state_intent_attention, f, z_si, state_value))
-            f = layer.modulate(f, t_emb, z_si, h)
+            f = layer.modulate(f, t_emb, z_si)
             refined = points + layer.offset_head(f)
             outputs.append((refined, layer.confidence_head(f) if scored and i == last else None))
             points = refined

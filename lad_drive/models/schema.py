@@ -199,7 +199,6 @@ class Diffusion:
     ego_dim: int = MISSING
     num_modes: int = MISSING
     intent_film: bool = MISSING
-    context_film: bool = MISSING
     upstream_parity: bool = MISSING
     deterministic: bool = MISSING
     inference_seed: int = MISSING
