@@ -40,9 +40,6 @@ qformer:
   cross_attention_frequency: 1
   max_position_embeddings: 64
   num_queries: 4
-  standardise_vision_tokens: false   # standardise each (token, channel) of the frozen encoder's tokens over the
-                                     # training frames (BatchNorm without parameters) before the Q-Former
-  standardise_momentum: 0.1
   dropout: 0.0
   init_std: 0.02
 

@@ -56,8 +56,7 @@ class LADDriveModel(nn.Module):
         self.encoder_load_report = self._load_encoder_weights(cfg.vision_encoder)
         self.llm = LanguageModel(cfg.llm, vocab_size, pad_id)
         hidden = self.llm.hidden_size
-        self.qformer = InstructionQFormer(cfg.qformer, int(cfg.vision_encoder.embed_dim), hidden, vocab_size, pad_id,
-                                          num_vision_tokens=int(getattr(self.vision_encoder, "num_tokens", 0)))
+        self.qformer = InstructionQFormer(cfg.qformer, int(cfg.vision_encoder.embed_dim), hidden, vocab_size, pad_id)
         self.action_decoder = ActionDecoder(cfg.action_decoder, hidden)
         self.chunk_size = int(cfg.vision_encoder.chunk_size)
         self.heading_head = None

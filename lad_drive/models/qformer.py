@@ -9,8 +9,7 @@ from transformers import InstructBlipQFormerConfig, InstructBlipQFormerModel
 
 
 class InstructionQFormer(nn.Module):
-    def __init__(self, cfg, vision_dim: int, llm_hidden: int, vocab_size: int, pad_token_id: int,
-                 num_vision_tokens: int | None = None):
+    def __init__(self, cfg, vision_dim: int, llm_hidden: int, vocab_size: int, pad_token_id: int):
         super().__init__()
         config = InstructBlipQFormerConfig(
             vocab_size=vocab_size,
@@ -26,33 +25,15 @@ class InstructionQFormer(nn.Module):
             pad_token_id=pad_token_id,
         )
         self.num_queries = int(cfg.num_queries)
-        # Optional: standardise every (token, channel) of the frozen encoder's output over the training frames
-        # (running statistics, no parameters; they travel in the checkpoint). A barely pretrained encoder's tokens
-        # are nearly constant — their spread over frames is ~5 % of their size (docs/results.md §8) — and a
-        # per-token LayerNorm keeps that constant, so the queries read the same thing on every frame.
-        self.vision_standardiser = None
-        if bool(cfg.get("standardise_vision_tokens", False)):
-            if not num_vision_tokens:
-                raise ValueError("standardise_vision_tokens needs the encoder's token count")
-            self.vision_standardiser = nn.BatchNorm1d(int(num_vision_tokens) * vision_dim, affine=False,
-                                                      momentum=float(cfg.get("standardise_momentum", 0.1)))
         self.ln_vision = nn.LayerNorm(vision_dim)
         self.qformer = InstructBlipQFormerModel(config)
         self.query_tokens = nn.Parameter(torch.randn(1, self.num_queries, config.hidden_size) * float(cfg.init_std))
         self.llm_proj = nn.Linear(config.hidden_size, llm_hidden)
 
-    def standardise(self, vision_tokens: torch.Tensor) -> torch.Tensor:
-        """[F, N, C] tokens standardised per (token, channel) when ``standardise_vision_tokens`` is on, else as
-        they are."""
-        if self.vision_standardiser is None:
-            return vision_tokens
-        return self.vision_standardiser(vision_tokens.flatten(1)).view_as(vision_tokens)
-
     def forward(self, vision_tokens: torch.Tensor, instruction_ids: torch.Tensor,
                 instruction_mask: torch.Tensor) -> torch.Tensor:
         """Per-frame ``vision_tokens`` [F, N, C] and that frame's instruction [F, L] → LLM tokens [F, Q, H]."""
         frames = vision_tokens.shape[0]
-        vision_tokens = self.standardise(vision_tokens)
         queries = self.query_tokens.expand(frames, -1, -1)
         query_mask = torch.ones(frames, self.num_queries, dtype=torch.long, device=vision_tokens.device)
         out = self.qformer(

@@ -75,8 +75,6 @@ class QFormer:
     cross_attention_frequency: int = MISSING
     max_position_embeddings: int = MISSING
     num_queries: int = MISSING
-    standardise_vision_tokens: bool = MISSING
-    standardise_momentum: float = MISSING
     dropout: float = MISSING
     init_std: float = MISSING
 
