@@ -15,8 +15,6 @@ vision_encoder:
   views: [front, left, right, rear, center]
   camera_grids: {front: 2, left: 1, right: 1, rear: 1, center: 1}   # tokens per view = grid^2
   camera_widths: [16, 32, 64]
-  coord_channels: false      # append normalised (u, v) to images and the LiDAR BEV before their CNNs (CoordConv):
-                             # pooled tokens then say where in their region a marking or a car is
   camera_kernels_strides: [[5, 4], [3, 2], [3, 2]]
   lidar_grid: 4
   num_heads: 4

@@ -48,7 +48,6 @@ class VisionEncoder:
     # kind: small
     camera_grids: dict[str, int] = field(default_factory=dict)
     camera_widths: list[int] = MISSING
-    coord_channels: bool = MISSING
     camera_kernels_strides: list[Any] = MISSING  # [[kernel, stride], ...]
     lidar_grid: int = MISSING
     init_std: float = MISSING

@@ -2,10 +2,6 @@
 
 Each camera view is a small strided CNN pooled to a few tokens, the LiDAR goes through the same PointPillars net
 as the paper encoder (smaller grid and widths), speed becomes one token, and one transformer layer mixes them.
-
-``coord_channels`` appends each pixel's normalised (u, v) to the image and the BEV before their CNNs (CoordConv,
-Liu et al. 2018): average pooling a map into a few tokens keeps *what* is in a token's region but not *where* in
-it, so a lane marking 0.5 m to the side or a car 4 m further on would pool to the same token without them.
 """
 
 from __future__ import annotations
@@ -25,11 +21,9 @@ class SmallVisionEncoder(nn.Module):
         self.views = list(cfg.views)
         self.camera_grids = {view: int(cfg.camera_grids[view]) for view in self.views}
         self.lidar_grid = int(cfg.lidar_grid)
-        self.coord_channels = bool(cfg.get("coord_channels", False))
-        extra = 2 if self.coord_channels else 0
         stem = [int(w) for w in cfg.camera_widths]
         layers: list[nn.Module] = []
-        cin = 3 + extra
+        cin = 3
         for width, (kernel, stride) in zip(stem, cfg.camera_kernels_strides):
             layers += [nn.Conv2d(cin, width, int(kernel), int(stride), int(kernel) // 2), nn.GELU()]
             cin = width
@@ -37,7 +31,7 @@ class SmallVisionEncoder(nn.Module):
         self.camera_cnn = nn.Sequential(*layers)
         self.pillars = PillarFeatureNet(cfg.lidar.pillars, float(cfg.lidar.bn_eps), float(cfg.lidar.bn_momentum))
         pw = self.pillars.widths[-1]
-        self.lidar_cnn = nn.Sequential(nn.Conv2d(pw + extra, c, 3, 2, 1), nn.GELU(), nn.Conv2d(c, c, 3, 2, 1), nn.GELU())
+        self.lidar_cnn = nn.Sequential(nn.Conv2d(pw, c, 3, 2, 1), nn.GELU(), nn.Conv2d(c, c, 3, 2, 1), nn.GELU())
         num_camera_tokens = sum(g * g for g in self.camera_grids.values())
         self.num_tokens = num_camera_tokens + self.lidar_grid**2 + 1
         self.camera_pos = nn.Parameter(torch.randn(num_camera_tokens, c) * float(cfg.init_std))
@@ -49,21 +43,10 @@ class SmallVisionEncoder(nn.Module):
 
     def forward(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
         """Frame-batched ``rgb_*`` [F,3,H,W], ``lidar`` [F,P,4] (ego frame), ``lidar_num_points`` [F], ``speed`` [F]."""
-        cams = [F.adaptive_avg_pool2d(self.camera_cnn(self._with_coords(features[f"rgb_{v}"])),
-                                      self.camera_grids[v]).flatten(2)
+        cams = [F.adaptive_avg_pool2d(self.camera_cnn(features[f"rgb_{v}"]), self.camera_grids[v]).flatten(2)
                 for v in self.views]
         cam_tokens = torch.cat(cams, dim=2).transpose(1, 2) + self.camera_pos
-        bev = self.lidar_cnn(self._with_coords(self.pillars(features["lidar"], features["lidar_num_points"])))
+        bev = self.lidar_cnn(self.pillars(features["lidar"], features["lidar_num_points"]))
         lidar_tokens = F.adaptive_avg_pool2d(bev, self.lidar_grid).flatten(2).transpose(1, 2) + self.lidar_pos
         speed_token = self.speed_fc(features["speed"][:, None].to(cam_tokens.dtype))[:, None]
         return self.norm(self.mixer(torch.cat([cam_tokens, lidar_tokens, speed_token], dim=1)))
-
-    def _with_coords(self, maps: torch.Tensor) -> torch.Tensor:
-        """``[F, C, H, W]`` -> ``[F, C + 2, H, W]`` with u (column) and v (row) in [-1, 1] when ``coord_channels``."""
-        if not self.coord_channels:
-            return maps
-        frames, _, height, width = maps.shape
-        u = torch.linspace(-1.0, 1.0, width, dtype=maps.dtype, device=maps.device).expand(frames, 1, height, width)
-        v = torch.linspace(-1.0, 1.0, height, dtype=maps.dtype, device=maps.device)[:, None].expand(
-            frames, 1, height, width)
-        return torch.cat([maps, u, v], dim=1)
