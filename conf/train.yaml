@@ -70,13 +70,11 @@ pretrain:
   bev: {range_lo: [-8.0, -16.0], range_hi: [24.0, 16.0], cells: 8}   # ego frame x forward, y left (m)
   head: {num_heads: 4, ffn_dim: 128, init_std: 0.02}
   junction_bins_m: [0.5, 10.0, 20.0, 30.0]   # junction-distance classes: inside, < 10, < 20, < 30 m, farther / none
-  lane_points: 0                  # lane layout: 5 = regress route_ahead (0, 5, ..., 20 m along the plan, ego frame);
-                                  # 0 = off (on, the tiny recipe lost accuracy in one run: docs/results.md)
   heading_target: false           # true: also regress the yaw augmentation's angle (how far the clip's car is turned
                                   # from the expert's heading; needs data.features.augment.yaw), so the frozen tokens
                                   # carry it for model.heading_head (docs/results.md §10)
   heading_scale_deg: 8.0          # the heading target is δ / scale
-  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, lane: 0.5, heading: 1.0}
+  loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, heading: 1.0}
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 

@@ -1,9 +1,10 @@
-"""The lane-layout target of encoder pretraining: where the planned route's centreline lies in the ego frame.
+"""The shards' lane layout (where the planned route's centreline lies in the ego frame) and the encoder
+pretraining's heads and recipe.
 
 Contract: ``route_ahead`` [T, 5, 2] holds the route plan (``future_waypoints``) at 0, 5, ..., 20 m along it, in
 the frame's ego frame (x forward, y left); a car 1 m right of its lane centre sees the first point at y = +1. It is
-NaN where the measurement has no plan (real LMDrive data without ``future_waypoints``), and such points carry no
-loss. The pretraining heads regress it, so the frozen encoder learns the car's place in its lane.
+NaN where the measurement has no plan (real LMDrive data without ``future_waypoints``). (Its pretraining target,
+``pretrain.lane_points``, was taken out after ``f5b8d08``; ``scripts/lane_offset_probe.py`` still reads it.)
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import torch
 
 from data_tools.samples import ROUTE_AHEAD_M, route_ahead
 from lad_drive.data.frames import ego_to_gps
-from lad_drive.training.pretrain_encoder import PerceptionHeads, PerceptionTargets
+from lad_drive.training.pretrain_encoder import PerceptionHeads
 
 
 def _plan(points_ego, origin, theta):
@@ -43,19 +44,6 @@ def test_route_ahead_follows_a_bend_and_is_nan_past_the_plan():
     short = route_ahead({"future_waypoints": _plan(straight, origin, theta)}, origin, theta)
     assert np.isnan(short[3:]).all() and np.isfinite(short[:2]).all(), "past a 9.5 m plan: no target"
     assert np.isnan(route_ahead({}, origin, theta)).all(), "no plan (real LMDrive data): no target"
-
-
-def test_perception_targets_and_heads_carry_the_lane_layout():
-    targets = PerceptionTargets([-8, -16], [24, 16], 8, [0.5, 10.0], lane_points=5)
-    lane = np.zeros((3, 5, 2), np.float32)
-    lane[:, :, 0] = ROUTE_AHEAD_M
-    out = targets({"route_ahead": lane, "actors": [np.zeros((0, 7), np.float32)] * 3,
-                   "light_state": np.full(3, -1), "junction_distance": np.full(3, np.inf)}, 3)
-    assert out["route_ahead"].shape == (3, 5, 2)
-    heads = PerceptionHeads(16, 8, 2, 32, 0.02, 3, lane_points=5)
-    assert heads(torch.zeros(2, 7, 16))["lane"].shape == (2, 5, 2)
-    with pytest.raises(Exception, match="lane_points"):
-        PerceptionTargets([-8, -16], [24, 16], 8, lane_points=4)({"route_ahead": lane}, 3)
 
 
 def test_the_heading_target_adds_one_query_and_needs_rotated_clips():

@@ -1,13 +1,11 @@
 """Perception pretraining of the vision encoder (LMDrive's first stage) for users without LMDrive's weights.
 
-The encoder learns from five privileged targets of every frame: a BEV occupancy grid of the other agents
+The encoder learns from four privileged targets of every frame: a BEV occupancy grid of the other agents
 (rasterised from the clip's ``actors`` boxes), the expert waypoints, the state of the affecting traffic light
-(``light_state``, as LMDrive's encoder pretraining), how far ahead the next junction is (``junction_distance``
+(``light_state``, as LMDrive's encoder pretraining) and how far ahead the next junction is (``junction_distance``
 in bins, LMDrive's ``is_junction`` made graded): the frozen encoder must tell "a manoeuvre is near" for the action
-decoder to time its meta-action; and the lane layout (``route_ahead``: the planned route's centreline at fixed
-distances in the ego frame), so the frozen tokens say where the car is in its lane — what a planner needs to
-steer back after a drift, and what the expert's waypoints (always on the centre) never show. A small query decoder reads them out of the encoder tokens; only the encoder is kept. The
-embedded default runs this before instruction finetuning and then freezes the encoder, as the paper does.
+decoder to time its meta-action. A small query decoder reads them out of the encoder tokens; only the encoder is
+kept. The embedded default runs this before instruction finetuning and then freezes the encoder, as the paper does.
 """
 
 from __future__ import annotations
@@ -26,7 +24,7 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from lad_drive.constants import NUM_WAYPOINTS, ROUTE_AHEAD_M
+from lad_drive.constants import NUM_WAYPOINTS
 from lad_drive.data.frames import grid_centres
 from lad_drive.errors import ConfigError
 from lad_drive.training.optim import build_optimizer, build_scheduler, parameter_groups
@@ -42,8 +40,7 @@ class PerceptionTargets:
     """
 
     def __init__(self, range_lo: Sequence[float], range_hi: Sequence[float], cells: int,
-                 junction_bins_m: Sequence[float] = (), lane_points: int = 0):
-        self.lane_points = int(lane_points)
+                 junction_bins_m: Sequence[float] = ()):
         self.junction_edges = np.asarray(junction_bins_m, dtype=np.float64)
         self.lo = np.asarray(range_lo, dtype=np.float64)
         self.hi = np.asarray(range_hi, dtype=np.float64)
@@ -72,29 +69,20 @@ class PerceptionTargets:
         light = np.asarray(clip.get("light_state", np.full(num_frames, -1))[:num_frames], dtype=np.int64)
         distance = np.asarray(clip.get("junction_distance", np.full(num_frames, np.nan))[:num_frames], np.float64)
         junction = np.where(np.isnan(distance), -1, np.digitize(distance, self.junction_edges)).astype(np.int64)
-        out = {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light),
-               "junction_bin": torch.from_numpy(junction)}
-        if self.lane_points:
-            lane = np.asarray(clip.get("route_ahead", np.full((num_frames, self.lane_points, 2), np.nan)),
-                              dtype=np.float32)[:num_frames]
-            if lane.shape[1:] != (self.lane_points, 2):
-                raise ConfigError(f"pretrain.lane_points={self.lane_points} but the shards' route_ahead has shape "
-                                  f"{lane.shape[1:]} per frame (data_tools/samples.py: ROUTE_AHEAD_M)")
-            out["route_ahead"] = torch.from_numpy(lane)
-        return out
+        return {"bev_occupancy": torch.from_numpy(occ), "light_state": torch.from_numpy(light),
+                "junction_bin": torch.from_numpy(junction)}
 
 
 class PerceptionHeads(nn.Module):
-    """Learned queries (G² BEV cells, 5 waypoints, [lane points], [1 heading], 1 light, 1 junction) cross-attend to
-    the encoder tokens."""
+    """Learned queries (G² BEV cells, 5 waypoints, [1 heading], 1 light, 1 junction) cross-attend to the encoder
+    tokens."""
 
     def __init__(self, embed_dim: int, cells: int, num_heads: int, ffn_dim: int, init_std: float,
-                 junction_classes: int, lane_points: int = 0, heading: bool = False):
+                 junction_classes: int, heading: bool = False):
         super().__init__()
         self.cells = cells
-        self.lane_points = int(lane_points)
         self.has_heading = bool(heading)
-        self.num_queries = cells * cells + NUM_WAYPOINTS + self.lane_points + int(self.has_heading) + 2
+        self.num_queries = cells * cells + NUM_WAYPOINTS + int(self.has_heading) + 2
         self.queries = nn.Parameter(torch.randn(self.num_queries, embed_dim) * init_std)
         self.decoder = nn.TransformerDecoderLayer(embed_dim, num_heads, ffn_dim, dropout=0.0, batch_first=True,
                                                   norm_first=True)
@@ -102,8 +90,6 @@ class PerceptionHeads(nn.Module):
         self.waypoint = nn.Linear(embed_dim, 2)
         self.light = nn.Linear(embed_dim, NUM_LIGHT_CLASSES)
         self.junction = nn.Linear(embed_dim, junction_classes)
-        # Only with lane points: an unused layer would still draw from the RNG and change every other weight.
-        self.lane = nn.Linear(embed_dim, 2) if self.lane_points else None
         # The yaw augmentation's angle (the car turned from the expert's heading): what model.heading_head reads.
         self.heading = nn.Linear(embed_dim, 1) if self.has_heading else None
 
@@ -113,8 +99,6 @@ class PerceptionHeads(nn.Module):
         return {
             "occupancy": self.occupancy(q[:, :g2]).squeeze(-1).view(-1, self.cells, self.cells),
             "waypoints": self.waypoint(q[:, g2 : g2 + NUM_WAYPOINTS]),
-            **({"lane": self.lane(q[:, g2 + NUM_WAYPOINTS : g2 + NUM_WAYPOINTS + self.lane_points])}
-               if self.lane is not None else {}),
             **({"heading": self.heading(q[:, -3]).squeeze(-1)} if self.heading is not None else {}),
             "light": self.light(q[:, -2]),
             "junction": self.junction(q[:, -1]),
@@ -146,8 +130,7 @@ class EncoderPretrainSystem(pl.LightningModule):
         self.encoder = build_vision_encoder(OmegaConf.create(dict(encoder_cfg)))
         self.heads = PerceptionHeads(int(self.encoder.embed_dim), int(cfg.bev.cells), int(cfg.head.num_heads),
                                      int(cfg.head.ffn_dim), float(cfg.head.init_std),
-                                     len(cfg.get("junction_bins_m", [])) + 1, int(cfg.get("lane_points", 0)),
-                                     bool(cfg.get("heading_target", False)))
+                                     len(cfg.get("junction_bins_m", [])) + 1, bool(cfg.get("heading_target", False)))
         self.heading_scale = math.radians(float(cfg.get("heading_scale_deg", 8.0)))
         self.views = list(self.encoder.views)
 
@@ -182,19 +165,7 @@ class EncoderPretrainSystem(pl.LightningModule):
         union = (pred_occ | (occ > 0.5)).sum().float().clamp(min=1)
         terms = {"loss_occupancy": float(w.occupancy) * l_occ, "loss_waypoints": float(w.waypoints) * l_wp,
                  "loss_light": float(w.light) * l_light, "loss_junction": float(w.get("junction", 0.0)) * l_junction}
-        extra_metrics = {}  # lane and heading errors, when those targets are on
-        if "route_ahead" in targets and self.heads.lane_points:
-            lane = targets["route_ahead"].flatten(0, 1)[flat].float()
-            known_lane = torch.isfinite(lane)
-            err = (out["lane"].float() - torch.nan_to_num(lane)).abs() * known_lane
-            terms["loss_lane"] = float(w.get("lane", 0.0)) * err.sum() / known_lane.sum().clamp(min=1)
-            lateral = known_lane[..., 1]
-            extra_metrics["lane_lateral_error_m"] = ((err[..., 1] * lateral).sum() / lateral.sum().clamp(min=1)).detach()
-            # Per point: the first is the car's own offset from the lane centre, the next ones add its heading
-            # error — what steering back needs; the far ones mostly the route's curvature.
-            for i, metres in enumerate(ROUTE_AHEAD_M[: lateral.shape[1]]):
-                extra_metrics[f"lane_lateral_error_{metres:g}m"] = (
-                    (err[:, i, 1] * lateral[:, i]).sum() / lateral[:, i].sum().clamp(min=1)).detach()
+        extra_metrics = {}  # the heading error, when that target is on
         if self.heads.heading is not None:
             offset = targets["heading_offset"].flatten(0, 1)[flat].float()
             terms["loss_heading"] = float(w.get("heading", 0.0)) * F.smooth_l1_loss(
@@ -289,8 +260,7 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     bev = pcfg.bev
     datamodule = ClipDataModule(data_cfg, tokenizer, seed=int(cfg.seed),
                                 extra_targets=PerceptionTargets(bev.range_lo, bev.range_hi, bev.cells,
-                                                                pcfg.get("junction_bins_m", []),
-                                                                int(pcfg.get("lane_points", 0))))
+                                                                pcfg.get("junction_bins_m", [])))
     if int(pcfg.get("decoded_passes", 0)):
         from lad_drive.data.replay import DecodedReplay
 
