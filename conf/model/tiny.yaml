@@ -15,8 +15,6 @@ vision_encoder:
   views: [front, left, right, rear, center]
   camera_grids: {front: 2, left: 1, right: 1, rear: 1, center: 1}   # tokens per view = grid^2
   camera_widths: [16, 32, 64]
-  coord_channels: false      # append normalised (u, v) to images and the LiDAR BEV before their CNNs (CoordConv):
-                             # pooled tokens then say where in their region a marking or a car is
   camera_kernels_strides: [[5, 4], [3, 2], [3, 2]]
   lidar_grid: 4
   num_heads: 4
@@ -40,9 +38,6 @@ qformer:
   cross_attention_frequency: 1
   max_position_embeddings: 64
   num_queries: 4
-  standardise_vision_tokens: false   # standardise each (token, channel) of the frozen encoder's tokens over the
-                                     # training frames (BatchNorm without parameters) before the Q-Former
-  standardise_momentum: 0.1
   dropout: 0.0
   init_std: 0.02
 
@@ -110,7 +105,6 @@ diffusion:
   ego_dim: 3                 # speed, sin dyaw, cos dyaw (contract C2)
   num_modes: 20              # placeholder anchors only; real K comes from anchors.npy
   intent_film: false         # true: z_si also scales/shifts every mode's features (FiLM) after the attention (not in the paper)
-  context_film: false        # true: h′ (the visual-language context) also scales/shifts every mode's features (not in the paper)
   upstream_parity: false     # reproduce the released forward (FFN w/o residual, fixed box, [50, 0] @ 100 steps)
   deterministic: false       # true = zero noise at inference
   inference_seed: 0          # seed of the default generator when predict() gets none

@@ -48,7 +48,6 @@ class VisionEncoder:
     # kind: small
     camera_grids: dict[str, int] = field(default_factory=dict)
     camera_widths: list[int] = MISSING
-    coord_channels: bool = MISSING
     camera_kernels_strides: list[Any] = MISSING  # [[kernel, stride], ...]
     lidar_grid: int = MISSING
     init_std: float = MISSING
@@ -75,8 +74,6 @@ class QFormer:
     cross_attention_frequency: int = MISSING
     max_position_embeddings: int = MISSING
     num_queries: int = MISSING
-    standardise_vision_tokens: bool = MISSING
-    standardise_momentum: float = MISSING
     dropout: float = MISSING
     init_std: float = MISSING
 
@@ -199,7 +196,6 @@ class Diffusion:
     ego_dim: int = MISSING
     num_modes: int = MISSING
     intent_film: bool = MISSING
-    context_film: bool = MISSING
     upstream_parity: bool = MISSING
     deterministic: bool = MISSING
     inference_seed: int = MISSING
