@@ -1,7 +1,7 @@
 """What the action decoder and the diffusion decoder learn from each other (``model.loss``, ``model.action_decoder``).
 
-* p̂ conditions the decoder; with ``detach_belief`` the trajectory loss no longer reaches the action head through
-  it (the released code lets it, which trains the head as a free latent while λ_action = 0);
+* p̂ conditions the decoder with its gradient: the trajectory loss reaches the action head through it, as in the
+  released code (a detached p̂ learnt the direction worse, results §2);
 * ``belief_teacher_forcing`` conditions the decoder on the one-hot label for a share of the frames, so it learns
   what each intent means even while p̂ is still uninformative;
 * a row without "Lat. Act." (Table 3 diffusion / ego) never trains the action CE.
@@ -20,12 +20,10 @@ def _action_head_grad(model, features, targets) -> float:
     return sum(float(p.grad.abs().sum()) for p in model.action_decoder.parameters() if p.grad is not None)
 
 
-def test_detach_belief_keeps_the_trajectory_loss_out_of_the_action_head():
+def test_the_trajectory_loss_reaches_the_action_head_through_the_belief():
     model = tiny_model()
     features, targets = random_batch(model)
-    assert _action_head_grad(model, features, targets) > 0  # released behaviour: L_wp trains p̂ as a latent
-    detached = tiny_model(["model.loss.detach_belief=true"])
-    assert _action_head_grad(detached, features, targets) == 0
+    assert _action_head_grad(model, features, targets) > 0  # released behaviour: L_wp trains p̂ even at λ_action = 0
 
 
 def test_teacher_forcing_conditions_the_decoder_on_the_label():
@@ -57,16 +55,11 @@ def test_rows_without_lateral_action_never_train_the_action_head():
                       ).supervises_action_head
 
 
-def test_class_weights_and_the_papers_sum_over_anchors():
+def test_the_papers_sum_over_anchors_is_k_times_the_released_mean():
     model = tiny_model()
     features, targets = random_batch(model)
     torch.manual_seed(0)
     base = model.training_loss(features, targets, 1.0)
-    weighted = tiny_model(["model.loss.action_class_weights=[1,1,1,0,1,1]"])
-    weighted.load_state_dict(model.state_dict())
-    torch.manual_seed(0)
-    out = weighted.training_loss(features, targets, 1.0)
-    assert not torch.isclose(out["loss_action"], base["loss_action"])
     summed = tiny_model(["model.loss.cls_reduction=sum_anchors"])
     summed.load_state_dict(model.state_dict())
     torch.manual_seed(0)

@@ -143,6 +143,4 @@ loss:
   regression_lambda_wp: 1.0
   regression_lambda_end: 0.2
   cls_reduction: mean        # mean over frames x anchors (released code) | sum_anchors (the paper's Σ_i, K x larger)
-  action_class_weights: null # per-class CE weights (6 values, action index order); null = unweighted
-  detach_belief: false       # true: the decoder's p̂ carries no gradient (released code: p̂ is trained by L_wp too)
   belief_teacher_forcing: 0.0  # share of training frames whose decoder is conditioned on the one-hot label, not p̂

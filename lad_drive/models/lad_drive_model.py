@@ -262,7 +262,7 @@ class LADDriveModel(nn.Module):
                 reg["end_logits"], targets["end_flag"][valid].long())
         action_weight = float(lambda_action) if self.supervises_action_head else 0.0
         out["loss_action"] = action_weight * losses.action_cross_entropy(
-            actions["lateral_logits"], labels, self.action_class_weights)
+            actions["lateral_logits"], labels)
         if "longitudinal_logits" in actions:
             out["loss_longitudinal"] = float(lambda_action) * losses.action_cross_entropy(
                 actions["longitudinal_logits"], targets["longitudinal_action"][valid])
@@ -270,14 +270,12 @@ class LADDriveModel(nn.Module):
         return out
 
     def _training_belief(self, actions: dict[str, torch.Tensor], labels: torch.Tensor) -> torch.Tensor:
-        """The p̂ the decoder is conditioned on in training (``model.loss``): the action decoder's softmax, without
-        gradient under ``detach_belief`` (the trajectory loss then cannot shape the action head into a free latent),
-        and, on a ``belief_teacher_forcing`` share of the frames with a known label, the label's one-hot vector
+        """The p̂ the decoder is conditioned on in training (``model.loss``): the action decoder's softmax (with its
+        gradient: the trajectory loss through p̂ teaches the head the direction early, results §2), and, on a
+        ``belief_teacher_forcing`` share of the frames with a known label, the label's one-hot vector
         (the decoder learns what each intent means even while p̂ is still uninformative)."""
         lcfg = self.cfg.loss
         probs = actions["lateral_logits"].float().softmax(-1)
-        if bool(lcfg.get("detach_belief", False)):
-            probs = probs.detach()
         share = float(lcfg.get("belief_teacher_forcing", 0.0))
         if share > 0.0:
             known = labels >= 0
@@ -290,15 +288,6 @@ class LADDriveModel(nn.Module):
     def supervises_action_head(self) -> bool:
         """Whether the action CE trains the action decoder (:func:`supervises_action_head`)."""
         return supervises_action_head(self.cfg)
-
-    @property
-    def action_class_weights(self) -> torch.Tensor | None:
-        weights = self.cfg.loss.get("action_class_weights")
-        if weights is None:
-            return None
-        if len(weights) != NUM_LATERAL_ACTIONS:
-            raise ConfigError(f"model.loss.action_class_weights needs {NUM_LATERAL_ACTIONS} values, got {list(weights)}")
-        return torch.tensor([float(w) for w in weights])
 
     @torch.no_grad()
     def predict(self, features: dict, generator: torch.Generator | None = None,

@@ -61,12 +61,9 @@ def planning_loss(layer_outputs, positive: torch.Tensor, gt: torch.Tensor, waypo
     return {"loss_wp": float(cfg.lambda_wp) * wp, "loss_cls": float(cfg.lambda_cls) * cls}
 
 
-def action_cross_entropy(logits: torch.Tensor, labels: torch.Tensor,
-                         class_weights: torch.Tensor | None = None) -> torch.Tensor:
-    """CE over frames with a known label (−1 ignored; ``class_weights`` per class, weighted mean); 0 (with a graph)
-    when none is known."""
+def action_cross_entropy(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """CE over frames with a known label (−1 ignored); 0 (with a graph) when none is known."""
     known = labels >= 0
     if not known.any():
         return logits.sum() * 0
-    weight = None if class_weights is None else class_weights.to(logits.device, torch.float32)
-    return F.cross_entropy(logits[known].float(), labels[known], weight=weight)
+    return F.cross_entropy(logits[known].float(), labels[known])

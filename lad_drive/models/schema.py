@@ -216,8 +216,6 @@ class Loss:
     regression_lambda_wp: float = MISSING
     regression_lambda_end: float = MISSING
     cls_reduction: str = MISSING
-    action_class_weights: list[float] | None = MISSING
-    detach_belief: bool = MISSING
     belief_teacher_forcing: float = MISSING
 
 
