@@ -92,7 +92,6 @@ def test_heads_get_their_dtypes_and_the_backbone_is_untouched():
     (F32, F32, True, 1e-4, []),     # packing: same fp32 math, another kernel
     (F32, BF16, True, 0.05, []),    # bf16 modes: ~5 mm on ~18 m trajectories here
     (BF16, BF16, True, 0.05, []),
-    (F32, BF16, True, 0.05, ["model.diffusion.context=query_tokens"]),  # real attention, fp32 kv / bf16 queries
     (BF16, F32, True, 0.05, ["model.diffusion.bottleneck=bypass"]),      # no bottleneck weights to take a dtype from
 ])
 def test_predictions_stay_close_to_fp32_and_come_back_float32(head_dtype, decoder_dtype, pack, tolerance, overrides):

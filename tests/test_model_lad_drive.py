@@ -150,10 +150,9 @@ def test_regression_baseline_has_one_mode_and_the_lmdrive_loss(batch):
         ["model.diffusion.state_intent.use_ego=false"],
         ["model.diffusion.state_intent.use_lateral=false"],
         ["model.action_decoder.longitudinal=true", "model.diffusion.state_intent.use_longitudinal=true"],
-        ["model.diffusion.context=query_tokens"],
         ["model.diffusion.bottleneck=bypass"],
     ],
-    ids=["diffusion", "+ego", "+lat", "+lat+long+ego", "multi-token", "bypass"],
+    ids=["diffusion", "+ego", "+lat", "+lat+long+ego", "bypass"],
 )
 def test_ablation_variants_train_and_predict(batch, overrides):
     variant = tiny_model(overrides)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
 import torch
 from test_model_support import one_torch_thread  # noqa: F401
 
@@ -60,14 +59,13 @@ def test_paper_sized_qformer_and_decoders_produce_contract_shapes():
     assert len(outs) == 2 and outs[-1][0].shape == (3, 20, 5, 2) and outs[-1][1].shape == (3, 20)
 
 
-@pytest.mark.parametrize("context, keys", [("single", 1), ("query_tokens", 4)])
-def test_context_option_sets_the_number_of_attended_tokens(context, keys):
+def test_the_decoder_attends_over_one_context_token():
     from test_model_support import random_batch, tiny_model
 
-    model = tiny_model([f"model.diffusion.context={context}"])
+    model = tiny_model()
     features, _ = random_batch(model, batch=1, frames=2)
     seen = []
     # The decoder's context argument holds the attended tokens (one call per denoising step).
     model.diffusion_decoder.register_forward_pre_hook(lambda mod, args: seen.append(args[2].shape[1]))
     model.predict(features)
-    assert seen == [keys, keys]
+    assert seen == [1, 1]  # the paper's h′: the readout as one token

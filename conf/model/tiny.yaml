@@ -94,7 +94,6 @@ drivable_head:               # not in the paper (docs/model.md, "Drivable area")
 diffusion:
   d_model: 128
   bottleneck: mlp            # mlp (h_LLM -> d) | bypass (raw LLM state, d = LLM width; Table 4 "4096")
-  context: single            # single (paper: h' = one token) | query_tokens (the frame's Q query-token states)
   num_layers: 2              # cascade of refinement layers, reused at both denoising steps
   num_heads: 4
   ffn_dim: 256

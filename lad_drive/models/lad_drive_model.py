@@ -84,8 +84,6 @@ class LADDriveModel(nn.Module):
         si = dcfg.state_intent
         if si.use_longitudinal and not self.cfg.action_decoder.longitudinal:
             raise ConfigError("model.diffusion.state_intent.use_longitudinal needs model.action_decoder.longitudinal")
-        if dcfg.context not in ("single", "query_tokens"):
-            raise ConfigError(f"model.diffusion.context must be 'single' or 'query_tokens', got {dcfg.context!r}")
         if dcfg.bottleneck not in ("mlp", "bypass"):
             raise ConfigError(f"model.diffusion.bottleneck must be 'mlp' or 'bypass', got {dcfg.bottleneck!r}")
         state_dim = (int(dcfg.ego_dim) if si.use_ego else 0) + (NUM_LATERAL_ACTIONS if si.use_lateral else 0)
@@ -204,14 +202,13 @@ class LADDriveModel(nn.Module):
         return self._from_decoder_frame(self.normaliser.denormalise(z))
 
     def rows(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Per valid frame: the LLM readout [N, H], the decoder context [N, M, H] and the ego status [N, E], in
-        float32 — what :meth:`heads_from_rows` takes (frames in ``frame_mask`` order)."""
-        readout, query_states = self._backbone(features)
+        """Per valid frame: the LLM readout [N, H], the decoder context [N, 1, H] (the paper's h′: the readout as
+        one token) and the ego status [N, E], in float32 — what :meth:`heads_from_rows` takes (frames in
+        ``frame_mask`` order)."""
+        readout, _ = self._backbone(features)
         valid = features["frame_mask"]
-        readout, query_states = readout[valid].float(), query_states[valid].float()  # heads run in float32
-        context = readout[:, None] if self.cfg.get("diffusion") is None or self.cfg.diffusion.context == "single" \
-            else query_states
-        return readout, context, features["ego_status"][valid].float()
+        readout = readout[valid].float()  # heads run in float32
+        return readout, readout[:, None], features["ego_status"][valid].float()
 
     def _with_tokens(self, features: dict) -> dict:
         """``features`` with the vision tokens computed once, for the paths that read them besides the Q-Former."""

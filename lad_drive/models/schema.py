@@ -185,7 +185,6 @@ class Schedule:
 class Diffusion:
     d_model: int = MISSING
     bottleneck: str = MISSING  # mlp | bypass
-    context: str = MISSING  # single | query_tokens
     num_layers: int = MISSING
     num_heads: int = MISSING
     ffn_dim: int = MISSING
