@@ -98,13 +98,14 @@ def _write_config(cfg: DictConfig, state: PipelineState) -> str:
 
 
 def check_typed_sections(cfg: DictConfig) -> None:
-    """The resolved ``data`` and ``model`` sections against their schemas (lad_drive/data/schema.py,
-    lad_drive/models/schema.py): a wrong type or an unknown key (a user's dataset or model file) is a
-    ConfigError naming the key before any stage runs."""
+    """The resolved ``data``, ``model`` and ``pretrain`` sections against their schemas (lad_drive/data/schema.py,
+    lad_drive/models/schema.py, lad_drive/training/schema.py): a wrong type or an unknown key (a user's dataset or
+    model file, a stale override) is a ConfigError naming the key before any stage runs."""
     from lad_drive.data.schema import DataConfig
     from lad_drive.models.schema import ModelConfig
+    from lad_drive.training.schema import PretrainConfig
 
-    for section, schema in (("data", DataConfig), ("model", ModelConfig)):
+    for section, schema in (("data", DataConfig), ("model", ModelConfig), ("pretrain", PretrainConfig)):
         merge_onto_schema(schema, OmegaConf.to_container(cfg[section], resolve=True), section)
 
 

@@ -1,0 +1,65 @@
+"""The typed shape of the ``pretrain`` section (``conf/train.yaml``, the encoder's perception pretraining).
+
+Checked with ``data`` and ``model`` before the first stage runs (``lad_drive/pipeline.py``,
+:func:`~lad_drive.pipeline.check_typed_sections`), so ``+pretrain.lane_points=5`` — a target that was taken out —
+or ``pretrain.epochs=two`` fails at once, naming the key, instead of being silently ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from omegaconf import MISSING
+
+
+@dataclass
+class Bev:
+    range_lo: list[float] = MISSING  # ego frame x forward, y left (m)
+    range_hi: list[float] = MISSING
+    cells: int = MISSING
+
+
+@dataclass
+class Head:
+    num_heads: int = MISSING
+    ffn_dim: int = MISSING
+    init_std: float = MISSING
+
+
+@dataclass
+class LossWeights:
+    occupancy: float = MISSING
+    waypoints: float = MISSING
+    light: float = MISSING
+    junction: float = MISSING
+    heading: float = MISSING
+
+
+@dataclass
+class Optim:
+    lr: float = MISSING
+    init_lr: float = MISSING
+    min_lr: float = MISSING
+    weight_decay: float = MISSING
+    betas: list[float] = MISSING
+    eps: float = MISSING
+    warmup_steps: int = MISSING
+    warmup_fraction: float = MISSING
+
+
+@dataclass
+class PretrainConfig:
+    output: str = MISSING
+    epochs: int = MISSING
+    batch_size: int = MISSING
+    train_batches_per_epoch: int | None = MISSING
+    frames_per_clip: int = MISSING
+    decoded_passes: int = MISSING
+    occupancy_pos_weight: float = MISSING
+    bev: Bev = field(default_factory=Bev)
+    head: Head = field(default_factory=Head)
+    junction_bins_m: list[float] = MISSING
+    heading_target: bool = MISSING
+    heading_scale_deg: float = MISSING
+    loss_weights: LossWeights = field(default_factory=LossWeights)
+    optim: Optim = field(default_factory=Optim)
