@@ -78,6 +78,20 @@ pretrain:
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 
+# DAgger rounds (the `on_policy` stage, lad_drive/sim/on_policy.py; docs/results.md §19): the trained agent drives the
+# training-split routes, the expert takes over for expert_s wherever the car is trigger_m off its route or trigger_deg
+# off its heading (its ticks alone carry labels), and stages 1-2 retrain from scratch on the aggregate.
+on_policy:
+  rounds: 0                       # 0: the stage does nothing
+  dir: ${paths.run_dir}/on_policy # round r: <dir>/round<r>/{routes, data, run} (the drives depend on this run's model)
+  trigger_m: 0.8
+  trigger_deg: 20.0
+  expert_s: [3.0, 5.0]            # each takeover lasts uniform(expert_s) seconds, seeded per route
+  start_after_s: 1.0              # the expert drives each route's first second
+  search_window_m: 25.0           # how far along the route the car's projection is searched
+  index_offset: 1000              # round r's route folders are numbered from r x this (never meeting the base's)
+  workers: ${pipeline.closed_loop_workers}   # routes driven in parallel (same drives for any number)
+
 # AdamW + per-step linear warmup then cosine (paper: 5e-7 -> 2e-5 -> 1e-6, weight decay 0.1).
 optim:
   lr: 2.0e-5

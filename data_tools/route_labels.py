@@ -23,7 +23,7 @@ from data_tools.labeling import (
     plot_confusion,
 )
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route
-from data_tools.samples import RouteArrays
+from data_tools.samples import RouteArrays, perturbation_shaped
 from lad_drive.constants import LATERAL_ACTIONS, road_option_to_lateral_action
 
 
@@ -70,7 +70,7 @@ def label_routes(src, out_dir, cfg: LabelingConfig, progress: bool = True) -> di
     index = root.route_index()
     matrix = np.zeros((6, 7), dtype=np.int64)
     skipped: dict[str, str] = {}
-    frames = 0
+    frames = unlabelled = 0
     planned, geometric, commanded = [], [], []
     with open(out / "labels.jsonl", "w") as f:
         for name in tqdm(sorted(index), desc="label", unit="route", disable=not progress):
@@ -91,9 +91,12 @@ def label_routes(src, out_dir, cfg: LabelingConfig, progress: bool = True) -> di
             plan = planned_manoeuvre_labels(measurements, cfg.turn_horizon_m)
             if plan is not None:
                 record["planned_manoeuvre"] = plan.tolist()
-                planned.append(plan)
-                geometric.append(lateral)
-                commanded.append(gt_command_labels(arrays.gt_command))
+                # Frames the learner shaped (on-policy drives) carry no label in the shards: they are not measured either.
+                kept = ~perturbation_shaped(arrays.perturbed, np.arange(arrays.n)).any(axis=1)
+                unlabelled += int((~kept).sum())
+                planned.append(plan[kept])
+                geometric.append(lateral[kept])
+                commanded.append(gt_command_labels(arrays.gt_command)[kept])
             f.write(json.dumps(record) + "\n")
     labelled = int(matrix[:, :-1].sum())
     summary = {
@@ -112,6 +115,7 @@ def label_routes(src, out_dir, cfg: LabelingConfig, progress: bool = True) -> di
             "geometric": agreement_by_class(plan_all, np.concatenate(geometric)),
             "gt_command": agreement_by_class(plan_all, np.concatenate(commanded)),
             "routes": len(planned),
+            "frames_without_label": unlabelled,
         }
     (out / "confusion.json").write_text(json.dumps(summary, indent=1))
     plot_confusion(matrix, out / "confusion.png")
@@ -130,4 +134,6 @@ def agreement_table(summary: dict) -> str:
         rows.append(f"{name:<16} {plan['geometric']['counts'][name]:>7} {fmt(g):>10} {fmt(c):>11}")
     rows.append(f"{'overall':<16} {plan['geometric']['frames']:>7} {plan['geometric']['overall']:>10.1%} "
                 f"{plan['gt_command']['overall']:>11.1%}")
+    if plan.get("frames_without_label"):
+        rows.append(f"({plan['frames_without_label']} frames shaped by the learner (on-policy drives) carry no label, not counted)")
     return "\n".join(rows)

@@ -81,6 +81,8 @@ class RouteArrays:
         self.is_junction = np.array([bool(m.get("is_junction", False)) for m in measurements], dtype=bool)
         self.gt_command = np.array([_road_option(m.get("gt_command")) for m in measurements], dtype=np.int64)
         self.junction_distance = distance_to_next_junction(self.gps, self.is_junction)
+        # On-policy drives (lad_drive/sim/on_policy.py): ticks the learner drove, not the expert.
+        self.perturbed = np.array([bool(m.get("perturbed", False)) for m in measurements], dtype=bool)
         self.geometric = lateral_labels(self.gps, self.theta, self.is_junction, labeling)
         self.longitudinal = longitudinal_labels(self.speed, labeling)
 
@@ -106,6 +108,17 @@ def distance_to_next_junction(gps: np.ndarray, is_junction: np.ndarray) -> np.nd
         has = upcoming < len(frames)
         next_s[has] = s[frames[upcoming[has]]]
     return next_s - s
+
+
+def perturbation_shaped(perturbed: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``[T, NUM_WAYPOINTS]``: waypoint k of frame t is shaped by the learner when a ``perturbed`` (learner-driven)
+    tick lies in [t, t + offset_k), i.e. while the car moved from frame t to that waypoint. Those waypoints (and
+    the frame's lateral label) are not the expert's intent and carry no supervision."""
+    perturbed = np.asarray(perturbed, dtype=bool)
+    frames = np.asarray(frames, dtype=np.int64)
+    count = np.concatenate([[0], np.cumsum(perturbed)])
+    ends = np.minimum(frames[:, None] + np.asarray(WAYPOINT_FRAME_OFFSETS)[None], len(perturbed))
+    return (count[ends] - count[np.minimum(frames, len(perturbed))][:, None]) > 0
 
 
 def _road_bev(route: RouteFiles, frames) -> np.ndarray | None:
@@ -224,6 +237,9 @@ def build_sample(clip: ClipSpec, route: RouteFiles, arrays: RouteArrays, opts: S
         lateral = gt_command_labels(arrays.gt_command[idx])
     else:
         lateral = arrays.geometric[idx]
+    shaped = perturbation_shaped(arrays.perturbed, idx)
+    mask &= ~shaped
+    lateral = np.where(shaped.any(axis=1), -1, lateral)
 
     members: dict[str, bytes] = {}
     lights = np.full(T, -1, dtype=np.int64)

@@ -98,14 +98,16 @@ def _write_config(cfg: DictConfig, state: PipelineState) -> str:
 
 
 def check_typed_sections(cfg: DictConfig) -> None:
-    """The resolved ``data``, ``model`` and ``pretrain`` sections against their schemas (lad_drive/data/schema.py,
-    lad_drive/models/schema.py, lad_drive/training/schema.py): a wrong type or an unknown key (a user's dataset or
-    model file, a stale override) is a ConfigError naming the key before any stage runs."""
+    """The resolved ``data``, ``model``, ``pretrain`` and ``on_policy`` sections against their schemas
+    (lad_drive/data/schema.py, lad_drive/models/schema.py, lad_drive/training/schema.py): a wrong type or an
+    unknown key (a user's dataset or model file, a stale override) is a ConfigError naming the key before any
+    stage runs."""
     from lad_drive.data.schema import DataConfig
     from lad_drive.models.schema import ModelConfig
-    from lad_drive.training.schema import PretrainConfig
+    from lad_drive.training.schema import OnPolicyConfig, PretrainConfig
 
-    for section, schema in (("data", DataConfig), ("model", ModelConfig), ("pretrain", PretrainConfig)):
+    for section, schema in (("data", DataConfig), ("model", ModelConfig), ("pretrain", PretrainConfig),
+                            ("on_policy", OnPolicyConfig)):
         merge_onto_schema(schema, OmegaConf.to_container(cfg[section], resolve=True), section)
 
 
@@ -393,6 +395,81 @@ def _stage_train(cfg: DictConfig, state: PipelineState) -> dict | str:
     return _train_until(cfg, state, int(cfg.trainer.max_epochs))
 
 
+# --- on-policy rounds (DAgger) -----------------------------------------------------------------------------
+
+
+def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> DictConfig:
+    """The config of one round's retraining: the aggregate ``routes`` as the dataset, its shards, anchors and
+    feature cache under ``root/data``, its run folder ``root/run``, the base run's frozen encoder."""
+    import copy
+
+    sub = copy.deepcopy(cfg)
+    with open_dict(sub):
+        sub.paths.data_dir = str(root / "data")
+        sub.paths.run_dir = str(root / "run")
+        sub.data.source_dir = str(routes)
+        sub.pretrain.output = encoder
+        sub.model.vision_encoder.checkpoint = encoder
+    return sub
+
+
+def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Path, index_offset: int) -> str:
+    """Drive the training-split routes with the current checkpoint, the expert taking over on deviation, into
+    ``routes`` = hard links of ``base`` + the new drives. Up to date for the same checkpoint bytes, base routes,
+    schedule and routes."""
+    import shutil
+
+    from lad_drive.sim.on_policy import collect_on_policy
+    from lad_drive.sim.suites import load_suite
+
+    ocfg, gen = cfg.on_policy, cfg.data.generate
+    schedule = {k: v for k, v in _plain(ocfg).items()
+                if k in ("trigger_m", "trigger_deg", "expert_s", "start_after_s", "search_window_m")}
+    sim = _sim_config(cfg)
+    val_weathers = set(int(w) for w in cfg.data.pack.split.val_weathers)
+    specs = [s for s in load_suite(str(gen.get("synth_suite") or "train"), int(gen.seed), sim,
+                                   num_routes=int(gen.num_routes)) if s.weather_id not in val_weathers]
+    side = routes / "on_policy_routes.json"
+    fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "base": sha256_file(base / "dataset_index.txt"),
+                          "schedule": schedule, "routes": [s.to_dict() for s in specs], "index_offset": index_offset})
+    if _skip(cfg) and is_current(side, fingerprint):
+        return "routes up to date"
+    shutil.rmtree(routes, ignore_errors=True)
+    results = collect_on_policy(state.checkpoint(cfg), routes, specs, sim, schedule, int(gen.seed), index_offset,
+                                base=base, workers=int(ocfg.workers))
+    write_stamp(side, fingerprint)
+    frames = sum(r["num_frames"] for r in results if r["keep"])
+    share = sum(r["agent_share"] * r["num_frames"] for r in results if r["keep"]) / max(1, frames)
+    return f"{len(results)} routes driven, {frames} frames, agent share {share:.2f}, " \
+           f"{sum(r['takeovers'] for r in results)} takeovers"
+
+
+def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
+    """``on_policy.rounds`` DAgger rounds (docs/results.md §19): each drives the training routes with the latest
+    checkpoint (the expert taking over where the car deviates), adds the drives to the previous round's routes,
+    and retrains stages 1-2 from scratch on the aggregate with the same frozen encoder. Later stages evaluate
+    the last round's checkpoint."""
+    rounds = int(cfg.on_policy.rounds)
+    if rounds <= 0:
+        return "no rounds (on_policy.rounds: 0)"
+    encoder = str(state.encoder_checkpoint or cfg.model.vision_encoder.get("checkpoint") or "")
+    if not encoder or not Path(encoder).is_file():
+        raise ConfigError("the on_policy stage retrains on a pretrained encoder: run pretrain_encoder first")
+    base, shown = Path(str(cfg.data.source_dir)), {}
+    for r in range(1, rounds + 1):
+        root = Path(str(cfg.on_policy.dir)) / f"round{r}"
+        routes = root / "routes"
+        shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
+        sub, sub_state = _round_config(cfg, routes, root, encoder), PipelineState(encoder_checkpoint=encoder)
+        for name in ("data", "cache_features", "stage1", "stage2"):
+            shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)
+        state.last_ckpt, state.val_metrics = sub_state.last_ckpt, sub_state.val_metrics
+        state.dashboard = sub_state.dashboard or state.dashboard
+        base = routes
+    return {"rounds": rounds, "checkpoint": state.last_ckpt,
+            **{k: v for k, v in shown.items() if k.endswith(("_routes", "stage2"))}}
+
+
 # --- evaluation and summary --------------------------------------------------------------------------------
 
 
@@ -512,8 +589,8 @@ def _existing_dashboard(run_dir: Path) -> str | None:
     return str(csv) if csv.is_file() else None
 
 
-SUMMARY_ROWS = ("llm_weights", "data", "pretrain_encoder", "cache_features", "stage1", "stage2", "train", "openloop",
-                "intent", "closed_loop", "expert")
+SUMMARY_ROWS = ("llm_weights", "data", "pretrain_encoder", "cache_features", "stage1", "stage2", "train", "on_policy",
+                "openloop", "intent", "closed_loop", "expert")
 
 
 def _stage_summary(cfg: DictConfig, state: PipelineState) -> str:
@@ -608,6 +685,7 @@ STAGES: dict[str, StageFn] = {
     "stage1": _stage_1,
     "stage2": _stage_2,
     "train": _stage_train,
+    "on_policy": _stage_on_policy,
     "openloop": _stage_openloop,
     "closed_loop": _stage_closed_loop,
     "expert": _stage_expert,

@@ -1,5 +1,6 @@
 """`make train` at micro size: every stage of the embedded pipeline runs (generate → pack → anchors → encoder
-pretraining → feature cache → stage 1 → stage 2 → open-loop → intent → closed-loop → expert → summary), its ``summary.json`` holds
+pretraining → feature cache → stage 1 → stage 2 → one on-policy round → open-loop → intent → closed-loop → expert →
+summary), its ``summary.json`` holds
 the decisive numbers in the documented schema, and a re-run skips what is up to date."""
 
 from __future__ import annotations
@@ -22,15 +23,15 @@ MICRO = [
     "training.curriculum.stages=[{name: spatial_grounding, start_epoch: 0, lambda_action: 0.0},"
     "{name: semantic_alignment, start_epoch: 1, lambda_action: 1.0}]",
     "training.figures.num_panels=1", "pipeline.openloop_max_batches=2", "pipeline.closed_loop_max_routes=1",
-    "pipeline.closed_loop_workers=1",
+    "pipeline.closed_loop_workers=1", "on_policy.rounds=1",
     "+agent.closed_loop.max_ticks=120",  # 6 s of driving: enough for a leaderboard record
 ]
 
 
 def test_make_train_pipeline_end_to_end(lad_env, capsys):
     cfg = compose(MICRO)
-    assert list(cfg.pipeline.stages) == ["data", "pretrain_encoder", "cache_features", "stage1", "stage2", "openloop",
-                                         "intent", "closed_loop", "expert", "summary"]
+    assert list(cfg.pipeline.stages) == ["data", "pretrain_encoder", "cache_features", "stage1", "stage2", "on_policy",
+                                         "openloop", "intent", "closed_loop", "expert", "summary"]
     run_pipeline(cfg)
     out = capsys.readouterr().out
     run_dir = Path(cfg.paths.run_dir)
@@ -43,11 +44,17 @@ def test_make_train_pipeline_end_to_end(lad_env, capsys):
     assert {"pretrain_val/occupancy_iou", "pretrain_val/junction_accuracy"} <= set(encoder_metrics), \
         "pretraining validates after its last epoch and keeps the metrics with the encoder"
     assert (run_dir / "checkpoints" / "last.ckpt").is_file() and (run_dir / "resolved_config.yaml").is_file()
+    # the on_policy stage's round: the base routes (untouched) + the agent's drives, retrained; evaluated after it
+    round1 = run_dir / "on_policy" / "round1"
+    base_index = (data / "routes" / "dataset_index.txt").read_text().splitlines()
+    round_index = (round1 / "routes" / "dataset_index.txt").read_text().splitlines()
+    assert round_index[: len(base_index)] == base_index and len(round_index) > len(base_index)
     report = json.loads((run_dir / "eval" / "openloop" / "openloop.json").read_text())
+    assert report["checkpoint"] == str(round1 / "run" / "checkpoints" / "last.ckpt")
     assert report["metrics"]["num_frames"] > 0
     closed = list((run_dir / "eval" / "closed_loop").glob("tiny_seed*.json"))
     assert closed and json.loads(closed[0].read_text())["_checkpoint"]["records"]
-    for name in ("stage1", "stage2", "openloop", "intent", "closed_loop", "expert", "run folder", "dashboard",
+    for name in ("stage1", "stage2", "on_policy", "openloop", "intent", "closed_loop", "expert", "run folder", "dashboard",
                  "summary.json"):
         assert name in out, f"summary table lacks {name!r}"
     _check_summary_schema(json.loads((run_dir / "summary.json").read_text()), int(cfg.seed))
@@ -62,7 +69,7 @@ def test_make_train_pipeline_end_to_end(lad_env, capsys):
     run_pipeline(cfg)
     out = capsys.readouterr().out
     for phrase in ("routes up to date", "shards up to date", "anchors up to date", "'pretrain_encoder': 'up to date'",
-                   "'cache_features': 'up to date'", "up to date (2 epochs)"):
+                   "'cache_features': 'up to date'", "up to date (2 epochs)", "'round1_routes': 'routes up to date'"):
         assert phrase in out, phrase
     from lad_drive.fingerprints import read_stamp
 

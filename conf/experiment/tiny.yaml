@@ -1,8 +1,9 @@
 # @package _global_
 # The embedded default: what `make train` runs on a CPU. Data from the embedded world (`data.source=testgen` uses the
 # data tools' generator instead), a perception-pretrained small encoder that is then frozen (its tokens cached once),
-# the two-stage curriculum (8 + 16 epochs), open-loop and intent evaluation, the closed-loop tiny suite (every route)
-# and the expert on the same routes. The recipe and the measurements behind it: docs/results.md, "Why the action head
+# the two-stage curriculum (8 + 16 epochs), two DAgger rounds (on-policy drives, the expert taking over where the car
+# deviates, stages 1-2 retrained on the aggregate), open-loop and intent evaluation, the closed-loop tiny suite (every
+# route) and the expert on the same routes. The recipe and the measurements behind it: docs/results.md, "Why the action head
 # collapsed"; deviations from the paper: docs/model.md, "How p̂ is trained".
 defaults:
   - override /data: embedded
@@ -13,7 +14,8 @@ experiment_name: tiny
 # more cores of the same instruction set, not only on a two-core one (the small GEMMs gain nothing from more).
 cpu_threads: ${oc.decode:${oc.env:OMP_NUM_THREADS,2}}
 pipeline:
-  stages: [data, pretrain_encoder, cache_features, stage1, stage2, openloop, intent, closed_loop, expert, summary]
+  stages: [data, pretrain_encoder, cache_features, stage1, stage2, on_policy, openloop, intent, closed_loop, expert,
+           summary]
   closed_loop_max_routes: null   # every route of the tiny suite
   closed_loop_workers: 2         # one route per core
   feature_cache_dir: ${paths.data_dir}/embedded/features   # shared by every run on this data and encoder
@@ -59,6 +61,9 @@ optim:
   init_lr: 1.0e-5
   min_lr: 1.0e-5
   warmup_fraction: 0.1
+on_policy:
+  rounds: 2                 # two DAgger rounds, the expert taking over where the car deviates: +8.1 DS [+3.0, +13.4]
+                            # on fresh validation seeds, +4.3 [+0.8, +7.9] over 192 routes (docs/results.md §19)
 pretrain:
   epochs: 3
   heading_target: true      # the encoder also learns the rotation, so the head can read it on every seed (§10)

@@ -1,4 +1,5 @@
-"""The typed shape of the ``pretrain`` section (``conf/train.yaml``, the encoder's perception pretraining).
+"""The typed shape of the ``pretrain`` (the encoder's perception pretraining) and ``on_policy`` (DAgger rounds)
+sections of ``conf/train.yaml``.
 
 Checked with ``data`` and ``model`` before the first stage runs (``lad_drive/pipeline.py``,
 :func:`~lad_drive.pipeline.check_typed_sections`), so ``+pretrain.lane_points=5`` — a target that was taken out —
@@ -63,3 +64,16 @@ class PretrainConfig:
     heading_scale_deg: float = MISSING
     loss_weights: LossWeights = field(default_factory=LossWeights)
     optim: Optim = field(default_factory=Optim)
+
+
+@dataclass
+class OnPolicyConfig:
+    rounds: int = MISSING
+    dir: str = MISSING
+    trigger_m: float = MISSING
+    trigger_deg: float = MISSING
+    expert_s: list[float] = MISSING
+    start_after_s: float = MISSING
+    search_window_m: float = MISSING
+    index_offset: int = MISSING
+    workers: int = MISSING
