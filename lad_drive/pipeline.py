@@ -2,7 +2,11 @@
 
 `make train` runs the embedded default end to end (``conf/experiment/tiny.yaml``)::
 
-    data → pretrain_encoder → cache_features → stage1 → stage2 → openloop → intent → closed_loop → expert → summary
+    data → pretrain_encoder → cache_features → stage1 → stage2 → on_policy → openloop → intent → closed_loop →
+    expert → summary
+
+(``on_policy``: two DAgger rounds, each collecting drives of the latest checkpoint and rerunning data →
+cache_features → stage1 → stage2 on the aggregate.)
 
 (``experiment=smol`` starts with ``llm_weights``: the pretrained LLM folder, fetched and converted on first use.)
 
