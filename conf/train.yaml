@@ -78,7 +78,7 @@ pretrain:
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
           warmup_steps: 0, warmup_fraction: 0.1}
 
-# DAgger rounds (the `on_policy` stage, lad_drive/sim/on_policy.py; docs/results.md §19): the trained agent drives the
+# DAgger rounds (the `on_policy` stage, lad_drive/eval/on_policy.py; docs/results.md §19): the trained agent drives the
 # training-split routes, the expert takes over for expert_s wherever the car is trigger_m off its route or trigger_deg
 # off its heading (its ticks alone carry labels), and stages 1-2 retrain from scratch on the aggregate.
 on_policy:

@@ -81,7 +81,7 @@ class RouteArrays:
         self.is_junction = np.array([bool(m.get("is_junction", False)) for m in measurements], dtype=bool)
         self.gt_command = np.array([_road_option(m.get("gt_command")) for m in measurements], dtype=np.int64)
         self.junction_distance = distance_to_next_junction(self.gps, self.is_junction)
-        # On-policy drives (lad_drive/sim/on_policy.py): ticks the learner drove, not the expert.
+        # On-policy drives (lad_drive/eval/on_policy.py): ticks the learner drove, not the expert.
         self.perturbed = np.array([bool(m.get("perturbed", False)) for m in measurements], dtype=bool)
         self.geometric = lateral_labels(self.gps, self.theta, self.is_junction, labeling)
         self.longitudinal = longitudinal_labels(self.speed, labeling)

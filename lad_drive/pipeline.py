@@ -423,7 +423,7 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     schedule and routes."""
     import shutil
 
-    from lad_drive.sim.on_policy import collect_on_policy
+    from lad_drive.eval.on_policy import collect_on_policy
     from lad_drive.sim.suites import load_suite
 
     ocfg, gen = cfg.on_policy, cfg.data.generate

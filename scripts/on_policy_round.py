@@ -21,8 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     from omegaconf import OmegaConf
 
     from lad_drive.config import CONF_DIR
+    from lad_drive.eval.on_policy import collect_on_policy
     from lad_drive.sim.config import load_sim_config
-    from lad_drive.sim.on_policy import collect_on_policy
     from lad_drive.sim.suites import load_suite
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

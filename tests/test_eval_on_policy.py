@@ -1,4 +1,4 @@
-"""On-policy demonstrations (DAgger-style, lad_drive/sim/on_policy.py): the learner drives until the car is a little
+"""On-policy demonstrations (DAgger-style, lad_drive/eval/on_policy.py): the learner drives until the car is a little
 off its route, then the expert drives a few seconds from there and hands back.
 
 Contract: the ticks the learner drives are flagged ``perturbed`` (packing drops the supervision their futures
@@ -17,7 +17,7 @@ import pytest
 
 from data_tools.samples import perturbation_shaped
 from lad_drive.errors import ConfigError
-from lad_drive.sim.on_policy import DeviationTakeover, drive_on_policy, merge_side_files
+from lad_drive.eval.on_policy import DeviationTakeover, drive_on_policy, merge_side_files
 from lad_drive.sim.types import Control
 
 SCHEDULE = {"expert_s": [1.0, 1.0], "start_after_s": 0.5, "trigger_m": 0.8, "trigger_deg": 20.0,
