@@ -463,10 +463,14 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     for r in range(1, rounds + 1):
         root = Path(str(cfg.on_policy.dir)) / f"round{r}"
         routes = root / "routes"
+        console = _console()
+        console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: drive, then data, cache_features, stage1, stage2")
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
+        console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub, sub_state = _round_config(cfg, routes, root, encoder), PipelineState(encoder_checkpoint=encoder)
         for name in ("data", "cache_features", "stage1", "stage2"):
             shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)
+            console.print(f"[lad-train] round {r} {name}: {shown[f'round{r}_{name}']}")
         state.last_ckpt, state.val_metrics = sub_state.last_ckpt, sub_state.val_metrics
         state.dashboard = sub_state.dashboard or state.dashboard
         base = routes
