@@ -456,6 +456,9 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     rounds = int(cfg.on_policy.rounds)
     if rounds <= 0:
         return "no rounds (on_policy.rounds: 0)"
+    if cfg.data.source == "lmdrive":
+        raise ConfigError("on_policy drives the embedded world's expert: it cannot extend LMDrive data "
+                          "(data.source=lmdrive); set on_policy.rounds=0 or drop the stage")
     encoder = str(state.encoder_checkpoint or cfg.model.vision_encoder.get("checkpoint") or "")
     if not encoder or not Path(encoder).is_file():
         raise ConfigError("the on_policy stage retrains on a pretrained encoder: run pretrain_encoder first")

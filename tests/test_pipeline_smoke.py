@@ -125,3 +125,12 @@ def test_synth_overrides_reach_lad_data_as_dotted_keys():
     from omegaconf import OmegaConf
 
     assert _dotted(OmegaConf.to_container(cfg.data.generate.synth_set)) == {"recorder.preview_routes": 0}
+
+
+def test_on_policy_rounds_need_the_embedded_world(lad_env):
+    from lad_drive.pipeline import PipelineState
+
+    cfg = compose(["experiment=tiny", "data.source=lmdrive"])
+    with pytest.raises(ConfigError, match="on_policy"):
+        STAGES["on_policy"](cfg, PipelineState())
+    assert STAGES["on_policy"](compose(["experiment=tiny", "on_policy.rounds=0"]), PipelineState()).startswith("no rounds")
