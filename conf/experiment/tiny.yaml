@@ -62,8 +62,8 @@ optim:
   min_lr: 1.0e-5
   warmup_fraction: 0.1
 on_policy:
-  rounds: 2                 # two DAgger rounds, the expert taking over where the car deviates: +8.1 DS [+3.0, +13.4]
-                            # on fresh validation seeds, +4.3 [+0.8, +7.9] over 192 routes (docs/results.md §19)
+  rounds: 2                 # two DAgger rounds, the expert taking over where the car deviates: +5.2 DS [+2.5, +7.8]
+                            # over 4 training seeds x 96 validation routes, +6.6 on the fresh ones (docs/results.md §19)
 pretrain:
   epochs: 3
   heading_target: true      # the encoder also learns the rotation, so the head can read it on every seed (§10)
