@@ -102,16 +102,16 @@ def _write_config(cfg: DictConfig, state: PipelineState) -> str:
 
 
 def check_typed_sections(cfg: DictConfig) -> None:
-    """The resolved ``data``, ``model``, ``pretrain`` and ``on_policy`` sections against their schemas
+    """The resolved ``data``, ``model``, ``pretrain``, ``on_policy`` and ``optim`` sections against their schemas
     (lad_drive/data/schema.py, lad_drive/models/schema.py, lad_drive/training/schema.py): a wrong type or an
     unknown key (a user's dataset or model file, a stale override) is a ConfigError naming the key before any
     stage runs."""
     from lad_drive.data.schema import DataConfig
     from lad_drive.models.schema import ModelConfig
-    from lad_drive.training.schema import OnPolicyConfig, PretrainConfig
+    from lad_drive.training.schema import OnPolicyConfig, Optim, PretrainConfig
 
     for section, schema in (("data", DataConfig), ("model", ModelConfig), ("pretrain", PretrainConfig),
-                            ("on_policy", OnPolicyConfig)):
+                            ("on_policy", OnPolicyConfig), ("optim", Optim)):
         merge_onto_schema(schema, OmegaConf.to_container(cfg[section], resolve=True), section)
 
 

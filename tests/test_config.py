@@ -198,7 +198,7 @@ def test_the_model_section_is_typed_too(lad_env):
         check_typed_sections(compose([f"model={model}"]))
 
 
-def test_the_pretrain_and_on_policy_sections_are_typed_a_stale_key_is_named(lad_env):
+def test_the_pretrain_on_policy_and_optim_sections_are_typed_a_stale_key_is_named(lad_env):
     """``pretrain`` (lad_drive/training/schema.py) too: ``+pretrain.lane_points=5`` — a target taken out — would
     otherwise be added silently and read by nothing."""
     with pytest.raises(ConfigError, match="lane_points"):
@@ -207,3 +207,5 @@ def test_the_pretrain_and_on_policy_sections_are_typed_a_stale_key_is_named(lad_
         check_typed_sections(compose(["experiment=tiny", "pretrain.epochs=two"]))
     with pytest.raises(ConfigError, match=r"on_policy config: .*\(key rounds\)"):
         check_typed_sections(compose(["experiment=tiny", "on_policy.rounds=two"]))
+    with pytest.raises(ConfigError, match=r"optim config: .*\(key lr\)"):
+        check_typed_sections(compose(["experiment=tiny", "optim.lr=fast"]))

@@ -1,5 +1,5 @@
-"""The typed shape of the ``pretrain`` (the encoder's perception pretraining) and ``on_policy`` (DAgger rounds)
-sections of ``conf/train.yaml``.
+"""The typed shape of the ``pretrain`` (the encoder's perception pretraining), ``on_policy`` (DAgger rounds) and
+``optim`` sections of ``conf/train.yaml``.
 
 Checked with ``data`` and ``model`` before the first stage runs (``lad_drive/pipeline.py``,
 :func:`~lad_drive.pipeline.check_typed_sections`), so ``+pretrain.lane_points=5`` — a target that was taken out —
@@ -38,6 +38,8 @@ class LossWeights:
 
 @dataclass
 class Optim:
+    """AdamW + linear warmup then cosine: the training's ``optim`` section and the pretraining's ``pretrain.optim``."""
+
     lr: float = MISSING
     init_lr: float = MISSING
     min_lr: float = MISSING
