@@ -86,7 +86,9 @@ def test_resume_appends_to_metrics_csv_and_continues_the_wandb_run(run, tmp_path
     wandb_dir = Path(cfg.paths.run_dir) / "wandb"
     run_id = (wandb_dir / "lad_run_id").read_text().strip()
     offline_runs = sorted(p.name for p in wandb_dir.glob("offline-run-*"))
-    assert offline_runs and all(name.endswith(f"-{run_id}") for name in offline_runs), offline_runs
+    # wandb appends "-1" to the folder of a resume that starts within the same second as the run before it
+    same_run = re.compile(rf"offline-run-\d{{8}}_\d{{6}}-{re.escape(run_id)}(-\d+)?")
+    assert offline_runs and all(same_run.fullmatch(name) for name in offline_runs), offline_runs
 
 
 def test_wandb_run_id_belongs_to_the_run_folder(lad_env, monkeypatch):
