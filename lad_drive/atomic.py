@@ -16,12 +16,18 @@ def tmp_name(final: Path) -> Path:
     return final.with_name(f".{final.name}.tmp")
 
 
-def write_json_atomic(path: Path, data: Any, *, indent: int = 1, sort_keys: bool = True, default=None) -> Path:
-    """``data`` as JSON at ``path`` (sorted and indented by default). The temporary name carries the process id,
-    so two processes writing one file never write into each other's."""
+def write_text_atomic(path: Path, text: str) -> Path:
+    """``text`` at ``path``. The temporary name carries the process id, so two processes writing one file never
+    write into each other's; the rename gives ``path`` a new inode, so a hard link at ``path`` (an aggregate root
+    that links its base's files) is replaced, never written through."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=indent, sort_keys=sort_keys, default=default), encoding="utf-8")
+    tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
     return path
+
+
+def write_json_atomic(path: Path, data: Any, *, indent: int = 1, sort_keys: bool = True, default=None) -> Path:
+    """``data`` as JSON at ``path`` (sorted and indented by default), written as :func:`write_text_atomic`."""
+    return write_text_atomic(path, json.dumps(data, indent=indent, sort_keys=sort_keys, default=default))

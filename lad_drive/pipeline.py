@@ -412,8 +412,7 @@ def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> Di
         sub.paths.data_dir = str(root / "data")
         sub.paths.run_dir = str(root / "run")
         sub.data.source_dir = str(routes)
-        sub.pretrain.output = encoder
-        sub.model.vision_encoder.checkpoint = encoder
+        sub.pretrain.output = encoder  # the stages take the encoder from the round's state (_with_encoder)
     return sub
 
 
@@ -423,18 +422,17 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     schedule and routes."""
     import shutil
 
-    from lad_drive.eval.on_policy import collect_on_policy
-    from lad_drive.sim.suites import load_suite
+    from lad_drive.eval.on_policy import ROUTES_FILE, collect_on_policy, describe_round, training_routes
+    from lad_drive.sim.collect import DATASET_INDEX
 
-    ocfg, gen = cfg.on_policy, cfg.data.generate
+    ocfg, gen, split = cfg.on_policy, cfg.data.generate, cfg.data.pack.split
     schedule = {k: v for k, v in _plain(ocfg).items()
                 if k in ("trigger_m", "trigger_deg", "expert_s", "start_after_s", "search_window_m")}
     sim = _sim_config(cfg)
-    val_weathers = set(int(w) for w in cfg.data.pack.split.val_weathers)
-    specs = [s for s in load_suite(str(gen.get("synth_suite") or "train"), int(gen.seed), sim,
-                                   num_routes=int(gen.num_routes)) if s.weather_id not in val_weathers]
-    side = routes / "on_policy_routes.json"
-    fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "base": sha256_file(base / "dataset_index.txt"),
+    specs = training_routes(sim, str(gen.get("synth_suite") or "train"), int(gen.seed), int(gen.num_routes),
+                            split.val_weathers, split.get("val_towns"))
+    side = routes / ROUTES_FILE
+    fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "base": sha256_file(base / DATASET_INDEX),
                           "schedule": schedule, "routes": [s.to_dict() for s in specs], "index_offset": index_offset})
     if _skip(cfg) and is_current(side, fingerprint):
         return "routes up to date"
@@ -442,10 +440,7 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     results = collect_on_policy(state.checkpoint(cfg), routes, specs, sim, schedule, int(gen.seed), index_offset,
                                 base=base, workers=int(ocfg.workers))
     write_stamp(side, fingerprint)
-    frames = sum(r["num_frames"] for r in results if r["keep"])
-    share = sum(r["agent_share"] * r["num_frames"] for r in results if r["keep"]) / max(1, frames)
-    return f"{len(results)} routes driven, {frames} frames, agent share {share:.2f}, " \
-           f"{sum(r['takeovers'] for r in results)} takeovers"
+    return describe_round(results)
 
 
 def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
@@ -462,11 +457,10 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     encoder = str(state.encoder_checkpoint or cfg.model.vision_encoder.get("checkpoint") or "")
     if not encoder or not Path(encoder).is_file():
         raise ConfigError("the on_policy stage retrains on a pretrained encoder: run pretrain_encoder first")
-    base, shown = Path(str(cfg.data.source_dir)), {}
+    base, shown, console = Path(str(cfg.data.source_dir)), {}, _console()
     for r in range(1, rounds + 1):
         root = Path(str(cfg.on_policy.dir)) / f"round{r}"
         routes = root / "routes"
-        console = _console()
         console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: drive, then data, cache_features, stage1, stage2")
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
         console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")

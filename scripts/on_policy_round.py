@@ -21,9 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     from omegaconf import OmegaConf
 
     from lad_drive.config import CONF_DIR
-    from lad_drive.eval.on_policy import collect_on_policy
+    from lad_drive.eval.on_policy import collect_on_policy, describe_round, training_routes
     from lad_drive.sim.config import load_sim_config
-    from lad_drive.sim.suites import load_suite
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("checkpoint")
@@ -41,18 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--search-window-m", type=float, default=25.0, help="route projection search window (m)")
     a = p.parse_args(argv)
     cfg = load_sim_config()
-    val_weathers = set(OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").split.val_weathers)
-    specs = [s for s in load_suite("train", a.seed, cfg, num_routes=a.routes) if s.weather_id not in val_weathers]
+    split = OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").split
+    specs = training_routes(cfg, "train", a.seed, a.routes, split.val_weathers, split.get("val_towns"))
     schedule = {"expert_s": a.expert_s, "start_after_s": a.start_after_s, "trigger_m": a.trigger_m,
                 "trigger_deg": a.trigger_deg, "search_window_m": a.search_window_m}
     results = collect_on_policy(a.checkpoint, Path(a.out), specs, cfg, schedule, a.seed, index_offset=a.index_offset,
                                 base=Path(a.base), workers=a.workers)
-    kept = [r for r in results if r["keep"]]
-    frames = sum(r["num_frames"] for r in kept)
-    share = sum(r["agent_share"] * r["num_frames"] for r in kept) / max(1, frames)
-    takeovers = sum(r["takeovers"] for r in kept)
-    print(f"{len(kept)}/{len(results)} training-split routes kept, {frames} frames, agent share {share:.2f}, "
-          f"{takeovers} takeovers")
+    print(describe_round(results))
     return 0
 
 

@@ -13,7 +13,6 @@ of this one gain DS (§19).
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import time
@@ -25,9 +24,12 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from lad_drive.atomic import write_json_atomic
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 from lad_drive.sim.types import RouteSpec
+
+ROUTES_FILE = "on_policy_routes.json"  # in the round's root: every route driven, its agent share and takeovers
 
 
 class DeviationTakeover:
@@ -119,23 +121,29 @@ def _worker_drive(spec: dict, root: str, seed: int, index: int, schedule_cfg: di
 
 
 def merge_side_files(root: Path, base: Path | None, results: list[dict]) -> None:
-    """The root's side files: ``base``'s entries (its routes are hard-linked in) followed by the new routes'."""
-    from lad_drive.sim.collect import DATASET_INDEX, NAVIGATION_LIST, NOTICE_LIST
+    """The root's side files: ``base``'s entries (its routes are hard-linked in) followed by the kept new routes'."""
+    from lad_drive.sim.collect import write_side_files
 
+    write_side_files(root, [r for r in results if r["keep"]], base)
+
+
+def training_routes(sim_cfg, suite: str, seed: int, num_routes: int, val_weathers, val_towns) -> list[RouteSpec]:
+    """The routes of ``suite`` (``seed``, ``num_routes``: the base data's) that packing puts in the training split
+    (data_tools/clips.py: a route of a validation weather or town is validation): the ones a round drives again."""
+    from lad_drive.sim.suites import load_suite
+
+    weathers, towns = {int(w) for w in val_weathers or []}, {int(t) for t in val_towns or []}
+    return [s for s in load_suite(suite, int(seed), sim_cfg, num_routes=int(num_routes))
+            if s.weather_id not in weathers and s.town_id not in towns]
+
+
+def describe_round(results: list[dict]) -> str:
+    """One line on a round's drives (what the pipeline stage and the script print)."""
     kept = [r for r in results if r["keep"]]
-    navigation = (base / NAVIGATION_LIST).read_text() if base else ""
-    notices = json.loads((base / NOTICE_LIST).read_text()) if base else {}
-    index = (base / DATASET_INDEX).read_text() if base else ""
-    for name in (NAVIGATION_LIST, NOTICE_LIST, DATASET_INDEX):  # hard links of base's: write new files, keep base's
-        (root / name).unlink(missing_ok=True)
-    with open(root / NAVIGATION_LIST, "w") as f:
-        f.write(navigation)
-        for r in kept:
-            for entry in r["navigation"]:
-                f.write(json.dumps(entry) + "\n")
-    notices.update({r["name"]: r["notices"] for r in kept if r["notices"]})
-    (root / NOTICE_LIST).write_text(json.dumps(notices))
-    (root / DATASET_INDEX).write_text(index + "".join(f"{r['name']} {r['num_frames']}\n" for r in kept))
+    frames = sum(r["num_frames"] for r in kept)
+    share = sum(r["agent_share"] * r["num_frames"] for r in kept) / max(1, frames)
+    return (f"{len(kept)}/{len(results)} training-split routes kept, {frames} frames, agent share {share:.2f}, "
+            f"{sum(r['takeovers'] for r in kept)} takeovers")
 
 
 def collect_on_policy(checkpoint: str | Path, root: Path, specs: list[RouteSpec], sim_cfg, schedule_cfg: Mapping,
@@ -168,9 +176,8 @@ def collect_on_policy(checkpoint: str | Path, root: Path, specs: list[RouteSpec]
     bar.close()
     results.sort(key=lambda r: r["index"])
     merge_side_files(root, base, results)
-    (root / "on_policy_routes.json").unlink(missing_ok=True)  # a hard link of the round before's
-    (root / "on_policy_routes.json").write_text(json.dumps(
+    write_json_atomic(root / ROUTES_FILE, sort_keys=False, data=(
         {"checkpoint": str(checkpoint), "seed": int(seed), "schedule": dict(schedule_cfg),
          "routes": [{k: r[k] for k in ("name", "keep", "num_frames", "agent_share", "takeovers", "seconds", "spec")}
-                    | {"status": r["record"]["status"]} for r in results]}, indent=1))
+                    | {"status": r["record"]["status"]} for r in results]}))
     return results

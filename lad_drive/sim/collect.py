@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from lad_drive.atomic import write_text_atomic
 from lad_drive.sim.config import as_sim_config
 from lad_drive.sim.recorder import RouteRecorder, route_folder_name
 from lad_drive.sim.types import RouteSpec
@@ -90,14 +91,19 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
             "spec": spec.to_dict(), "seconds": time.perf_counter() - t0, "overview": overview}
 
 
-def write_side_files(root: Path, results: list[dict]) -> None:
-    """navigation_instruction_list.txt (JSONL), notice_instruction_list.json, dataset_index.txt (LMDrive §4)."""
-    with open(root / NAVIGATION_LIST, "w") as f:
-        for r in results:
-            for entry in r["navigation"]:
-                f.write(json.dumps(entry) + "\n")
-    (root / NOTICE_LIST).write_text(json.dumps({r["name"]: r["notices"] for r in results if r["notices"]}))
-    (root / DATASET_INDEX).write_text("".join(f"{r['name']} {r['num_frames']}\n" for r in results))
+def write_side_files(root: Path, results: list[dict], base: Path | None = None) -> None:
+    """navigation_instruction_list.txt (JSONL), notice_instruction_list.json, dataset_index.txt (LMDrive §4) of
+    ``results``; with ``base`` (a root whose routes ``root`` holds too, e.g. as hard links), its entries first.
+    Each file is written whole under a new inode (:func:`~lad_drive.atomic.write_text_atomic`), so ``base``'s own
+    files stay as they are even where ``root``'s are hard links of them."""
+    navigation = (base / NAVIGATION_LIST).read_text() if base else ""
+    notices = json.loads((base / NOTICE_LIST).read_text()) if base else {}
+    index = (base / DATASET_INDEX).read_text() if base else ""
+    navigation += "".join(json.dumps(entry) + "\n" for r in results for entry in r["navigation"])
+    notices.update({r["name"]: r["notices"] for r in results if r["notices"]})
+    write_text_atomic(root / NAVIGATION_LIST, navigation)
+    write_text_atomic(root / NOTICE_LIST, json.dumps(notices))
+    write_text_atomic(root / DATASET_INDEX, index + "".join(f"{r['name']} {r['num_frames']}\n" for r in results))
 
 
 def write_preview(root: Path, results: list[dict], count: int) -> Path | None:
