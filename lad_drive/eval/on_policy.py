@@ -65,40 +65,26 @@ class DeviationTakeover:
 
 def drive_on_policy(agent, world, spec: RouteSpec, root: Path, cfg, seed: int, index: int, schedule: Mapping) -> dict:
     """Drive one route under :class:`DeviationTakeover` and write its folder; return its side-file entries."""
-    from lad_drive.sim.recorder import RouteRecorder, route_folder_name
+    from lad_drive.sim.collect import record_route
 
     t0 = time.perf_counter()
     agent.reset(stable_seed("on_policy_noise", seed, spec.route_id))
-    obs = world.reset(spec)
-    name = route_folder_name(spec, world.scene.route.length, seed, index, cfg.recorder)
-    recorder = RouteRecorder(Path(root), name, spec, int(cfg.sensors.cameras.jpeg_quality))
     schedule_seed = stable_seed("on_policy", seed, spec.route_id)
     takeovers = DeviationTakeover(schedule, world.tick_s, schedule_seed)
     agent_ticks = 0
-    while True:
+
+    def learner_or_expert(obs):
+        nonlocal agent_ticks
         expert = world.expert_control()  # every tick: the expert's speed controller keeps its state
         learner = agent.step(obs, timestamp=obs.tick * world.tick_s)
         agent_drives = takeovers.agent_drives_now(world)
         agent_ticks += int(agent_drives)
-        measurements = world.measurements()
-        measurements["perturbed"] = bool(agent_drives)
-        recorder.add(obs, measurements, world.actors_data(), world.progress, road_bev=world.road_bev())
-        obs, done = world.step(learner if agent_drives else expert)
-        if done or world.tick >= world.max_ticks():
-            break
-    if not world.done:
-        world.monitor.stop()
-    recording = recorder.finish(world.stretches, int(cfg.recorder.min_route_frames),
-                                int(cfg.expert.notice_min_gap_frames), next_odd=obs.lidar_odd)
-    keep = recording.num_frames >= int(cfg.recorder.min_route_frames)
-    if not keep:
-        shutil.rmtree(recorder.dir, ignore_errors=True)
-    record = world.route_record()
-    return {"name": name, "index": index, "keep": keep, "num_frames": recording.num_frames,
-            "navigation": recording.navigation, "notices": recording.notices, "record": record,
-            "spec": spec.to_dict(), "schedule_seed": schedule_seed, "agent_share": agent_ticks / max(1, recording.num_frames),
-            "takeovers": takeovers.takeovers,
-            "seconds": time.perf_counter() - t0}
+        return (learner if agent_drives else expert), {"perturbed": bool(agent_drives)}
+
+    entries, _ = record_route(world, spec, root, cfg, seed, index, learner_or_expert,
+                              lambda recording, record: recording.num_frames >= int(cfg.recorder.min_route_frames))
+    return {**entries, "schedule_seed": schedule_seed, "agent_share": agent_ticks / max(1, entries["num_frames"]),
+            "takeovers": takeovers.takeovers, "seconds": time.perf_counter() - t0}
 
 
 _WORKER: dict = {}

@@ -49,22 +49,19 @@ def _worker_init() -> None:
     cv2.setNumThreads(1)
 
 
-def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int, index: int) -> dict:
-    """Worker: drive one route with the expert, write its folder, return its side-file entries and record."""
-    from lad_drive.sim.world import EmbeddedWorld
-
-    cfg = OmegaConf.create(cfg_container)
-    spec = RouteSpec.from_dict(spec_dict)
-    world = EmbeddedWorld(cfg)
-    t0 = time.perf_counter()
+def record_route(world, spec: RouteSpec, root: Path, cfg, seed: int, index: int, drive, keep) -> tuple[dict, list]:
+    """Reset ``world`` to ``spec`` and record every tick into the route's folder under ``root`` until the route
+    ends — the loop the expert collection and the DAgger rounds share. ``drive(obs)`` gives the tick's control and
+    extra measurement keys (the expert: none; on-policy: who drove); ``keep(recording, record)`` whether the folder
+    stays. Returns the route's side-file entries and record, and the positions driven."""
     obs = world.reset(spec)
     name = route_folder_name(spec, world.scene.route.length, seed, index, cfg.recorder)
     recorder = RouteRecorder(Path(root), name, spec, int(cfg.sensors.cameras.jpeg_quality))
-    max_ticks = world.max_ticks()
-    driven = [world.ego.position.copy()]
+    max_ticks, driven = world.max_ticks(), [world.ego.position.copy()]
     while True:
-        control = world.expert_control()
-        recorder.add(obs, world.measurements(), world.actors_data(), world.progress, road_bev=world.road_bev())
+        control, extra = drive(obs)
+        recorder.add(obs, {**world.measurements(), **extra}, world.actors_data(), world.progress,
+                     road_bev=world.road_bev())
         obs, done = world.step(control)
         driven.append(world.ego.position.copy())
         if done or world.tick >= max_ticks:
@@ -74,21 +71,38 @@ def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int,
     recording = recorder.finish(world.stretches, int(cfg.recorder.min_route_frames),
                                 int(cfg.expert.notice_min_gap_frames), next_odd=obs.lidar_odd)
     record = world.route_record()
-    collided = any(record["infractions"][k] for k in ("collisions_pedestrian", "collisions_vehicle",
-                                                        "collisions_layout"))
-    keep = (recording.num_frames >= int(cfg.recorder.min_route_frames)
-            and not (bool(cfg.recorder.drop_failed_routes) and record["status"] != "Completed")
-            and not (bool(cfg.recorder.drop_collision_routes) and collided))
-    if not keep:
+    kept = bool(keep(recording, record))
+    if not kept:
         shutil.rmtree(recorder.dir, ignore_errors=True)
+    return {"name": name, "index": index, "keep": kept, "num_frames": recording.num_frames,
+            "navigation": recording.navigation, "notices": recording.notices, "record": record,
+            "spec": spec.to_dict()}, driven
+
+
+def drive_and_record(spec_dict: dict, root: str, cfg_container: dict, seed: int, index: int) -> dict:
+    """Worker: drive one route with the expert, write its folder, return its side-file entries and record."""
+    from lad_drive.sim.world import EmbeddedWorld
+
+    cfg = OmegaConf.create(cfg_container)
+    spec, rec = RouteSpec.from_dict(spec_dict), cfg.recorder
+    world = EmbeddedWorld(cfg)
+    t0 = time.perf_counter()
+
+    def keep(recording, record) -> bool:
+        infractions = record["infractions"]
+        collided = any(infractions[k] for k in ("collisions_pedestrian", "collisions_vehicle", "collisions_layout"))
+        return (recording.num_frames >= int(rec.min_route_frames)
+                and not (bool(rec.drop_failed_routes) and record["status"] != "Completed")
+                and not (bool(rec.drop_collision_routes) and collided))
+
+    entries, driven = record_route(world, spec, Path(root), cfg, seed, index,
+                                   lambda obs: (world.expert_control(), {}), keep)
     overview = None
-    if index < int(cfg.recorder.preview_routes):
+    if index < int(rec.preview_routes):
         from lad_drive.sim.bev import route_overview
 
         overview = route_overview(world, np.array(driven), int(cfg.sensors.cameras.height) * 4)
-    return {"name": name, "index": index, "keep": keep, "num_frames": recording.num_frames,
-            "navigation": recording.navigation, "notices": recording.notices, "record": record,
-            "spec": spec.to_dict(), "seconds": time.perf_counter() - t0, "overview": overview}
+    return {**entries, "seconds": time.perf_counter() - t0, "overview": overview}
 
 
 def write_side_files(root: Path, results: list[dict], base: Path | None = None) -> None:
