@@ -49,6 +49,7 @@ class PipelineState:
     encoder_checkpoint: str | None = None
     encoder_fingerprint: str | None = None
     features_dir: str | None = None
+    reuse_features_dir: str | None = None  # an earlier cache whose clips' tokens the cache stage reuses (rounds)
     last_ckpt: str | None = None
     dashboard: str | None = None
     val_metrics: dict[str, float] = field(default_factory=dict)
@@ -321,7 +322,8 @@ def _stage_cache_features(cfg: DictConfig, state: PipelineState) -> str:
         state.features_dir = str(out)
         return "up to date"
     clear_stamp(out)
-    build_feature_cache(_with_encoder(cfg, state), out)  # before features_dir is set: the encoder reads the shards
+    # before features_dir is set: the encoder reads the shards
+    build_feature_cache(_with_encoder(cfg, state), out, reuse_from=state.reuse_features_dir)
     write_stamp(out, fingerprint, inputs)
     state.features_dir = str(out)
     return str(out)
@@ -463,6 +465,7 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     if not encoder or not Path(encoder).is_file():
         raise ConfigError("the on_policy stage retrains on a pretrained encoder: run pretrain_encoder first")
     base, shown, console = Path(str(cfg.data.source_dir)), {}, _console()
+    features = state.features_dir or str(cfg.pipeline.feature_cache_dir)  # the base clips' tokens, reused
     for r in range(1, rounds + 1):
         root = Path(str(cfg.on_policy.dir)) / f"round{r}"
         routes = root / "routes"
@@ -470,11 +473,12 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
         console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub = _round_config(cfg, routes, root, encoder, str(state.checkpoint(cfg)))
-        sub_state = PipelineState(encoder_checkpoint=encoder)
+        sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)
         for name in ("data", "cache_features", "stage1", "stage2"):
             shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)
             console.print(f"[lad-train] round {r} {name}: {shown[f'round{r}_{name}']}")
         state.last_ckpt, state.val_metrics = sub_state.last_ckpt, sub_state.val_metrics
+        features = sub_state.features_dir
         state.dashboard = sub_state.dashboard or state.dashboard
         base = routes
     return {"rounds": rounds, "checkpoint": state.last_ckpt,

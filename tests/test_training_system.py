@@ -218,6 +218,41 @@ def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, t
         _fit(cfg)
 
 
+
+
+def _cached_members(cache: Path) -> dict[str, bytes]:
+    import tarfile
+
+    members = {}
+    for shard in sorted(cache.glob("*.tar")):
+        with tarfile.open(shard) as tar:
+            members.update({m.name: tar.extractfile(m).read() for m in tar.getmembers() if m.isfile()})
+    return members
+
+
+def test_a_new_cache_reuses_the_tokens_of_clips_an_earlier_cache_holds(trained, tmp_path, lad_roots, monkeypatch):
+    """The DAgger rounds re-cache the base clips among their new ones: a clip whose sensors digest an earlier cache
+    of the same encoder holds keeps its tokens (byte for byte what the encoder gives) instead of being encoded
+    again; another encoder's cache is not reused."""
+    import lad_drive.training.feature_cache as fc
+
+    root, _, _ = trained
+    lad_roots(root, tmp_path / "outputs")
+    cfg = _with_saved_encoder(root, tmp_path)
+    calls = []
+    encode = fc.encode_features
+    monkeypatch.setattr(fc, "encode_features", lambda *a: calls.append(1) or encode(*a))
+    fc.build_feature_cache(cfg, tmp_path / "first", progress=False)
+    encodings, calls[:] = len(calls), []  # each clip, and each train clip's yaw-rotated views
+    fc.build_feature_cache(cfg, tmp_path / "again", progress=False, reuse_from=tmp_path / "first")
+    assert encodings > 8 + 2 and calls == []  # every clip reused
+    first, again = _cached_members(tmp_path / "first"), _cached_members(tmp_path / "again")
+    assert first == again and any(name.endswith(fc.SENSORS_DIGEST_MEMBER) for name in first)
+    with open_dict(cfg):
+        cfg.model.vision_encoder.checkpoint = None  # other weights: nothing to reuse
+    torch.manual_seed(5)
+    fc.build_feature_cache(cfg, tmp_path / "other", progress=False, reuse_from=tmp_path / "first")
+    assert len(calls) == encodings
 def test_clis_turn_bad_input_into_one_line_errors(lad_env, capsys):
     """`lad-eval openloop` and `lad-data cache-features` exit 2 with a one-line message, no traceback."""
     from data_tools.cli import main as lad_data
