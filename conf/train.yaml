@@ -43,8 +43,6 @@ training:
   lambda_action: 1.0              # λ_action when no curriculum callback runs
   eval_seed: 0                    # seed of the diffusion noise in validation / open-loop evaluation
   calibration_bins: 10            # reliability-diagram bins for the ECE of p̂
-  init_weights: null              # a LAD-Drive checkpoint whose model weights and anchors a fresh run starts from
-                                  # (fresh optimiser and schedule; the on_policy stage's warm_start sets it)
   checkpoint:
     # Frozen parts in Lightning checkpoints (lad_drive/models/frozen_weights.py). auto: leave out frozen parts
     # loaded from a file (model.llm.path, model.vision_encoder.checkpoint) and rebuild them from it on load (sha256
@@ -93,8 +91,6 @@ on_policy:
   search_window_m: 25.0           # how far along the route the car's projection is searched
   index_offset: 1000              # round r's route folders are numbered from r x this (never meeting the base's)
   workers: ${pipeline.closed_loop_workers}   # routes driven in parallel (same drives for any number)
-  warm_start: false               # true: each round fine-tunes the previous checkpoint (its anchors kept) instead of
-                                  # retraining from scratch; false: stages 1-2 from scratch on the aggregate
   max_epochs: null                # epochs of each round's training (null: trainer.max_epochs)
 
 # AdamW + per-step linear warmup then cosine (paper: 5e-7 -> 2e-5 -> 1e-6, weight decay 0.1).

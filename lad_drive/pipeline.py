@@ -404,10 +404,10 @@ def _stage_train(cfg: DictConfig, state: PipelineState) -> dict | str:
 # --- on-policy rounds (DAgger) -----------------------------------------------------------------------------
 
 
-def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str, previous: str) -> DictConfig:
-    """The config of one round's retraining: the aggregate ``routes`` as the dataset, its shards, anchors and
-    feature cache under ``root/data``, its run folder ``root/run``, the base run's frozen encoder; with
-    ``on_policy.warm_start`` it starts from the ``previous`` checkpoint's weights and anchors."""
+def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> DictConfig:
+    """The config of one round's retraining from scratch: the aggregate ``routes`` as the dataset, its shards,
+    anchors and feature cache under ``root/data``, its run folder ``root/run``, the base run's frozen encoder,
+    ``on_policy.max_epochs`` epochs (warm-starting from the previous round lost DS: docs/results.md §20)."""
     import copy
 
     sub = copy.deepcopy(cfg)
@@ -416,8 +416,6 @@ def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str, previ
         sub.paths.run_dir = str(root / "run")
         sub.data.source_dir = str(routes)
         sub.pretrain.output = encoder  # the stages take the encoder from the round's state (_with_encoder)
-        if cfg.on_policy.warm_start:
-            sub.training.init_weights = previous
         if cfg.on_policy.max_epochs is not None:
             sub.trainer.max_epochs = int(cfg.on_policy.max_epochs)
     return sub
@@ -453,8 +451,8 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
 def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     """``on_policy.rounds`` DAgger rounds (docs/results.md §19): each drives the training routes with the latest
     checkpoint (the expert taking over where the car deviates), adds the drives to the previous round's routes,
-    and retrains stages 1-2 on the aggregate with the same frozen encoder (from scratch, or from the previous
-    checkpoint with ``on_policy.warm_start``). Later stages evaluate the last round's checkpoint."""
+    and retrains stages 1-2 from scratch on the aggregate with the same frozen encoder. Later stages evaluate
+    the last round's checkpoint."""
     rounds = int(cfg.on_policy.rounds)
     if rounds <= 0:
         return "no rounds (on_policy.rounds: 0)"
@@ -472,7 +470,7 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
         console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: drive, then data, cache_features, stage1, stage2")
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
         console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
-        sub = _round_config(cfg, routes, root, encoder, str(state.checkpoint(cfg)))
+        sub = _round_config(cfg, routes, root, encoder)
         sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)
         for name in ("data", "cache_features", "stage1", "stage2"):
             shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)

@@ -136,16 +136,16 @@ def test_on_policy_rounds_need_the_embedded_world(lad_env):
     assert STAGES["on_policy"](compose(["experiment=tiny", "on_policy.rounds=0"]), PipelineState()).startswith("no rounds")
 
 
-def test_a_round_retrains_from_scratch_or_warm_starts_from_the_previous_checkpoint(lad_env, tmp_path):
-    """Each round trains in its own folders on the aggregate routes; ``on_policy.warm_start`` starts it from the
-    previous checkpoint (``training.init_weights``), ``on_policy.max_epochs`` shortens it."""
+def test_a_round_retrains_from_scratch_in_its_own_folders(lad_env, tmp_path):
+    """Each round trains stages 1-2 from scratch on the aggregate routes, in its own data and run folders;
+    ``on_policy.max_epochs`` sets its length (null: the recipe's)."""
     from lad_drive.pipeline import _round_config
 
     base = compose(["experiment=tiny"])
-    scratch = _round_config(base, tmp_path / "routes", tmp_path / "round1", "enc.pt", "prev.ckpt")
-    assert scratch.training.init_weights is None and scratch.trainer.max_epochs == base.trainer.max_epochs
-    assert scratch.data.source_dir == str(tmp_path / "routes")
-    assert scratch.paths.run_dir == str(tmp_path / "round1" / "run")
-    warm = _round_config(compose(["experiment=tiny", "on_policy.warm_start=true", "on_policy.max_epochs=8"]),
-                         tmp_path / "routes", tmp_path / "round1", "enc.pt", "prev.ckpt")
-    assert warm.training.init_weights == "prev.ckpt" and warm.trainer.max_epochs == 8
+    sub = _round_config(base, tmp_path / "routes", tmp_path / "round1", "enc.pt")
+    assert sub.data.source_dir == str(tmp_path / "routes") and sub.pretrain.output == "enc.pt"
+    assert sub.paths.run_dir == str(tmp_path / "round1" / "run")
+    assert sub.trainer.max_epochs == base.trainer.max_epochs
+    short = _round_config(compose(["experiment=tiny", "on_policy.max_epochs=12"]), tmp_path / "routes",
+                          tmp_path / "round1", "enc.pt")
+    assert short.trainer.max_epochs == 12

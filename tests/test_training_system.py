@@ -16,7 +16,6 @@ from test_training_datamodule import write_split
 
 from lad_drive.config import compose
 from lad_drive.errors import ConfigError
-from lad_drive.training.checkpoint import load_system
 
 
 def write_anchors(folder: Path) -> None:
@@ -153,29 +152,6 @@ def test_resume_from_last_ckpt_reproduces_the_uninterrupted_run(trained, tmp_pat
     worst = max(float((a[k].float() - b[k].float()).abs().max()) for k in a if a[k].is_floating_point())
     assert worst < 1e-5, f"resumed weights differ by up to {worst}"
 
-
-
-def test_init_weights_starts_a_fresh_run_from_a_checkpoint_with_its_anchors(trained, tmp_path, lad_roots):
-    """``training.init_weights`` (the on_policy stage's warm start): a new run begins at the checkpoint's weights
-    and keeps its anchors (the decoder learnt to refine those), not the ones in its own data.anchors_dir. With a zero
-    learning rate of 1e-12 its one epoch changes nothing visible, so the saved model equals the source."""
-    root, _, full = trained
-    lad_roots(root, tmp_path / "outputs")
-    other = tmp_path / "other_anchors"
-    write_anchors(other)
-    np.save(other / "anchors.npy", np.load(other / "anchors.npy") * 2.0)
-    cfg = micro_config(root, [f"training.init_weights={full['last_ckpt']}", f"data.anchors_dir={other}",
-                              "trainer.max_epochs=1", "optim.lr=1e-12", "optim.init_lr=1e-12", "optim.min_lr=1e-12",
-                              "optim.weight_decay=0", f"paths.run_dir={tmp_path / 'warm'}"])
-    warm = _fit(cfg)
-    source, started = load_system(full["last_ckpt"]), load_system(warm["last_ckpt"])
-    assert started.hparams.anchors == source.hparams.anchors
-    assert torch.equal(started.model.anchors, source.model.anchors)
-    weights = dict(source.model.named_parameters())  # parameters (running statistics go on updating)
-    for key, value in started.model.named_parameters():
-        assert torch.allclose(value, weights[key], atol=1e-9), key
-    with pytest.raises(ConfigError, match="training.init_weights"):
-        _fit(micro_config(root, [f"training.init_weights={tmp_path / 'missing.ckpt'}"]))
 
 def _with_saved_encoder(root, tmp_path, overrides=()):
     """The micro config with a freshly initialised (seed 0) encoder saved to a file and named as the frozen

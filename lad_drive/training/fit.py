@@ -85,19 +85,6 @@ def build_system(cfg: DictConfig, anchors: list | None = None, anchor_stats: dic
     return system
 
 
-def _warm_start_source(cfg: DictConfig):
-    """The trained system ``training.init_weights`` names (None when unset): a fresh run starts from its model
-    weights and anchors — the decoder learnt to refine those anchors — with a new optimiser and schedule."""
-    path = cfg.training.get("init_weights")
-    if not path:
-        return None
-    from lad_drive.training.checkpoint import load_system
-
-    if not Path(str(path)).is_file():
-        raise ConfigError(f"training.init_weights: no checkpoint at {path}")
-    return load_system(str(path))
-
-
 def _init_from(system, cfg: DictConfig) -> None:
     """``model.init_from`` (LMDrive's checkpoint) on a fresh start; prints what it loaded and what it skipped."""
     from lad_drive.models.checkpoints import apply_init_from
@@ -153,15 +140,9 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
         read_checkpoint(ckpt_path, RESUME_KEYS, RESUME_KEY)
     check_heading_head(cfg)
     check_drivable_head(cfg)
-    source = _warm_start_source(cfg) if ckpt_path is None else None  # loaded first: it restores its RNG states
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
-    if source is None:
-        system = build_system(cfg)
-    else:
-        system = build_system(cfg, anchors=source.hparams.anchors, anchor_stats=source.hparams.anchor_stats)
-        system.model.load_state_dict(source.model.state_dict())
-        print(f"[lad-train] training.init_weights: model weights and anchors from {cfg.training.init_weights}")
-    if ckpt_path is None and source is None:
+    system = build_system(cfg)
+    if ckpt_path is None:
         _init_from(system, cfg)
     system.schedule_max_epochs = int(cfg.trainer.max_epochs)
     check_feature_cache(cfg, system.model.vision_encoder)

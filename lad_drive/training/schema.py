@@ -79,5 +79,4 @@ class OnPolicyConfig:
     search_window_m: float = MISSING
     index_offset: int = MISSING
     workers: int = MISSING
-    warm_start: bool = MISSING
     max_epochs: int | None = MISSING
