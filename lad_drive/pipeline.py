@@ -406,8 +406,8 @@ def _stage_train(cfg: DictConfig, state: PipelineState) -> dict | str:
 
 def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> DictConfig:
     """The config of one round's retraining from scratch: the aggregate ``routes`` as the dataset, its shards,
-    anchors and feature cache under ``root/data``, its run folder ``root/run``, the base run's frozen encoder,
-    ``on_policy.max_epochs`` epochs (warm-starting from the previous round lost DS: docs/results.md §20)."""
+    anchors and feature cache under ``root/data``, its run folder ``root/run``, the base run's frozen encoder
+    (warm-starting from the previous round, or fewer epochs, lose DS: docs/results.md §20)."""
     import copy
 
     sub = copy.deepcopy(cfg)
@@ -416,8 +416,6 @@ def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> Di
         sub.paths.run_dir = str(root / "run")
         sub.data.source_dir = str(routes)
         sub.pretrain.output = encoder  # the stages take the encoder from the round's state (_with_encoder)
-        if cfg.on_policy.max_epochs is not None:
-            sub.trainer.max_epochs = int(cfg.on_policy.max_epochs)
     return sub
 
 

@@ -137,15 +137,13 @@ def test_on_policy_rounds_need_the_embedded_world(lad_env):
 
 
 def test_a_round_retrains_from_scratch_in_its_own_folders(lad_env, tmp_path):
-    """Each round trains stages 1-2 from scratch on the aggregate routes, in its own data and run folders;
-    ``on_policy.max_epochs`` sets its length (null: the recipe's)."""
+    """Each round trains stages 1-2 from scratch, with the recipe's epochs, on the aggregate routes, in its own
+    data and run folders (a warm start or fewer epochs lose DS: docs/results.md §20)."""
     from lad_drive.pipeline import _round_config
 
     base = compose(["experiment=tiny"])
     sub = _round_config(base, tmp_path / "routes", tmp_path / "round1", "enc.pt")
     assert sub.data.source_dir == str(tmp_path / "routes") and sub.pretrain.output == "enc.pt"
+    assert sub.paths.data_dir == str(tmp_path / "round1" / "data")
     assert sub.paths.run_dir == str(tmp_path / "round1" / "run")
-    assert sub.trainer.max_epochs == base.trainer.max_epochs
-    short = _round_config(compose(["experiment=tiny", "on_policy.max_epochs=12"]), tmp_path / "routes",
-                          tmp_path / "round1", "enc.pt")
-    assert short.trainer.max_epochs == 12
+    assert sub.trainer.max_epochs == base.trainer.max_epochs and sub.seed == base.seed

@@ -79,4 +79,3 @@ class OnPolicyConfig:
     search_window_m: float = MISSING
     index_offset: int = MISSING
     workers: int = MISSING
-    max_epochs: int | None = MISSING
