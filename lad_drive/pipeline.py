@@ -465,7 +465,8 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     for r in range(1, rounds + 1):
         root = Path(str(cfg.on_policy.dir)) / f"round{r}"
         routes = root / "routes"
-        console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: drive, then data, cache_features, stage1, stage2")
+        console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: "
+                     "drive, then data, cache_features, stage1, stage2")
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
         console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub = _round_config(cfg, routes, root, encoder)

@@ -42,9 +42,9 @@ def sensors_digest(raw: dict) -> str:
 
 
 def reusable_tokens(features_dir: str | Path | None, manifest_like: dict) -> dict[tuple[str, bool], dict[str, bytes]]:
-    """{(sensors digest, with yaw tokens): token members} of an earlier cache made with the same encoder weights, features and yaw
-    offsets as ``manifest_like`` (the DAgger rounds re-cache the base clips); empty when there is none or it
-    differs. The encoder is deterministic per clip, so reused tokens equal re-encoded ones."""
+    """{(sensors digest, with yaw tokens): token members} of an earlier cache made with the same encoder weights,
+    features and yaw offsets as ``manifest_like`` (the DAgger rounds re-cache the base clips); empty when there is
+    none or it differs. The encoder is deterministic per clip, so reused tokens equal re-encoded ones."""
     import webdataset as wds
 
     from lad_drive.data.feature_cache import read_cache_manifest
