@@ -177,6 +177,9 @@ def test_feature_cache_trains_without_the_encoder_and_checks_its_hash(trained, t
     build_feature_cache(cfg, cache, progress=False)
     manifest = read_cache_manifest(cache)
     assert sum(s["count"] for s in manifest["shards"]) == 8 + 2
+    # The tokens replace cameras and LiDAR; the per-frame actors (pretraining targets) are left out: nothing reads them.
+    kinds = {name.rsplit(".", 2)[-2].split("_")[0] for name in _cached_members(cache)}
+    assert {"vision", "waypoints", "meta"} <= kinds and not kinds & {"rgb", "lidar", "actors"}, kinds
     with open_dict(cfg):
         cfg.data.features_dir = str(cache)
     result = _fit(cfg)

@@ -25,6 +25,9 @@ YAW_TOKENS_MEMBER = f"{YAW_TOKENS}.npy"
 MANIFEST_NAME = "manifest.json"
 # Members of a clip sample that the cache replaces by the encoder tokens.
 DROPPED_MEMBER_PREFIXES = ("rgb_", "lidar_")
+# Members no reader of the cache uses: the per-frame actors (the encoder's pretraining targets, read from the clip
+# shards). Leaving them out takes 40 of a 16-frame clip's 70 tar members, which the loader would parse every epoch.
+UNUSED_MEMBER_PREFIXES = ("actors_",)
 
 
 def read_cache_manifest(features_dir: str | Path) -> dict:

@@ -21,6 +21,7 @@ from lad_drive.data.feature_cache import (
     DROPPED_MEMBER_PREFIXES,
     MANIFEST_NAME,
     TOKENS_MEMBER,
+    UNUSED_MEMBER_PREFIXES,
     YAW_TOKENS_MEMBER,
     write_cache_manifest,
 )
@@ -99,7 +100,7 @@ def cache_shard(
         for raw in wds.WebDataset([url], shardshuffle=False, empty_check=False):
             digest = sensors_digest(raw)
             kept = {k: v for k, v in raw.items()
-                    if not k.startswith("__") and not k.startswith(DROPPED_MEMBER_PREFIXES)}
+                    if not k.startswith(("__", *DROPPED_MEMBER_PREFIXES, *UNUSED_MEMBER_PREFIXES))}
             kept[SENSORS_DIGEST_MEMBER] = digest.encode()
             earlier = (reuse or {}).get((digest, bool(yaw_offsets_deg)))
             if earlier:
