@@ -21,6 +21,12 @@ seed: 42
 # torch CPU threads of the run (null: torch's default, one per core). Float sums depend on the thread count, so a
 # run's numbers repeat only at the same count (docs/results.md §8); experiment=tiny pins it.
 cpu_threads: null
+# oneDNN's cache of compiled CPU kernels (ONEDNN_PRIMITIVE_CACHE_CAPACITY, oneDNN's default 1024; the environment
+# variable wins when set). bf16 autocast runs its GEMMs through oneDNN, which compiles a kernel per shape, and a
+# training run meets thousands (windows of every length): with the default the cache thrashes and a `tiny` step
+# costs ~25 % more. The same kernels run either way, so the numbers are identical (docs/results.md §21). null:
+# oneDNN's default.
+onednn_primitive_cache: 65536
 
 # Which stages `lad-train` runs, in order (registry: lad_drive/pipeline.py STAGES). `make data` runs [data].
 pipeline:

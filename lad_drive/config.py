@@ -26,8 +26,10 @@ def wandb_offline() -> bool:
     return not os.environ.get("WANDB_API_KEY")
 
 
-# CPU flags of a native bf16 matrix unit (Intel AMX, AVX512-BF16): without one, bf16 autocast is emulated and
-# several times *slower* than float32 (measured 6x on a 2-core Xeon with AVX512 only, small GEMMs).
+# CPU flags of native bf16 arithmetic (Intel AMX, AVX512-BF16): without them bf16 autocast is emulated and several
+# times *slower* than float32 (measured 6x on a 2-core Xeon with AVX512 only, small GEMMs). With AVX512-BF16 (Zen 4)
+# a `tiny` step is as fast as float32 once oneDNN's kernel cache holds the run's shapes (`onednn_primitive_cache`),
+# and float32 training there drove worse on both seeds tried (docs/results.md §21, benchmarks/train_step.py).
 NATIVE_BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 
 

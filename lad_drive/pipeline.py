@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,6 +35,8 @@ from lad_drive.config import merge_onto_schema
 from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import clear_stamp, digest, is_current, sha256_file, write_stamp
 
+# oneDNN reads its kernel-cache size from the environment (conf/train.yaml: onednn_primitive_cache).
+ONEDNN_CACHE_VARIABLE = "ONEDNN_PRIMITIVE_CACHE_CAPACITY"
 # Training metrics shown per stage and in the summary (all of them are in the CSV / wandb run).
 SUMMARY_METRICS = ("train/loss_epoch", "val/loss", "val/ade", "val/fde", "val/min_ade", "val/action_accuracy",
                    "val/action_macro_recall", "val/ece")
@@ -712,6 +715,9 @@ def run_pipeline(cfg: DictConfig) -> float | None:
     unknown = [s for s in names if s not in STAGES]
     if unknown:
         raise ConfigError(f"pipeline.stages: unknown stage(s) {unknown}; available: {sorted(STAGES)}")
+    cache = cfg.get("onednn_primitive_cache")
+    if cache and ONEDNN_CACHE_VARIABLE not in os.environ:  # read when oneDNN compiles its first kernel
+        os.environ[ONEDNN_CACHE_VARIABLE] = str(int(cache))
     if cfg.get("cpu_threads"):  # the numbers repeat only at one thread count
         import torch
 

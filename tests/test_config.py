@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from types import SimpleNamespace
 
@@ -9,7 +10,7 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from lad_drive.config import CONF_DIR, compose, experiment_names, select
+from lad_drive.config import CONF_DIR, compose, cpu_precision, experiment_names, select
 from lad_drive.errors import ConfigError
 from lad_drive.pipeline import check_typed_sections
 
@@ -70,6 +71,19 @@ def test_wandb_offline_without_api_key(lad_env, monkeypatch):
     assert cfg.logger.wandb.offline is True
     monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
     assert compose(["experiment=tiny"]).logger.wandb.offline is False
+
+
+@pytest.mark.parametrize("flags, precision", [
+    ("fpu avx512f amx_bf16 amx_tile avx512_bf16", "bf16-mixed"),  # Sapphire Rapids: the AMX matrix unit
+    ("fpu avx512f avx512_bf16", "bf16-mixed"),  # Zen 4: float32 trained as fast but drove worse (§21)
+    ("fpu avx2 avx512f", "32-true"),  # bf16 emulated
+])
+def test_cpu_training_precision_is_bf16_only_where_the_cpu_does_bf16_natively(tmp_path, flags, precision):
+    """``trainer.precision`` on a CPU (``lad_cpu_precision``): measured per machine, docs/results.md §21."""
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text(f"processor\t: 0\nflags\t\t: {flags}\n")
+    assert cpu_precision(cpuinfo) == precision
+    assert cpu_precision(tmp_path / "missing") == "32-true"
 
 
 def test_typed_builds_a_dataclass_through_the_structured_config_and_names_the_section():
@@ -175,6 +189,20 @@ def test_the_embedded_default_pins_its_thread_count(monkeypatch, lad_env):
         assert torch.get_num_threads() == 3
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_pipeline_sizes_onednns_kernel_cache_unless_the_environment_does(monkeypatch, lad_env):
+    """bf16 autocast compiles a oneDNN kernel per GEMM shape; the pipeline raises the cache above oneDNN's 1024
+    (same kernels, same numbers: docs/results.md §21) before its first stage, and a user's variable wins."""
+    from lad_drive.pipeline import ONEDNN_CACHE_VARIABLE, run_pipeline
+
+    monkeypatch.delenv(ONEDNN_CACHE_VARIABLE, raising=False)
+    run_pipeline(compose(["experiment=tiny", "pipeline.stages=[config]"]))
+    assert os.environ[ONEDNN_CACHE_VARIABLE] == str(compose([]).onednn_primitive_cache) and int(
+        os.environ[ONEDNN_CACHE_VARIABLE]) > 1024
+    monkeypatch.setenv(ONEDNN_CACHE_VARIABLE, "2048")
+    run_pipeline(compose(["experiment=tiny", "onednn_primitive_cache=4096", "pipeline.stages=[config]"]))
+    assert os.environ[ONEDNN_CACHE_VARIABLE] == "2048"
 
 
 def test_the_data_section_is_typed_a_wrong_type_or_a_user_files_unknown_key_names_the_key(lad_env):
