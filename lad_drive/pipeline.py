@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,6 +36,8 @@ from lad_drive.config import merge_onto_schema
 from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import clear_stamp, digest, is_current, sha256_file, write_stamp
 
+# What the on_policy stage's collection reports when a round's drives are up to date (its training may resume).
+ROUND_ROUTES_CURRENT = "routes up to date"
 # oneDNN reads its kernel-cache size from the environment (conf/train.yaml: onednn_primitive_cache).
 ONEDNN_CACHE_VARIABLE = "ONEDNN_PRIMITIVE_CACHE_CAPACITY"
 # Training metrics shown per stage and in the summary (all of them are in the CSV / wandb run).
@@ -426,8 +429,6 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     """Drive the training-split routes with the current checkpoint, the expert taking over on deviation, into
     ``routes`` = hard links of ``base`` + the new drives. Up to date for the same checkpoint bytes, base routes,
     schedule and routes."""
-    import shutil
-
     from lad_drive.eval.on_policy import ROUTES_FILE, collect_on_policy, describe_round, training_routes
     from lad_drive.sim.collect import DATASET_INDEX
 
@@ -441,7 +442,7 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "base": sha256_file(base / DATASET_INDEX),
                           "schedule": schedule, "routes": [s.to_dict() for s in specs], "index_offset": index_offset})
     if _skip(cfg) and is_current(side, fingerprint):
-        return "routes up to date"
+        return ROUND_ROUTES_CURRENT
     shutil.rmtree(routes, ignore_errors=True)
     results = collect_on_policy(state.checkpoint(cfg), routes, specs, sim, schedule, int(gen.seed), index_offset,
                                 base=base, workers=int(ocfg.workers))
@@ -452,8 +453,9 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
 def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
     """``on_policy.rounds`` DAgger rounds (docs/results.md §19): each drives the training routes with the latest
     checkpoint (the expert taking over where the car deviates), adds the drives to the previous round's routes,
-    and retrains stages 1-2 from scratch on the aggregate with the same frozen encoder. Later stages evaluate
-    the last round's checkpoint."""
+    and retrains stages 1-2 from scratch on the aggregate with the same frozen encoder (a round whose drives are
+    re-collected drops its earlier checkpoints rather than resume them). Later stages evaluate the last round's
+    checkpoint."""
     rounds = int(cfg.on_policy.rounds)
     if rounds <= 0:
         return "no rounds (on_policy.rounds: 0)"
@@ -471,6 +473,8 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
         console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: "
                      "drive, then data, cache_features, stage1, stage2")
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
+        if shown[f"round{r}_routes"] != ROUND_ROUTES_CURRENT:  # new drives: the round's old checkpoints (trained
+            shutil.rmtree(root / "run" / "checkpoints", ignore_errors=True)  # on others) must not be resumed
         console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub = _round_config(cfg, routes, root, encoder)
         sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)

@@ -147,3 +147,26 @@ def test_a_round_retrains_from_scratch_in_its_own_folders(lad_env, tmp_path):
     assert sub.paths.data_dir == str(tmp_path / "round1" / "data")
     assert sub.paths.run_dir == str(tmp_path / "round1" / "run")
     assert sub.trainer.max_epochs == base.trainer.max_epochs and sub.seed == base.seed
+
+
+@pytest.mark.parametrize("drives_current", [True, False])
+def test_a_round_resumes_its_checkpoints_only_while_its_drives_are_current(lad_env, tmp_path, monkeypatch,
+                                                                           drives_current):
+    """Training is up to date by epochs (it resumes last.ckpt); a round whose drives were re-collected (e.g. a
+    changed base model drove them) starts its training afresh instead of resuming checkpoints of the old drives."""
+    import lad_drive.pipeline as pipeline
+
+    encoder = tmp_path / "encoder.pt"
+    encoder.write_bytes(b"weights")
+    cfg = compose(["experiment=tiny", "on_policy.rounds=1", f"on_policy.dir={tmp_path / 'rounds'}"])
+    stale = tmp_path / "rounds" / "round1" / "run" / "checkpoints" / "last.ckpt"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"trained on the old drives")
+    report = pipeline.ROUND_ROUTES_CURRENT if drives_current else "48/48 training-split routes kept"
+    monkeypatch.setattr(pipeline, "_collect_round", lambda *args: report)
+    resumable = []
+    for name in ("data", "cache_features", "stage1", "stage2"):
+        monkeypatch.setitem(STAGES, name, lambda sub, state, name=name: resumable.append((name, stale.is_file())))
+    pipeline._stage_on_policy(cfg, pipeline.PipelineState(encoder_checkpoint=str(encoder)))
+    assert [n for n, _ in resumable] == ["data", "cache_features", "stage1", "stage2"]
+    assert all(kept == drives_current for _, kept in resumable)
