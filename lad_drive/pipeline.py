@@ -36,8 +36,6 @@ from lad_drive.config import merge_onto_schema
 from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import clear_stamp, digest, is_current, sha256_file, write_stamp
 
-# What the on_policy stage's collection reports when a round's drives are up to date (its training may resume).
-ROUND_ROUTES_CURRENT = "routes up to date"
 # oneDNN reads its kernel-cache size from the environment (conf/train.yaml: onednn_primitive_cache).
 ONEDNN_CACHE_VARIABLE = "ONEDNN_PRIMITIVE_CACHE_CAPACITY"
 # Training metrics shown per stage and in the summary (all of them are in the CSV / wandb run).
@@ -425,10 +423,12 @@ def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> Di
     return sub
 
 
-def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Path, index_offset: int) -> str:
+def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Path, index_offset: int,
+                   checkpoints: Path) -> str:
     """Drive the training-split routes with the current checkpoint, the expert taking over on deviation, into
     ``routes`` = hard links of ``base`` + the new drives. Up to date for the same checkpoint bytes, base routes,
-    schedule and routes."""
+    schedule and routes; new drives also remove the round's ``checkpoints``, trained on the old ones (training is
+    up to date by epochs and would resume them)."""
     from lad_drive.eval.on_policy import ROUTES_FILE, collect_on_policy, describe_round, training_routes
     from lad_drive.sim.collect import DATASET_INDEX
 
@@ -442,8 +442,9 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "base": sha256_file(base / DATASET_INDEX),
                           "schedule": schedule, "routes": [s.to_dict() for s in specs], "index_offset": index_offset})
     if _skip(cfg) and is_current(side, fingerprint):
-        return ROUND_ROUTES_CURRENT
+        return "routes up to date"
     shutil.rmtree(routes, ignore_errors=True)
+    shutil.rmtree(checkpoints, ignore_errors=True)
     results = collect_on_policy(state.checkpoint(cfg), routes, specs, sim, schedule, int(gen.seed), index_offset,
                                 base=base, workers=int(ocfg.workers))
     write_stamp(side, fingerprint)
@@ -472,11 +473,10 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
         routes = root / "routes"
         console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: "
                      "drive, then data, cache_features, stage1, stage2")
-        shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r)
-        if shown[f"round{r}_routes"] != ROUND_ROUTES_CURRENT:  # new drives: the round's old checkpoints (trained
-            shutil.rmtree(root / "run" / "checkpoints", ignore_errors=True)  # on others) must not be resumed
-        console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub = _round_config(cfg, routes, root, encoder)
+        shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r,
+                                                   Path(str(sub.paths.run_dir)) / "checkpoints")
+        console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)
         for name in ("data", "cache_features", "stage1", "stage2"):
             shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)

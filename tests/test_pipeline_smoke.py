@@ -149,24 +149,36 @@ def test_a_round_retrains_from_scratch_in_its_own_folders(lad_env, tmp_path):
     assert sub.trainer.max_epochs == base.trainer.max_epochs and sub.seed == base.seed
 
 
-@pytest.mark.parametrize("drives_current", [True, False])
-def test_a_round_resumes_its_checkpoints_only_while_its_drives_are_current(lad_env, tmp_path, monkeypatch,
-                                                                           drives_current):
-    """Training is up to date by epochs (it resumes last.ckpt); a round whose drives were re-collected (e.g. a
-    changed base model drove them) starts its training afresh instead of resuming checkpoints of the old drives."""
-    import lad_drive.pipeline as pipeline
+def test_new_drives_remove_the_checkpoints_a_round_trained_on_the_old_ones(lad_env, tmp_path, monkeypatch):
+    """Training is up to date by epochs (it resumes last.ckpt): a round whose drives are re-collected (e.g. a
+    changed base model drove them) drops its checkpoints, one whose drives are up to date keeps them to resume."""
+    import lad_drive.eval.on_policy as on_policy
+    from lad_drive.pipeline import PipelineState, _collect_round
+    from lad_drive.sim.collect import DATASET_INDEX
 
-    encoder = tmp_path / "encoder.pt"
-    encoder.write_bytes(b"weights")
-    cfg = compose(["experiment=tiny", "on_policy.rounds=1", f"on_policy.dir={tmp_path / 'rounds'}"])
-    stale = tmp_path / "rounds" / "round1" / "run" / "checkpoints" / "last.ckpt"
-    stale.parent.mkdir(parents=True)
-    stale.write_bytes(b"trained on the old drives")
-    report = pipeline.ROUND_ROUTES_CURRENT if drives_current else "48/48 training-split routes kept"
-    monkeypatch.setattr(pipeline, "_collect_round", lambda *args: report)
-    resumable = []
-    for name in ("data", "cache_features", "stage1", "stage2"):
-        monkeypatch.setitem(STAGES, name, lambda sub, state, name=name: resumable.append((name, stale.is_file())))
-    pipeline._stage_on_policy(cfg, pipeline.PipelineState(encoder_checkpoint=str(encoder)))
-    assert [n for n, _ in resumable] == ["data", "cache_features", "stage1", "stage2"]
-    assert all(kept == drives_current for _, kept in resumable)
+    def drive(checkpoint, routes, *args, **kwargs):  # the embedded world's drives, stubbed: no routes
+        routes.mkdir(parents=True)
+        (routes / on_policy.ROUTES_FILE).write_text("[]")
+        return []
+
+    monkeypatch.setattr(on_policy, "training_routes", lambda *args: [])
+    monkeypatch.setattr(on_policy, "collect_on_policy", drive)
+    monkeypatch.setattr(on_policy, "describe_round", lambda results: "0 routes driven")
+    model, base = tmp_path / "model.ckpt", tmp_path / "base"
+    model.write_bytes(b"the checkpoint that drives")
+    base.mkdir()
+    (base / DATASET_INDEX).write_text("[]")
+    stale = tmp_path / "round1" / "run" / "checkpoints" / "last.ckpt"
+
+    def collect() -> str:
+        return _collect_round(compose(["experiment=tiny"]), PipelineState(last_ckpt=str(model)), base,
+                              tmp_path / "round1" / "routes", 1000, stale.parent)
+
+    for _ in range(2):
+        stale.parent.mkdir(parents=True, exist_ok=True)
+        stale.write_bytes(b"trained on the old drives")
+        assert collect() == "0 routes driven" and not stale.exists()
+        stale.parent.mkdir(parents=True)
+        stale.write_bytes(b"trained on these drives")
+        assert collect() == "routes up to date" and stale.read_bytes() == b"trained on these drives"
+        model.write_bytes(b"another checkpoint that drives")  # the next pass: new drives again
