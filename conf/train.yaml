@@ -82,7 +82,7 @@ pretrain:
   heading_scale_deg: 8.0          # the heading target is δ / scale
   loss_weights: {occupancy: 1.0, waypoints: 0.5, light: 0.1, junction: 0.5, heading: 1.0}
   optim: {lr: 1.0e-3, init_lr: 1.0e-5, min_lr: 1.0e-5, weight_decay: 0.05, betas: [0.9, 0.999], eps: 1.0e-8,
-          warmup_steps: 0, warmup_fraction: 0.1}
+          warmup_steps: 0, warmup_fraction: 0.1, fused: false}
 
 # DAgger rounds (the `on_policy` stage, lad_drive/eval/on_policy.py; docs/results.md §19): the trained agent drives the
 # training-split routes, the expert takes over for expert_s wherever the car is trigger_m off its route or trigger_deg
@@ -108,5 +108,6 @@ optim:
   eps: 1.0e-8
   warmup_steps: 0                 # > 0: fixed warmup length; 0: warmup_fraction of all steps
   warmup_fraction: 0.05
+  fused: false                    # true: torch's one-kernel AdamW (faster on CPU; same update, other rounding)
 
 ckpt_path: null   # resume from this checkpoint (e.g. ${paths.run_dir}/checkpoints/last.ckpt)

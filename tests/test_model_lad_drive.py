@@ -195,3 +195,45 @@ def test_last_frame_only_decodes_the_newest_valid_frame(model, batch):
                                    model.predict(features)["modes"][rows, last_index])
     finally:
         model.deterministic = saved
+
+
+def test_predict_runs_in_eval_mode_and_gives_back_the_mode_it_found(model, batch):
+    """A training model predicts without dropout and is training again afterwards; a model in eval mode (the
+    agent's) is left as it is, with the same prediction."""
+    features, _ = batch
+    model.train()
+    during_training = model.predict(features, generator=torch.Generator().manual_seed(3))["modes"]
+    assert model.training and not model.llm.training
+    model.eval()
+    in_eval = model.predict(features, generator=torch.Generator().manual_seed(3))["modes"]
+    assert not model.training and not any(m.training for m in model.modules())
+    torch.testing.assert_close(during_training, in_eval, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("part", ["qformer", "llm"])
+def test_float32_attention_computes_what_sdpa_computes(batch, part):
+    """``attn_implementation: sdpa_float32`` is transformers' ``sdpa`` (without autocast, the same readout to the
+    bit, from the same weights) ..."""
+    features, _ = batch
+    plain, exact = tiny_model(), tiny_model([f"model.{part}.attn_implementation=sdpa_float32"])
+    assert exact.state_dict().keys() == plain.state_dict().keys()
+    for m in (plain, exact):
+        m.eval()
+    torch.testing.assert_close(exact.rows(features)[0], plain.rows(features)[0], rtol=0, atol=0)
+
+
+def test_float32_attention_keeps_the_attention_out_of_bf16_autocast():
+    """... and under bf16 autocast it attends in float32 and hands back bf16, so the projections stay in bf16."""
+    from torch import nn
+
+    from lad_drive.models.attention import sdpa_float32_attention_forward
+
+    g = torch.Generator().manual_seed(0)
+    q, k, v = (torch.randn(2, 4, 9, 32, generator=g).bfloat16() for _ in range(3))
+    module = nn.Module()
+    module.is_causal, module.training = True, False
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out, _ = sdpa_float32_attention_forward(module, q, k, v, None, dropout=0.0, scaling=None)
+    expected = torch.nn.functional.scaled_dot_product_attention(q.float(), k.float(), v.float(), is_causal=True)
+    assert out.dtype == torch.bfloat16
+    torch.testing.assert_close(out.transpose(1, 2), expected.bfloat16(), rtol=0, atol=0)

@@ -98,3 +98,25 @@ def test_scheduler_steps_per_optimizer_step():
         opt.step()
         sched.step()
     assert seen == pytest.approx([1e-5, (1e-5 + 1e-3) / 2, 1e-3, (1e-3 + 1e-4) / 2, 1e-4])
+
+
+def test_optim_fused_picks_torchs_one_kernel_adamw_with_the_same_update():
+    """``optim.fused`` is a speed knob: the same AdamW update in one kernel, equal up to float rounding."""
+    from omegaconf import OmegaConf
+
+    from lad_drive.training.optim import build_optimizer
+
+    torch.manual_seed(0)
+    start, grads = torch.randn(64, 32), [torch.randn(64, 32) for _ in range(5)]
+    finals = {}
+    for fused in (False, True):
+        cfg = OmegaConf.create({"lr": 1e-3, "betas": [0.9, 0.999], "eps": 1e-8, "fused": fused})
+        param = nn.Parameter(start.clone())
+        opt = build_optimizer([{"params": [param], "weight_decay": 0.1}], cfg)
+        assert bool(opt.defaults["fused"]) is fused
+        for grad in grads:
+            param.grad = grad.clone()
+            opt.step()
+        finals[fused] = param.detach()
+    assert not torch.equal(finals[False], start)
+    torch.testing.assert_close(finals[True], finals[False], rtol=0, atol=1e-6)

@@ -298,6 +298,8 @@ class LADDriveModel(nn.Module):
         the reported ``action_probs`` are then that distribution.
         Runs in eval mode (no dropout) whatever the module's mode, and restores that mode afterwards.
         """
+        if not self.training:  # the agent's case: switching modes walks every submodule (~2.4 ms a call)
+            return self._predict(features, generator, last_frame_only, lateral_probs)
         was_training = self.training
         self.eval()
         try:

@@ -7,6 +7,8 @@ import torch
 from torch import nn
 from transformers import InstructBlipQFormerConfig, InstructBlipQFormerModel
 
+import lad_drive.models.attention  # noqa: F401  (registers attn_implementation: sdpa_float32)
+
 
 class InstructionQFormer(nn.Module):
     def __init__(self, cfg, vision_dim: int, llm_hidden: int, vocab_size: int, pad_token_id: int):
@@ -23,6 +25,7 @@ class InstructionQFormer(nn.Module):
             cross_attention_frequency=int(cfg.cross_attention_frequency),
             encoder_hidden_size=vision_dim,
             pad_token_id=pad_token_id,
+            attn_implementation=str(cfg.attn_implementation),
         )
         self.num_queries = int(cfg.num_queries)
         self.ln_vision = nn.LayerNorm(vision_dim)

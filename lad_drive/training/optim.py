@@ -58,7 +58,8 @@ def resolve_warmup_steps(optim_cfg: Any, total_steps: int) -> int:
 def build_optimizer(params: Iterable[dict[str, Any]], optim_cfg: Any) -> torch.optim.Optimizer:
     betas = tuple(float(b) for b in optim_cfg.get("betas", (0.9, 0.999)))
     return torch.optim.AdamW(
-        list(params), lr=float(optim_cfg.lr), betas=betas, eps=float(optim_cfg.get("eps", 1e-8))
+        list(params), lr=float(optim_cfg.lr), betas=betas, eps=float(optim_cfg.get("eps", 1e-8)),
+        fused=bool(optim_cfg.get("fused", False)) or None,
     )
 
 

@@ -48,6 +48,7 @@ class Optim:
     eps: float = MISSING
     warmup_steps: int = MISSING
     warmup_fraction: float = MISSING
+    fused: bool = MISSING  # torch's one-kernel AdamW (CPU and CUDA): same update, other float rounding
 
 
 @dataclass
