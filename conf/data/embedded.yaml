@@ -38,7 +38,7 @@ generate:
   testgen_lidar_points: 1500
 pack:                       # over conf/pack/{default,embedded}.yaml: 64 px crops, 4 train + 2 val shards
   seed: ${seed}
-pack_workers: 1             # one process: packing is I/O-light and a pool only adds start-up on 2 cores
+pack_workers: 2             # one shard per core: the same shards, and a round's 176 routes pack in 12 s instead of 21 s
 anchors:
   k: 20
   seed: ${seed}
