@@ -1,5 +1,6 @@
 """`make train`'s training step under bf16 autocast with oneDNN's default kernel cache and with the pipeline's
-(``onednn_primitive_cache``), and in float32, side by side.
+(``onednn_primitive_cache``), and in float32, side by side; then the pipeline's bf16 step with the two speed
+knobs that change its numbers (``attn_implementation: sdpa_float32``, ``optim.fused``; docs/results.md §22).
 
 The step is the embedded default's (``experiment=tiny``): batches of 4 clips × up to 16 frames of cached vision
 tokens (the frozen encoder's output, as the feature cache feeds training), ``training_loss`` + backward + AdamW, at
@@ -10,7 +11,7 @@ recompiles. oneDNN reads the variable once per process, so each setting runs in 
 batches; the first pass over them is a warm-up. docs/results.md §21.
 
     .venv/bin/python benchmarks/train_step.py               # ~2 minutes on 2 CPU cores
-    .venv/bin/python benchmarks/train_step.py --batches 20 --passes 2
+    .venv/bin/python benchmarks/train_step.py --batches 20 --passes 2 --no-knobs
 
 Last line: ``train_step: R.RRx (target >= 1.10x)``, the bf16 step with oneDNN's default cache over the step with
 the pipeline's.
@@ -79,10 +80,16 @@ def varied_batches(model, cfg, count: int, seed: int = 0) -> list[tuple[dict, di
     return out
 
 
-def measure(precision: str, batches: int, passes: int, threads: int) -> dict:
-    """In this process: ms per step of each pass over the same ``batches`` varied batches at ``precision``."""
+FLOAT32_ATTENTION = ("model.qformer.attn_implementation=sdpa_float32", "model.llm.attn_implementation=sdpa_float32")
+FUSED_ADAMW = ("optim.fused=true",)
+KNOBS = {"": (), "fp32-attn": FLOAT32_ATTENTION, "fused": FUSED_ADAMW, "fp32-attn+fused": FLOAT32_ATTENTION + FUSED_ADAMW}
+
+
+def measure(precision: str, batches: int, passes: int, threads: int, knobs: str = "") -> dict:
+    """In this process: ms per step of each pass over the same ``batches`` varied batches at ``precision``, with
+    the config overrides of ``KNOBS[knobs]``."""
     torch.set_num_threads(threads)
-    cfg = compose(["experiment=tiny"])
+    cfg = compose(["experiment=tiny", *KNOBS[knobs]])
     torch.manual_seed(0)
     model = build_model(cfg.model, tokenizer=WordTokenizer.from_texts([" ".join(WORDS)], max_length=32))
     model.train()
@@ -101,10 +108,10 @@ def measure(precision: str, batches: int, passes: int, threads: int) -> dict:
     return {"per_pass_ms": per_pass}
 
 
-def in_subprocess(precision: str, cache: int, args) -> dict:
+def in_subprocess(precision: str, cache: int, knobs: str, args) -> dict:
     env = {**os.environ, ONEDNN_CACHE_VARIABLE: str(cache)}
     cmd = [sys.executable, __file__, "--worker", precision, "--batches", str(args.batches), "--passes",
-           str(args.passes), "--threads", str(args.threads)]
+           str(args.passes), "--threads", str(args.threads), "--knobs", knobs]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -114,25 +121,30 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=40, help="distinct batches per pass (default 40)")
     parser.add_argument("--passes", type=int, default=3, help="passes over them; the first is a warm-up (default 3)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2, as make train)")
+    parser.add_argument("--no-knobs", action="store_true", help="skip the rows of the speed knobs (~1 minute)")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--knobs", default="", choices=list(KNOBS), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
-        print(json.dumps(measure(args.worker, args.batches, args.passes, args.threads)))
+        print(json.dumps(measure(args.worker, args.batches, args.passes, args.threads, args.knobs)))
         return
     pipeline_cache = int(compose([]).onednn_primitive_cache)
-    settings = [("32-true", pipeline_cache), ("bf16-mixed", DEFAULT_CACHE), ("bf16-mixed", pipeline_cache)]
+    settings = [("32-true", pipeline_cache, ""), ("bf16-mixed", DEFAULT_CACHE, ""), ("bf16-mixed", pipeline_cache, "")]
+    if not args.no_knobs:
+        settings += [("bf16-mixed", pipeline_cache, k) for k in KNOBS if k]
     rows = {s: in_subprocess(*s, args) for s in settings}
     steady = {s: statistics.median(r["per_pass_ms"][1:] or r["per_pass_ms"]) for s, r in rows.items()}
     flags = sorted(set(Path("/proc/cpuinfo").read_text(errors="replace").split()) & {"amx_bf16", "avx512_bf16"})
     table = Table(title=f"tiny training step, {args.batches} batches of varied shape × {args.passes} passes, "
                         f"{args.threads} threads (CPU bf16 flags: {', '.join(flags) or 'none'}; "
                         f"lad_cpu_precision picks {cpu_precision()})")
-    for column in ("precision", "oneDNN kernel cache", "ms / step, first pass", "ms / step, later passes"):
+    for column in ("precision", "oneDNN cache", "knobs", "ms/step, 1st pass", "ms/step, later"):
         table.add_column(column)
-    for (precision, cache), r in rows.items():
-        table.add_row(precision, str(cache), f"{r['per_pass_ms'][0]:.1f}", f"{steady[(precision, cache)]:.1f}")
+    for (precision, cache, knobs), r in rows.items():
+        table.add_row(precision, str(cache), knobs or "-", f"{r['per_pass_ms'][0]:.1f}",
+                      f"{steady[(precision, cache, knobs)]:.1f}")
     Console().print(table)
-    ratio = steady[("bf16-mixed", DEFAULT_CACHE)] / steady[("bf16-mixed", pipeline_cache)]
+    ratio = steady[("bf16-mixed", DEFAULT_CACHE, "")] / steady[("bf16-mixed", pipeline_cache, "")]
     print(f"train_step: {ratio:.2f}x (target >= {TARGET:.2f}x)")
 
 
