@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from test_model_support import one_torch_thread, random_batch, tiny_model  # noqa: F401
+from test_model_support import one_torch_thread, random_batch, tiny_cfg, tiny_model  # noqa: F401
 
 from lad_drive.errors import ConfigError
 from lad_drive.models import model_from_checkpoint
@@ -220,6 +220,18 @@ def test_float32_attention_computes_what_sdpa_computes(batch, part):
     for m in (plain, exact):
         m.eval()
     torch.testing.assert_close(exact.rows(features)[0], plain.rows(features)[0], rtol=0, atol=0)
+
+
+def test_a_model_config_saved_before_the_qformer_attention_key_builds_with_sdpa():
+    from omegaconf import OmegaConf, open_dict
+
+    from lad_drive.models import WordTokenizer, build_model
+
+    cfg = tiny_cfg()
+    with open_dict(cfg):
+        del cfg.qformer["attn_implementation"]
+    old = build_model(OmegaConf.create(OmegaConf.to_container(cfg)), tokenizer=WordTokenizer.from_texts(["go"], max_length=8))
+    assert old.qformer.qformer.config._attn_implementation == "sdpa"
 
 
 def test_float32_attention_keeps_the_attention_out_of_bf16_autocast():

@@ -25,7 +25,8 @@ class InstructionQFormer(nn.Module):
             cross_attention_frequency=int(cfg.cross_attention_frequency),
             encoder_hidden_size=vision_dim,
             pad_token_id=pad_token_id,
-            attn_implementation=str(cfg.attn_implementation),
+            # absent from the model config of checkpoints saved before the key: transformers' default, sdpa
+            attn_implementation=str(cfg.get("attn_implementation", "sdpa")),
         )
         self.num_queries = int(cfg.num_queries)
         self.ln_vision = nn.LayerNorm(vision_dim)
