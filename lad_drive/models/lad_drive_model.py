@@ -300,12 +300,11 @@ class LADDriveModel(nn.Module):
         """
         if not self.training:  # the agent's case: switching modes walks every submodule (~2.4 ms a call)
             return self._predict(features, generator, last_frame_only, lateral_probs)
-        was_training = self.training
         self.eval()
         try:
             return self._predict(features, generator, last_frame_only, lateral_probs)
         finally:
-            self.train(was_training)
+            self.train()
 
     def _predict(self, features: dict, generator: torch.Generator | None, last_frame_only: bool = False,
                  lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:

@@ -59,7 +59,7 @@ def build_optimizer(params: Iterable[dict[str, Any]], optim_cfg: Any) -> torch.o
     betas = tuple(float(b) for b in optim_cfg.get("betas", (0.9, 0.999)))
     return torch.optim.AdamW(
         list(params), lr=float(optim_cfg.lr), betas=betas, eps=float(optim_cfg.get("eps", 1e-8)),
-        fused=bool(optim_cfg.get("fused", False)) or None,
+        fused=bool(optim_cfg.get("fused", False)) or None,  # None, not False: torch's own pick (foreach on CUDA)
     )
 
 
