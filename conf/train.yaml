@@ -97,8 +97,6 @@ on_policy:
   search_window_m: 25.0           # how far along the route the car's projection is searched
   index_offset: 1000              # round r's route folders are numbered from r x this (never meeting the base's)
   workers: ${pipeline.closed_loop_workers}   # routes driven in parallel (same drives for any number)
-  driver_epochs: null             # epochs of the models that only drive a round (the base run and every round but
-                                  # the last; curriculum boundaries scaled alike); null: trainer.max_epochs
 
 # AdamW + per-step linear warmup then cosine (paper: 5e-7 -> 2e-5 -> 1e-6, weight decay 0.1).
 optim:

@@ -390,64 +390,32 @@ def _curriculum_bounds(cfg: DictConfig) -> list[tuple[str, int, int]]:
     return stage_epochs(OmegaConf.to_container(cfg.training.curriculum.stages), int(cfg.trainer.max_epochs))
 
 
-def _fit_stage1(cfg: DictConfig, state: PipelineState) -> dict | str:
-    return _train_until(cfg, state, _curriculum_bounds(cfg)[0][2])
-
-
-def _fit_stage2(cfg: DictConfig, state: PipelineState) -> dict | str:
-    return _train_until(cfg, state, int(cfg.trainer.max_epochs))
-
-
-def _driver_config(cfg: DictConfig) -> DictConfig:
-    """``cfg`` for a model that only drives a DAgger round: ``on_policy.driver_epochs`` epochs, the curriculum's
-    start epochs scaled by the same factor (unchanged when the knob is null)."""
-    import copy
-
-    epochs, full = cfg.on_policy.get("driver_epochs"), int(cfg.trainer.max_epochs)
-    if epochs is None or int(epochs) == full:
-        return cfg
-    if int(epochs) < len(cfg.training.curriculum.stages):
-        raise ConfigError(f"on_policy.driver_epochs={epochs}: fewer epochs than curriculum stages")
-    sub = copy.deepcopy(cfg)
-    with open_dict(sub):
-        sub.trainer.max_epochs = int(epochs)
-        for stage in sub.training.curriculum.stages:
-            stage.start_epoch = round(int(stage.start_epoch) * int(epochs) / full)
-    return sub
-
-
-def _base_config(cfg: DictConfig) -> DictConfig:
-    """The base run's training config: a driver's when DAgger rounds follow it in this pipeline."""
-    drives = int(cfg.on_policy.rounds) > 0 and "on_policy" in cfg.pipeline.stages
-    return _driver_config(cfg) if drives else cfg
-
-
 def _stage_1(cfg: DictConfig, state: PipelineState) -> dict | str:
     """Curriculum stage 1 (spatial grounding, λ_action = 0) up to the stage boundary."""
-    return _fit_stage1(_base_config(cfg), state)
+    return _train_until(cfg, state, _curriculum_bounds(cfg)[0][2])
 
 
 def _stage_2(cfg: DictConfig, state: PipelineState) -> dict | str:
     """Curriculum stage 2 (semantic alignment): resumes from last.ckpt, so the callback picks stage 2 itself."""
-    return _fit_stage2(_base_config(cfg), state)
+    return _train_until(cfg, state, int(cfg.trainer.max_epochs))
 
 
 def _stage_train(cfg: DictConfig, state: PipelineState) -> dict | str:
     """Both curriculum stages in one fit (the callback switches λ_action at the boundary)."""
-    return _fit_stage2(_base_config(cfg), state)
+    return _train_until(cfg, state, int(cfg.trainer.max_epochs))
 
 
 # --- on-policy rounds (DAgger) -----------------------------------------------------------------------------
 
 
-def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str, last: bool) -> DictConfig:
+def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> DictConfig:
     """The config of one round's retraining from scratch: the aggregate ``routes`` as the dataset, its shards,
     anchors and feature cache under ``root/data``, its run folder ``root/run``, the base run's frozen encoder
-    (warm-starting from the previous round, or fewer epochs in the last round, lose DS: docs/results.md §20); a
-    round but the last trains a driver (``on_policy.driver_epochs``)."""
+    (warm-starting from the previous round, or fewer epochs, lose DS: docs/results.md §20; so do
+    fewer epochs for the models that only drive a round, §23)."""
     import copy
 
-    sub = copy.deepcopy(cfg if last else _driver_config(cfg))
+    sub = copy.deepcopy(cfg)
     with open_dict(sub):
         sub.paths.data_dir = str(root / "data")
         sub.paths.run_dir = str(root / "run")
@@ -506,14 +474,13 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
         routes = root / "routes"
         console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: "
                      "drive, then data, cache_features, stage1, stage2")
-        sub = _round_config(cfg, routes, root, encoder, last=r == rounds)
+        sub = _round_config(cfg, routes, root, encoder)
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r,
                                                    Path(str(sub.paths.run_dir)) / "checkpoints")
         console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
         sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)
-        for name, stage in (("data", _stage_data), ("cache_features", _stage_cache_features),
-                            ("stage1", _fit_stage1), ("stage2", _fit_stage2)):
-            shown[f"round{r}_{name}"] = stage(sub, sub_state)
+        for name in ("data", "cache_features", "stage1", "stage2"):
+            shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)
             console.print(f"[lad-train] round {r} {name}: {shown[f'round{r}_{name}']}")
         state.last_ckpt, state.val_metrics = sub_state.last_ckpt, sub_state.val_metrics
         features = sub_state.features_dir

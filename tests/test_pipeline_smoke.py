@@ -142,31 +142,11 @@ def test_a_round_retrains_from_scratch_in_its_own_folders(lad_env, tmp_path):
     from lad_drive.pipeline import _round_config
 
     base = compose(["experiment=tiny"])
-    for last in (True, False):  # with driver_epochs null a driving round trains the full recipe too
-        sub = _round_config(base, tmp_path / "routes", tmp_path / "round1", "enc.pt", last=last)
-        assert sub.data.source_dir == str(tmp_path / "routes") and sub.pretrain.output == "enc.pt"
-        assert sub.paths.data_dir == str(tmp_path / "round1" / "data")
-        assert sub.paths.run_dir == str(tmp_path / "round1" / "run")
-        assert sub.trainer.max_epochs == base.trainer.max_epochs and sub.seed == base.seed
-        assert sub.training.curriculum == base.training.curriculum
-
-
-def test_driver_epochs_shorten_only_the_models_that_drive_a_round(lad_env, tmp_path):
-    """``on_policy.driver_epochs``: the base run (when rounds follow it) and every round but the last train that many
-    epochs, the curriculum's boundaries scaled alike; the last round, whose model is evaluated, keeps the recipe."""
-    from lad_drive.pipeline import _base_config, _round_config
-
-    cfg = compose(["experiment=tiny", "on_policy.driver_epochs=8"])
-    starts = [int(s.start_epoch) for s in cfg.training.curriculum.stages]
-    assert int(cfg.trainer.max_epochs) == 24 and starts == [0, 8]
-    for driver in (_base_config(cfg), _round_config(cfg, tmp_path / "r", tmp_path / "round1", "enc.pt", last=False)):
-        assert int(driver.trainer.max_epochs) == 8
-        assert [int(s.start_epoch) for s in driver.training.curriculum.stages] == [0, 3]  # 8 x 8/24, rounded
-    last = _round_config(cfg, tmp_path / "r", tmp_path / "round2", "enc.pt", last=True)
-    assert int(last.trainer.max_epochs) == 24 and [int(s.start_epoch) for s in last.training.curriculum.stages] == [0, 8]
-    no_rounds = compose(["experiment=tiny", "on_policy.driver_epochs=8", "on_policy.rounds=0"])
-    assert int(_base_config(no_rounds).trainer.max_epochs) == 24  # a base run that no round follows is the product
-    assert int(_base_config(compose(["experiment=tiny"])).trainer.max_epochs) == 24
+    sub = _round_config(base, tmp_path / "routes", tmp_path / "round1", "enc.pt")
+    assert sub.data.source_dir == str(tmp_path / "routes") and sub.pretrain.output == "enc.pt"
+    assert sub.paths.data_dir == str(tmp_path / "round1" / "data")
+    assert sub.paths.run_dir == str(tmp_path / "round1" / "run")
+    assert sub.trainer.max_epochs == base.trainer.max_epochs and sub.seed == base.seed
 
 
 def test_new_drives_remove_the_checkpoints_a_round_trained_on_the_old_ones(lad_env, tmp_path, monkeypatch):
