@@ -14,7 +14,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 import webdataset as wds
 from omegaconf import OmegaConf
 from test_training_features import VIEWS, feature_cfg, make_clip, word_tokenizer
@@ -166,36 +165,3 @@ def test_manifest_sample_count(shards):
     urls = sorted(str(p) for p in shards.glob("train-*.tar"))
     assert manifest_sample_count(urls) == 12
     assert manifest_sample_count(urls[:1]) == 3
-
-
-def test_paraphrases_change_only_the_words(tmp_path):
-    """``augment.paraphrase_probability`` draws on a stream of its own: the same windows, rotations and targets
-    come out with or without it (encoder pretraining, which reads no instruction, is the same to the bit); only
-    the instruction's wording changes."""
-    from lad_drive.data.instructions import InstructionTable
-
-    table = InstructionTable.load()
-
-    def real_wording(clip, s, c):
-        return {**clip, "instruction": table.render(4, [20], np.random.default_rng(10 * s + c))}
-
-    write_split(tmp_path, "train", 4, 3, clip_fn=real_wording)
-    write_split(tmp_path, "val", 2, 3)
-    features = OmegaConf.to_container(feature_cfg())
-    features["augment"]["yaw"] = {"probability": 0.5, "offsets_deg": [-4.0, 4.0], "camera_fov_deg": 100.0}
-
-    def batches(p):
-        cfg = data_cfg(tmp_path, shards_dir=str(tmp_path))
-        cfg.features = OmegaConf.merge(features, {"augment": {"paraphrase_probability": p}})
-        dm = ClipDataModule(cfg, word_tokenizer(), seed=1)
-        dm.setup("fit")
-        return list(dm.train_dataloader())
-
-    plain, reworded = batches(0.0), batches(1.0)
-    assert [b["keys"] for b in plain] == [b["keys"] for b in reworded]
-    for a, b in zip(plain, reworded):
-        for name in ("rgb_front", "lidar", "frame_mask"):
-            assert torch.equal(a["features"][name], b["features"][name])
-        for name, value in a["targets"].items():
-            assert torch.equal(value, b["targets"][name]) or torch.allclose(value, b["targets"][name], equal_nan=True), name
-    assert any(a["instructions"] != b["instructions"] for a, b in zip(plain, reworded))

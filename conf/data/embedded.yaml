@@ -57,8 +57,6 @@ features:
   augment:
     enabled: false          # LMDrive configured RandomResize [0.95, 1.05] but never applied it
     scale_jitter: [0.95, 1.05]
-    paraphrase_probability: 0.0  # training windows whose instruction is re-drawn from its id's paraphrases
-                                 # (lad_drive/data/paraphrase.py): every wording under every manoeuvre
     yaw:                      # the car's heading turned by an offset: the road seen at an angle and the expert's path
                               # back to it (lad_drive/data/yaw_rotation.py; exact for cameras and LiDAR)
       probability: 0.0        # share of training windows rotated (> 0 caches the rotated tokens of every offset)

@@ -40,8 +40,6 @@ features:
   augment:
     enabled: true
     scale_jitter: [0.95, 1.05]
-    paraphrase_probability: 0.0  # training windows whose instruction is re-drawn from its id's paraphrases
-                                 # (lad_drive/data/paraphrase.py): every wording under every manoeuvre
     yaw:                      # the car's heading turned by an offset (lad_drive/data/yaw_rotation.py; docs/data.md)
       probability: 0.0
       offsets_deg: [-8.0, -4.0, 4.0, 8.0]   # + = turned left

@@ -103,14 +103,9 @@ class _SampleStage:
         rank, _, worker, _ = wds.utils.pytorch_worker_info()
         gen = torch.Generator()
         gen.manual_seed(stable_seed("augment", self.seed, self.epoch, rank, worker))
-        # The wording draws on a stream of its own: with or without paraphrases the same windows are rotated (and
-        # encoder pretraining, which reads no instruction, is the same to the bit).
-        words = torch.Generator()
-        words.manual_seed(stable_seed("paraphrase", self.seed, self.epoch, rank, worker))
         for raw in samples:
             clip = self.decode(raw)
             for start, window in self.builder.window_clips(clip, gen if self.builder.train else None):
-                window = self.builder.maybe_paraphrase(window, words)
                 window = self.builder.maybe_rotate(window, gen)
                 sample = self.builder.sample(window, generator=gen if self.builder.train else None)
                 sample["key"] = sample["key"] or str(raw.get("__key__", ""))

@@ -25,7 +25,6 @@ from lad_drive.constants import (
     ROAD_BEV_CELLS,
 )
 from lad_drive.data.frames import wrap_angle
-from lad_drive.data.paraphrase import Paraphraser
 from lad_drive.data.yaw_rotation import choose_offset, rotate_clip, view_focal_lengths, yaw_offsets
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
@@ -36,16 +35,6 @@ EGO_STATUS_DIM = 3  # speed, sin Δyaw, cos Δyaw
 #   random_end one window of up to ``max_frames`` frames ending at a uniformly drawn frame (training)
 #   chunks     consecutive windows of ``max_frames`` frames ending at the last frame (every frame once; eval)
 WINDOW_POLICIES = ("head", "random_end", "chunks")
-
-
-def augment_probability(features_cfg: Any, key: str) -> float:
-    """``augment.<key>`` of a ``data.features`` node (0 when unset = that augmentation off), checked to be in
-    [0, 1]."""
-    augment = select(features_cfg, "augment", {}) or {}
-    p = float(select(augment, key, 0.0) or 0.0)
-    if not 0.0 <= p <= 1.0:
-        raise ConfigError(f"data.features.augment.{key} must be in [0, 1], got {p}")
-    return p
 
 
 def ego_status(speed: Sequence[float] | np.ndarray, yaw: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -121,8 +110,6 @@ class ClipFeatureBuilder:
             if not 0 < lo <= hi:
                 raise ConfigError(f"data.features.augment.scale_jitter must be 0 < lo <= hi, got {list(jitter)}")
             self.scale_jitter = (lo, hi)
-        self.paraphrase_probability = augment_probability(cfg, "paraphrase_probability")
-        self._paraphraser = Paraphraser() if train and self.paraphrase_probability > 0.0 else None
         self.yaw_offsets = yaw_offsets(cfg)
         yaw_cfg = select(augment, "yaw", {}) or {}
         self.yaw_probability = float(select(yaw_cfg, "probability", 0.0) or 0.0)
@@ -170,13 +157,6 @@ class ClipFeatureBuilder:
         turn into samples)."""
         for start, end in self.windows(clip, generator):
             yield start, window_clip(clip, start, end)
-
-    def maybe_paraphrase(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
-        """In training, with probability ``augment.paraphrase_probability``, the clip's instruction re-drawn from
-        its id's paraphrases (lad_drive.data.paraphrase); validation and the agent keep the text they are given."""
-        if self._paraphraser is None or float(torch.rand((), generator=generator)) >= self.paraphrase_probability:
-            return clip
-        return self._paraphraser(clip, generator)
 
     def maybe_rotate(self, clip: Mapping[str, Any], generator: torch.Generator | None) -> Mapping[str, Any]:
         """In training, with probability ``augment.yaw.probability``, the clip seen with the car's heading turned by

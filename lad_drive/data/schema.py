@@ -39,7 +39,6 @@ class Yaw:
 class Augment:
     enabled: bool = MISSING
     scale_jitter: list[float] = MISSING
-    paraphrase_probability: float = MISSING
     yaw: Yaw = field(default_factory=Yaw)
 
 
