@@ -1,6 +1,6 @@
 """`make train`'s training step under bf16 autocast with oneDNN's default kernel cache and with the pipeline's
-(``onednn_primitive_cache``), and in float32, side by side; then the pipeline's bf16 step with the two speed
-knobs that change its numbers (``attn_implementation: sdpa_float32``, ``optim.fused``; docs/results.md §22).
+(``onednn_primitive_cache``), and in float32, side by side; then the pipeline's bf16 step with the speed
+knob that changes its numbers (``optim.fused``: torch's one-kernel AdamW; docs/results.md §22).
 
 The step is the embedded default's (``experiment=tiny``): batches of 4 clips × up to 16 frames of cached vision
 tokens (the frozen encoder's output, as the feature cache feeds training), ``training_loss`` + backward + AdamW, at
@@ -80,9 +80,7 @@ def varied_batches(model, cfg, count: int, seed: int = 0) -> list[tuple[dict, di
     return out
 
 
-FLOAT32_ATTENTION = ("model.qformer.attn_implementation=sdpa_float32", "model.llm.attn_implementation=sdpa_float32")
-FUSED_ADAMW = ("optim.fused=true",)
-KNOBS = {"": (), "fp32-attn": FLOAT32_ATTENTION, "fused": FUSED_ADAMW, "fp32-attn+fused": FLOAT32_ATTENTION + FUSED_ADAMW}
+KNOBS = {"": (), "fused": ("optim.fused=true",)}
 
 
 def measure(precision: str, batches: int, passes: int, threads: int, knobs: str = "") -> dict:
@@ -121,7 +119,7 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=40, help="distinct batches per pass (default 40)")
     parser.add_argument("--passes", type=int, default=3, help="passes over them; the first is a warm-up (default 3)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2, as make train)")
-    parser.add_argument("--no-knobs", action="store_true", help="skip the rows of the speed knobs (~1 minute)")
+    parser.add_argument("--no-knobs", action="store_true", help="skip the row of the speed knob (~20 s)")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--knobs", default="", choices=list(KNOBS), help=argparse.SUPPRESS)
     args = parser.parse_args()

@@ -210,18 +210,6 @@ def test_predict_runs_in_eval_mode_and_gives_back_the_mode_it_found(model, batch
     torch.testing.assert_close(during_training, in_eval, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("part", ["qformer", "llm"])
-def test_float32_attention_computes_what_sdpa_computes(batch, part):
-    """``attn_implementation: sdpa_float32`` is transformers' ``sdpa`` (without autocast, the same readout to the
-    bit, from the same weights) ..."""
-    features, _ = batch
-    plain, exact = tiny_model(), tiny_model([f"model.{part}.attn_implementation=sdpa_float32"])
-    assert exact.state_dict().keys() == plain.state_dict().keys()
-    for m in (plain, exact):
-        m.eval()
-    torch.testing.assert_close(exact.rows(features)[0], plain.rows(features)[0], rtol=0, atol=0)
-
-
 def test_a_model_config_saved_before_the_qformer_attention_key_builds_with_sdpa():
     from omegaconf import OmegaConf, open_dict
 
@@ -232,20 +220,3 @@ def test_a_model_config_saved_before_the_qformer_attention_key_builds_with_sdpa(
         del cfg.qformer["attn_implementation"]
     old = build_model(OmegaConf.create(OmegaConf.to_container(cfg)), tokenizer=WordTokenizer.from_texts(["go"], max_length=8))
     assert old.qformer.qformer.config._attn_implementation == "sdpa"
-
-
-def test_float32_attention_keeps_the_attention_out_of_bf16_autocast():
-    """... and under bf16 autocast it attends in float32 and hands back bf16, so the projections stay in bf16."""
-    from torch import nn
-
-    from lad_drive.models.attention import sdpa_float32_attention_forward
-
-    g = torch.Generator().manual_seed(0)
-    q, k, v = (torch.randn(2, 4, 9, 32, generator=g).bfloat16() for _ in range(3))
-    module = nn.Module()
-    module.is_causal, module.training = True, False
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        out, _ = sdpa_float32_attention_forward(module, q, k, v, None, dropout=0.0, scaling=None)
-    expected = torch.nn.functional.scaled_dot_product_attention(q.float(), k.float(), v.float(), is_causal=True)
-    assert out.dtype == torch.bfloat16
-    torch.testing.assert_close(out.transpose(1, 2), expected.bfloat16(), rtol=0, atol=0)

@@ -40,7 +40,7 @@ qformer:
   num_queries: 4
   dropout: 0.0
   init_std: 0.02
-  attn_implementation: sdpa   # sdpa | eager | sdpa_float32 (float32 attention under bf16 autocast)
+  attn_implementation: sdpa   # sdpa | eager (transformers)
 
 llm:
   source: random             # random (small Llama) | pretrained (folder at llm.path)

@@ -15,7 +15,6 @@ from torch import nn
 from transformers import LlamaConfig, LlamaModel
 from transformers.models.llama.modeling_llama import LlamaRotaryEmbedding
 
-import lad_drive.models.attention  # noqa: F401  (registers attn_implementation: sdpa_float32)
 from lad_drive.errors import ConfigError
 
 ARCHITECTURE_KEYS = ("hidden_size", "intermediate_size", "num_hidden_layers", "num_attention_heads",

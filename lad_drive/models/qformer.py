@@ -7,8 +7,6 @@ import torch
 from torch import nn
 from transformers import InstructBlipQFormerConfig, InstructBlipQFormerModel
 
-import lad_drive.models.attention  # noqa: F401  (registers attn_implementation: sdpa_float32)
-
 
 class InstructionQFormer(nn.Module):
     def __init__(self, cfg, vision_dim: int, llm_hidden: int, vocab_size: int, pad_token_id: int):

@@ -76,7 +76,7 @@ class QFormer:
     num_queries: int = MISSING
     dropout: float = MISSING
     init_std: float = MISSING
-    attn_implementation: str = MISSING  # transformers' sdpa | eager | sdpa_float32 (models/attention.py)
+    attn_implementation: str = MISSING  # transformers' sdpa | eager
 
 
 @dataclass
