@@ -71,7 +71,8 @@ pretrain:
   train_batches_per_epoch: null   # null: one pass over the train clips
   frames_per_clip: 4              # evenly spaced frames per clip per step (bounds the encoder cost)
   decoded_passes: 0               # 0: decode the shards every epoch; N: decode N training passes once and replay
-                                  # them for `epochs` epochs (decoding dominates a CPU epoch: lad_drive/data/replay.py)
+                                  # them for `epochs` epochs (decoding dominates a CPU epoch: lad_drive/data/replay.py;
+                                  # 2 x 20 under the tiny recipe drove worse, docs/results.md §27)
   occupancy_pos_weight: 4.0       # occupied cells are rare (~1 % of the 8 x 8 grid); 4 and 10 (measured) leave the val IoU at 0
   bev: {range_lo: [-8.0, -16.0], range_hi: [24.0, 16.0], cells: 8}   # ego frame x forward, y left (m)
   head: {num_heads: 4, ffn_dim: 128, init_std: 0.02}

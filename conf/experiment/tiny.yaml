@@ -23,7 +23,7 @@ data:
   generate:
     num_routes: 80            # 40 routes left ~15 validation clips: too few to tell 0.8 from 0.9 accuracy
   batch_size: 4
-  max_frames: 16            # frugal clips on a CPU (paper: 40)
+  max_frames: 16            # paper: 40, which trains a better open loop here and drives worse (docs/results.md §28)
   features:
     lidar_max_points: 2048
     augment:
