@@ -147,6 +147,7 @@ def test_a_round_retrains_from_scratch_in_its_own_folders(lad_env, tmp_path):
     assert sub.paths.data_dir == str(tmp_path / "round1" / "data")
     assert sub.paths.run_dir == str(tmp_path / "round1" / "run")
     assert sub.trainer.max_epochs == base.trainer.max_epochs and sub.seed == base.seed
+    assert sub.training.curriculum == base.training.curriculum
 
 
 def test_new_drives_remove_the_checkpoints_a_round_trained_on_the_old_ones(lad_env, tmp_path, monkeypatch):
