@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lad_drive.sim.scene import RoutePath
-from lad_drive.sim.types import Control
+from lad_drive.sim.types import Control, clamp
 
 
 @dataclass
@@ -73,10 +73,10 @@ class Expert:
         if should_brake:
             desired = 0.0
         self.state = ExpertState(desired, should_slow, should_brake, lead_id, hazards)
-        throttle = float(np.clip(self.pid.step(desired - speed), 0.0, float(cfg.max_throttle)))
+        throttle = clamp(self.pid.step(desired - speed), 0.0, float(cfg.max_throttle))
         brake = 0.0
         if desired < 0.1 or speed > desired + float(cfg.brake_margin_mps):
-            brake = float(np.clip(float(cfg.brake_gain) * (speed - desired + 1.0), 0.0, 1.0))
+            brake = clamp(float(cfg.brake_gain) * (speed - desired + 1.0), 0.0, 1.0)
             throttle = 0.0
         return Control(steer, throttle, brake).clipped()
 
@@ -143,7 +143,7 @@ class Expert:
         times = np.arange(step, horizon + 1e-6, step)
         ego_speed = max(speed, float(cfg.hazard_min_speed_mps))
         front = self.wheelbase / 2.0  # predict where our front bumper will be
-        ego_pred = self.route.points[[self.route.at(progress + front + ego_speed * t) for t in times]]
+        ego_pred = self.route.points[self.route.indices(progress + front + ego_speed * times)]
         out = []
         for v in others:
             if v.actor_id == exclude:

@@ -41,8 +41,9 @@ def expert_future(world, offsets: tuple[int, ...] = WAYPOINT_FRAME_OFFSETS) -> n
     """``[len(offsets), 2]`` GNSS (gps_x, gps_y, like the measurements' own) of the ego after ``offsets`` ticks
     of the expert driving from the current state; NaN from the tick the route is completed on."""
     cfg, route = world.cfg, world.scene.route
-    ego = copy.copy(world.ego)  # shares the road (read only: lane look-up); never added to its vehicles
+    ego = copy.copy(world.ego)  # never added to the road's vehicles
     ego.position = np.array(world.ego.position, dtype=np.float64)
+    ego.road = None  # no lane look-up after each step (the expert steers by the route, not the lane)
     expert = copy.copy(world.expert())
     expert.pid = copy.deepcopy(world.expert().pid)  # the world's own controller state stays as it is
     others = [_Ghost.of(v) for v in world.traffic + world._present_crossers()]

@@ -117,7 +117,11 @@ class RoutePath:
 
     def at(self, s: float) -> int:
         """Index of the route point at arc length ``s`` (clamped)."""
-        return int(np.clip(np.searchsorted(self.s, s), 0, len(self.s) - 1))
+        return min(int(np.searchsorted(self.s, s)), len(self.s) - 1)  # the expert asks ~20x per tick: no np.clip
+
+    def indices(self, s: np.ndarray) -> np.ndarray:
+        """:meth:`at` of every arc length in ``s``."""
+        return np.minimum(np.searchsorted(self.s, np.asarray(s, dtype=np.float64)), len(self.s) - 1)
 
     def project(self, position: np.ndarray, s_hint: float, window: float) -> tuple[float, float]:
         """(arc length, distance) of the closest route point within ``window`` m of ``s_hint``."""

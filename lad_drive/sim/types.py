@@ -13,6 +13,11 @@ import numpy as np
 CAMERA_RIG_VIEWS: tuple[str, ...] = ("front", "left", "right", "rear")
 
 
+def clamp(value: float, low: float, high: float) -> float:
+    """``np.clip`` of one float, without its array overhead (the expert and the physics call it every tick)."""
+    return min(max(float(value), low), high)
+
+
 @dataclass(frozen=True)
 class Control:
     """One vehicle command in CARLA's convention: steer in [-1, 1] (positive = right), throttle and brake in [0, 1]."""
@@ -22,11 +27,8 @@ class Control:
     brake: float = 0.0
 
     def clipped(self) -> Control:
-        return Control(
-            steer=float(np.clip(self.steer, -1.0, 1.0)),
-            throttle=float(np.clip(self.throttle, 0.0, 1.0)),
-            brake=float(np.clip(self.brake, 0.0, 1.0)),
-        )
+        return Control(steer=clamp(self.steer, -1.0, 1.0), throttle=clamp(self.throttle, 0.0, 1.0),
+                       brake=clamp(self.brake, 0.0, 1.0))
 
 
 @dataclass

@@ -18,7 +18,7 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from lad_drive.sim.cameras import BoxActor
 from lad_drive.sim.scene import Scene
-from lad_drive.sim.types import Control
+from lad_drive.sim.types import Control, clamp
 
 EGO_ID = 0
 # highway-env warns each time a vehicle's nearest lane and its planned route disagree inside a junction; harmless.
@@ -51,7 +51,7 @@ class EgoVehicle(Vehicle):
         self.action = {"steering": c.steer * math.radians(float(self.cfg.max_steer_angle_deg)), "acceleration": accel}
         self.crashed = False  # collisions have no physical effect; they are scored
         super().step(dt)
-        self.speed = float(np.clip(self.speed, 0.0, self.MAX_SPEED))
+        self.speed = clamp(self.speed, 0.0, self.MAX_SPEED)
 
 
 class TrafficVehicle(IDMVehicle):
