@@ -98,9 +98,6 @@ on_policy:
   search_window_m: 25.0           # how far along the route the car's projection is searched
   index_offset: 1000              # round r's route folders are numbered from r x this (never meeting the base's)
   workers: ${pipeline.closed_loop_workers}   # routes driven in parallel (same drives for any number)
-  expert_labels: false            # true: every tick also records the expert's path from the car's state (DAgger's
-                                  # label, lad_drive/sim/expert_rollout.py); packing supervises the learner's frames
-                                  # with it instead of dropping them
 
 # AdamW + per-step linear warmup then cosine (paper: 5e-7 -> 2e-5 -> 1e-6, weight decay 0.1).
 optim:

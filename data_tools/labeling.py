@@ -217,25 +217,6 @@ def gt_command_labels(gt_command: np.ndarray) -> np.ndarray:
     return np.array([road_option_to_lateral_action(int(c)) for c in np.asarray(gt_command).reshape(-1)], np.int64)
 
 
-def planned_manoeuvre_labels(measurements: list[dict], horizon_m: float) -> np.ndarray | None:
-    """Per frame: the first manoeuvre other than LANEFOLLOW among the planned route points within ``horizon_m``
-    ahead (the route's own RoadOption, i.e. the exact manoeuvre), else LANEFOLLOW; -1 where a frame has no plan.
-    ``None`` when the route carries no plan at all (LMDrive data)."""
-    labels = np.full(len(measurements), -1, dtype=np.int64)
-    seen = False
-    for t, m in enumerate(measurements):
-        plan = m.get("future_waypoints")
-        if not isinstance(plan, list) or not plan or len(plan[0]) < 3:
-            continue
-        seen = True
-        points = np.asarray([p[:2] for p in plan], dtype=np.float64)
-        ahead = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-        options = [road_option_to_lateral_action(int(p[2])) for p in plan]
-        labels[t] = next((o for o, d in zip(options, ahead) if d <= horizon_m and o not in (-1, LANEFOLLOW)),
-                         LANEFOLLOW)
-    return labels if seen else None
-
-
 def confusion_matrix(gt_command: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """6x7 counts: rows = gt_command class, columns = geometric label (last column = unknown, -1)."""
     gt = gt_command_labels(gt_command)

@@ -1,7 +1,7 @@
 """Label every frame of every route of a dataset root and compare with ``gt_command`` (``lad-data label``).
 
 Routes of the embedded world also carry the route plan ahead of the car (``future_waypoints``: the planned route
-points, one per metre, each with its RoadOption). From it :func:`data_tools.labeling.planned_manoeuvre_labels` reads the exact
+points, one per metre, each with its RoadOption). From it :func:`planned_manoeuvre_labels` reads the exact
 manoeuvre within the planning horizon, and the report gives the per-class agreement of the geometric labeller
 and of ``gt_command`` with it (``agreement_with_plan``): the check that the labels mean the manoeuvre.
 """
@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from data_tools.labeling import (
+    LANEFOLLOW,
     LabelingConfig,
     confusion_matrix,
     gt_command_labels,
@@ -23,7 +24,26 @@ from data_tools.labeling import (
 )
 from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurements, open_route
 from data_tools.samples import RouteArrays, perturbation_shaped
-from lad_drive.constants import LATERAL_ACTIONS
+from lad_drive.constants import LATERAL_ACTIONS, road_option_to_lateral_action
+
+
+def planned_manoeuvre_labels(measurements: list[dict], horizon_m: float) -> np.ndarray | None:
+    """Per frame: the first manoeuvre other than LANEFOLLOW among the planned route points within ``horizon_m``
+    ahead (the route's own RoadOption, i.e. the exact manoeuvre), else LANEFOLLOW; -1 where a frame has no plan.
+    ``None`` when the route carries no plan at all (LMDrive data)."""
+    labels = np.full(len(measurements), -1, dtype=np.int64)
+    seen = False
+    for t, m in enumerate(measurements):
+        plan = m.get("future_waypoints")
+        if not isinstance(plan, list) or not plan or len(plan[0]) < 3:
+            continue
+        seen = True
+        points = np.asarray([p[:2] for p in plan], dtype=np.float64)
+        ahead = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        options = [road_option_to_lateral_action(int(p[2])) for p in plan]
+        labels[t] = next((o for o, d in zip(options, ahead) if d <= horizon_m and o not in (-1, LANEFOLLOW)),
+                         LANEFOLLOW)
+    return labels if seen else None
 
 
 def agreement_by_class(reference: np.ndarray, labels: np.ndarray) -> dict:
@@ -68,10 +88,10 @@ def label_routes(src, out_dir, cfg: LabelingConfig, progress: bool = True) -> di
             record = {"route": name, "lateral_action": lateral.tolist(),
                       "longitudinal_action": longitudinal.tolist(),
                       "gt_command_action": gt_command_labels(arrays.gt_command).tolist()}
-            plan = arrays.planned
+            plan = planned_manoeuvre_labels(measurements, cfg.turn_horizon_m)
             if plan is not None:
                 record["planned_manoeuvre"] = plan.tolist()
-                # Frames the learner shaped (on-policy drives) carry no label of the driven path: not measured either.
+                # Frames the learner shaped (on-policy drives) carry no label in the shards: they are not measured either.
                 kept = ~perturbation_shaped(arrays.perturbed, np.arange(arrays.n)).any(axis=1)
                 unlabelled += int((~kept).sum())
                 planned.append(plan[kept])

@@ -12,25 +12,16 @@ import io
 import json
 import math
 from dataclasses import dataclass
-from functools import cached_property
 
 import cv2
 import numpy as np
 
 from data_tools.actors import actors_to_ego, light_state
 from data_tools.clips import ClipSpec
-from data_tools.labeling import (
-    LabelingConfig,
-    gt_command_labels,
-    lateral_labels,
-    longitudinal_labels,
-    planned_manoeuvre_labels,
-)
+from data_tools.labeling import LabelingConfig, gt_command_labels, lateral_labels, longitudinal_labels
 from data_tools.lmdrive_source import RouteFiles, SourceError, frame_file
 from lad_drive.constants import (
     CAMERA_VIEWS,
-    EXPERT_FUTURE_KEY,
-    NUM_WAYPOINTS,
     ROAD_BEV_CELLS,
     ROUTE_AHEAD_M,
     SOURCE_FRAME_RATE_HZ,
@@ -66,26 +57,12 @@ class SampleOptions:
     label_source: str = "geometric"
 
 
-def _number(value) -> float:
+def _float(m: dict, key: str) -> float:
+    value = m.get(key)
     try:
         return float(value)
     except (TypeError, ValueError):
         return math.nan
-
-
-def _float(m: dict, key: str) -> float:
-    return _number(m.get(key))
-
-
-def _expert_future(m: dict) -> np.ndarray:
-    """``[NUM_WAYPOINTS, 2]`` of a measurement's ``expert_future`` (NaN where absent, null or malformed)."""
-    out = np.full((NUM_WAYPOINTS, 2), np.nan)
-    points = m.get(EXPERT_FUTURE_KEY)
-    if isinstance(points, list) and len(points) == NUM_WAYPOINTS:
-        for k, p in enumerate(points):
-            if isinstance(p, list | tuple) and len(p) == 2:
-                out[k] = [_number(p[0]), _number(p[1])]
-    return out
 
 
 class RouteArrays:
@@ -106,16 +83,8 @@ class RouteArrays:
         self.junction_distance = distance_to_next_junction(self.gps, self.is_junction)
         # On-policy drives (lad_drive/eval/on_policy.py): ticks the learner drove, not the expert.
         self.perturbed = np.array([bool(m.get("perturbed", False)) for m in measurements], dtype=bool)
-        # Their DAgger labels where the drive recorded them: the expert's path from the frame's state (GNSS).
-        self.expert_future = np.stack([_expert_future(m) for m in measurements]) if n else np.zeros((0, NUM_WAYPOINTS, 2))
-        self._labeling = labeling
         self.geometric = lateral_labels(self.gps, self.theta, self.is_junction, labeling)
         self.longitudinal = longitudinal_labels(self.speed, labeling)
-
-    @cached_property
-    def planned(self) -> np.ndarray | None:
-        """The route plan's manoeuvre per frame (:func:`planned_manoeuvre_labels`); None without a plan."""
-        return planned_manoeuvre_labels(self.measurements, self._labeling.turn_horizon_m)
 
     def check_frames(self, frames: list[int]) -> None:
         """Every frame a clip uses (clip frames and waypoint futures) must have finite required values."""
@@ -271,16 +240,6 @@ def build_sample(clip: ClipSpec, route: RouteFiles, arrays: RouteArrays, opts: S
     shaped = perturbation_shaped(arrays.perturbed, idx)
     mask &= ~shaped
     lateral = np.where(shaped.any(axis=1), -1, lateral)
-    # DAgger labels: a frame the learner shaped is supervised by the expert's path from its state (all its
-    # waypoints, so they are one path) and by the route plan's manoeuvre, when the drive recorded them.
-    relabel = shaped.any(axis=1) & np.isfinite(arrays.expert_future[idx]).all(axis=2).any(axis=1)
-    for i in np.flatnonzero(relabel):
-        t = idx[i]
-        waypoints[i] = gps_to_ego(arrays.expert_future[t], arrays.gps[t], arrays.theta[t])
-        mask[i] = np.isfinite(arrays.expert_future[t]).all(axis=1)
-        if arrays.planned is not None:
-            lateral[i] = arrays.planned[t]
-    waypoints = np.nan_to_num(waypoints)
 
     members: dict[str, bytes] = {}
     lights = np.full(T, -1, dtype=np.int64)

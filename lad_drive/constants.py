@@ -40,9 +40,6 @@ SOURCE_FRAME_RATE_HZ = 10.0
 NUM_WAYPOINTS = 5  # future positions per frame
 WAYPOINT_FRAME_OFFSETS: tuple[int, ...] = (5, 10, 15, 20, 25)  # source frames ahead: 0.5 s spacing, 2.5 s horizon
 WAYPOINT_DT_S = 0.5
-# The measurement key of a DAgger label (on-policy drives, lad_drive/sim/expert_rollout.py): the expert's positions
-# (GNSS, at WAYPOINT_FRAME_OFFSETS) from the frame's state; packing prefers it where the learner shaped the future.
-EXPERT_FUTURE_KEY = "expert_future"
 CLIP_FRAME_INTERVAL = 2  # source frames between clip frames (0.2 s)
 MAX_CLIP_FRAMES = 40  # at most 40 clip frames = 8 s
 # Arc lengths (m) along the planned route, from the car's place on it, of the lane-layout points (route_ahead.npy).

@@ -435,7 +435,7 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
 
     ocfg, gen, split = cfg.on_policy, cfg.data.generate, cfg.data.pack.split
     schedule = {k: v for k, v in _plain(ocfg).items()
-                if k in ("trigger_m", "trigger_deg", "expert_s", "start_after_s", "search_window_m", "expert_labels")}
+                if k in ("trigger_m", "trigger_deg", "expert_s", "start_after_s", "search_window_m")}
     sim = _sim_config(cfg)
     specs = training_routes(sim, str(gen.get("synth_suite") or "train"), int(gen.seed), int(gen.num_routes),
                             split.val_weathers, split.get("val_towns"))

@@ -38,14 +38,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--expert-s", type=float, nargs=2, default=[3.0, 5.0], help="expert stretch length range (s)")
     p.add_argument("--start-after-s", type=float, default=1.0, help="the expert drives the route's first seconds")
     p.add_argument("--search-window-m", type=float, default=25.0, help="route projection search window (m)")
-    p.add_argument("--expert-labels", action="store_true",
-                   help="also record the expert's path from every tick's state (DAgger labels, results §29)")
     a = p.parse_args(argv)
     cfg = load_sim_config()
     split = OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").split
     specs = training_routes(cfg, "train", a.seed, a.routes, split.val_weathers, split.get("val_towns"))
     schedule = {"expert_s": a.expert_s, "start_after_s": a.start_after_s, "trigger_m": a.trigger_m,
-                "trigger_deg": a.trigger_deg, "search_window_m": a.search_window_m, "expert_labels": a.expert_labels}
+                "trigger_deg": a.trigger_deg, "search_window_m": a.search_window_m}
     results = collect_on_policy(a.checkpoint, Path(a.out), specs, cfg, schedule, a.seed, index_offset=a.index_offset,
                                 base=Path(a.base), workers=a.workers)
     print(describe_round(results))

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 from data_tools.samples import perturbation_shaped
-from lad_drive.constants import EXPERT_FUTURE_KEY, WAYPOINT_FRAME_OFFSETS
 from lad_drive.errors import ConfigError
 from lad_drive.eval.on_policy import DeviationTakeover, drive_on_policy, merge_side_files
 from lad_drive.sim.types import Control
@@ -95,32 +94,22 @@ def test_shaped_waypoints_hand_computed():
     ]
 
 
-def _drive_left_steering_learner(root, schedule):
+@pytest.fixture(scope="module")
+def on_policy_root(tmp_path_factory):
+    """One short on-policy drive of a left-steering learner, written as a dataset root (side files included)."""
     from lad_drive.sim import EmbeddedWorld, load_suite
     from lad_drive.sim.config import load_sim_config
 
+    root = tmp_path_factory.mktemp("on_policy") / "routes"
     root.mkdir()
     cfg = load_sim_config()
     cfg.world.max_ticks_factor = 0.1  # a short piece of the route is enough
     cfg.sensors.cameras.width, cfg.sensors.cameras.height = 64, 48
     spec = load_suite("tiny", 0, cfg)[0]
     world, learner = EmbeddedWorld(cfg), SteerLeft()
-    result = drive_on_policy(learner, world, spec, root, cfg, seed=0, index=0, schedule=schedule)
+    result = drive_on_policy(learner, world, spec, root, cfg, seed=0, index=0, schedule=SCHEDULE)
     merge_side_files(root, None, [result])
     return root, result, learner, world.tick_s
-
-
-@pytest.fixture(scope="module")
-def on_policy_root(tmp_path_factory):
-    """One short on-policy drive of a left-steering learner, written as a dataset root (side files included)."""
-    return _drive_left_steering_learner(tmp_path_factory.mktemp("on_policy") / "routes", SCHEDULE)
-
-
-@pytest.fixture(scope="module")
-def labelled_root(tmp_path_factory):
-    """The same drive with ``expert_labels``: every tick also records the expert's path from the car's state."""
-    return _drive_left_steering_learner(tmp_path_factory.mktemp("labelled") / "routes",
-                                        {**SCHEDULE, "expert_labels": True})
 
 
 def test_learner_drives_until_it_deviates_and_its_ticks_lose_their_supervision(on_policy_root):
@@ -165,48 +154,6 @@ def test_packing_drops_the_supervision_the_learner_shaped(on_policy_root, tmp_pa
         assert np.all(clip["lateral_action"][expected.any(axis=1)] == -1)
         checked += int(expected.any())
     assert checked > 0, "some clip holds learner ticks"
-
-
-def _measurements(root, result):
-    return json.loads((root / result["name"] / "measurements_all.json").read_text())
-
-
-def test_expert_labels_leave_the_drive_as_it_was(on_policy_root, labelled_root):
-    plain, labelled = _measurements(*on_policy_root[:2]), _measurements(*labelled_root[:2])
-    assert [(m["gps_x"], m["gps_y"], m["perturbed"]) for m in plain] == \
-        [(m["gps_x"], m["gps_y"], m["perturbed"]) for m in labelled]
-    assert EXPERT_FUTURE_KEY not in plain[0]
-    assert all(len(m[EXPERT_FUTURE_KEY]) == len(WAYPOINT_FRAME_OFFSETS) for m in labelled)
-
-
-def test_packing_supervises_the_learners_frames_with_the_experts_path_and_the_planned_manoeuvre(labelled_root,
-                                                                                               tmp_path):
-    from data_tools.cli import main as lad_data
-    from data_tools.labeling import planned_manoeuvre_labels
-    from lad_drive.data.frames import gps_to_ego
-    from lad_drive.data.reader import read_clips
-
-    root, result, _, _ = labelled_root
-    out = tmp_path / "shards"
-    assert lad_data(["pack", str(root), str(out), "--config", "embedded", "--no-progress"]) == 0
-    measurements = _measurements(root, result)
-    flags = np.array([m["perturbed"] for m in measurements])
-    planned = planned_manoeuvre_labels(measurements, 20.0)
-    relabelled = 0
-    for clip in read_clips(sorted(str(p) for p in out.glob("*.tar")), decode=False):
-        frames = np.asarray(clip["frame_ids"])
-        shaped = perturbation_shaped(flags, frames).any(axis=1)
-        for i in np.flatnonzero(shaped):
-            m = measurements[frames[i]]
-            future = np.array(m[EXPERT_FUTURE_KEY], dtype=np.float64)
-            expected = gps_to_ego(future, np.array([m["gps_x"], m["gps_y"]]), m["theta"])
-            assert clip["waypoint_mask"][i].all(), "every waypoint of the expert's path is a label"
-            np.testing.assert_allclose(clip["waypoints"][i], expected, atol=1e-4)
-            assert clip["lateral_action"][i] == planned[frames[i]]
-            relabelled += 1
-        tail = frames[:, None] + np.array(WAYPOINT_FRAME_OFFSETS)[None] <= len(flags) - 1
-        assert np.array_equal(clip["waypoint_mask"][~shaped], tail[~shaped]), "the expert's own frames as before"
-    assert relabelled > 0, "some clip holds learner ticks"
 
 
 def test_aggregate_root_lists_the_base_routes_then_the_new_ones_and_leaves_base_alone(tmp_path):

@@ -8,8 +8,7 @@ after it: the agent drives (its ticks flagged ``perturbed``, so packing drops th
 shape) until the car is a little off its route, then the expert drives a few seconds from there and hands back.
 The expert's stretches are the demonstrations: how the expert recovers from the learner's first small mistakes.
 A takeover on a clock instead (§18) let wrong turns run on to other roads and cost route completion; two rounds
-of this one gain DS (§19). With ``expert_labels`` every tick also records the expert's path from the car's own
-state (:mod:`lad_drive.sim.expert_rollout`), and packing supervises the learner's frames with it: DAgger's label.
+of this one gain DS (§19).
 """
 
 from __future__ import annotations
@@ -26,7 +25,6 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from lad_drive.atomic import write_json_atomic
-from lad_drive.constants import EXPERT_FUTURE_KEY
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 from lad_drive.sim.types import RouteSpec
@@ -65,15 +63,9 @@ class DeviationTakeover:
         return True
 
 
-def _future_entry(points: np.ndarray) -> list:
-    """The measurement entry of an expert rollout: [gps_x, gps_y] per waypoint, null where the route ended."""
-    return [[float(x), float(y)] if np.isfinite(x) and np.isfinite(y) else None for x, y in points]
-
-
 def drive_on_policy(agent, world, spec: RouteSpec, root: Path, cfg, seed: int, index: int, schedule: Mapping) -> dict:
     """Drive one route under :class:`DeviationTakeover` and write its folder; return its side-file entries."""
     from lad_drive.sim.collect import record_route
-    from lad_drive.sim.expert_rollout import expert_future
 
     t0 = time.perf_counter()
     agent.reset(stable_seed("on_policy_noise", seed, spec.route_id))
@@ -81,20 +73,13 @@ def drive_on_policy(agent, world, spec: RouteSpec, root: Path, cfg, seed: int, i
     takeovers = DeviationTakeover(schedule, world.tick_s, schedule_seed)
     agent_ticks = 0
 
-    expert_labels = bool(schedule.get("expert_labels", False))
-
     def learner_or_expert(obs):
         nonlocal agent_ticks
-        # Before the tick's expert_control(): the rollout starts from the controller state this tick starts with.
-        label = _future_entry(expert_future(world)) if expert_labels else None
         expert = world.expert_control()  # every tick: the expert's speed controller keeps its state
         learner = agent.step(obs, timestamp=obs.tick * world.tick_s)
         agent_drives = takeovers.agent_drives_now(world)
         agent_ticks += int(agent_drives)
-        extra = {"perturbed": bool(agent_drives)}
-        if expert_labels:
-            extra[EXPERT_FUTURE_KEY] = label
-        return (learner if agent_drives else expert), extra
+        return (learner if agent_drives else expert), {"perturbed": bool(agent_drives)}
 
     entries, _ = record_route(world, spec, root, cfg, seed, index, learner_or_expert,
                               lambda recording, record: recording.num_frames >= int(cfg.recorder.min_route_frames))

@@ -164,17 +164,13 @@ class EmbeddedWorld:
     def max_ticks(self) -> int:
         return int(math.ceil(float(self.cfg.world.max_ticks_factor) * self.monitor.timeout_s / self.tick_s))
 
-    def expert(self) -> Expert:
-        """This route's privileged expert, made on first use (its speed controller keeps state across ticks)."""
+    def expert_control(self) -> Control:
         if self._expert is None:
             self._expert = Expert(self.cfg.expert, self.cfg.world.ego, self.scene.route, self.tick_s)
-        return self._expert
-
-    def expert_control(self) -> Control:
         light = self.lights.next_on_route(self.progress, float(self.cfg.world.traffic_lights.affect_distance_m))
         light_ahead = None if light is None else (light.light_id, float(light.route_s),
                                                   self.lights.state(light, self.monitor.game_time))
-        return self.expert().act(self.ego.position, float(self.ego.heading), float(self.ego.speed), self.progress,
+        return self._expert.act(self.ego.position, float(self.ego.heading), float(self.ego.speed), self.progress,
                                 self.traffic + self._present_crossers(), light_ahead)
 
     @property

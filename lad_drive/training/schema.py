@@ -80,4 +80,3 @@ class OnPolicyConfig:
     search_window_m: float = MISSING
     index_offset: int = MISSING
     workers: int = MISSING
-    expert_labels: bool = MISSING
