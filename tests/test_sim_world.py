@@ -151,3 +151,13 @@ def test_the_world_config_is_typed_a_misspelt_or_mistyped_key_names_itself():
     with pytest.raises(ConfigError, match="max_sped_mps"):
         EmbeddedWorld(tree)
     assert as_sim_config({"sim": OmegaConf.to_container(load_sim_config(SMALL))}) == load_sim_config(SMALL)
+
+
+def test_route_points_by_arc_length_clamp_at_both_ends(world):
+    """``RoutePath.at`` (one arc length) and ``indices`` (many, for the expert's hazard check) name the same
+    points: the first point at or beyond ``s``, the first or last point outside the route."""
+    world.reset(straight_route())
+    route = world.scene.route
+    s = np.array([-5.0, 0.0, 0.3, 10.0, route.length, route.length + 50.0])
+    assert route.indices(s).tolist() == [route.at(v) for v in s]
+    assert route.at(-5.0) == 0 and route.at(route.length + 50.0) == len(route.s) - 1
