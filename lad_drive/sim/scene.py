@@ -117,7 +117,7 @@ class RoutePath:
 
     def at(self, s: float) -> int:
         """Index of the route point at arc length ``s`` (clamped)."""
-        return min(int(np.searchsorted(self.s, s)), len(self.s) - 1)  # the expert asks ~20x per tick: no np.clip
+        return min(int(np.searchsorted(self.s, s)), len(self.s) - 1)  # several calls per tick: no np.clip
 
     def indices(self, s: np.ndarray) -> np.ndarray:
         """:meth:`at` of every arc length in ``s``."""
