@@ -1,6 +1,7 @@
 # Entry point of `lad-train` (Hydra). Groups are composed in this order, then the experiment delta,
 # then local overrides and debug presets (lightning-hydra-template order).
 defaults:
+  - train_schema     # lad_drive/schemas/__init__.py TrainConfig: this file's own sections typed
   - paths: default
   - data: embedded
   - model: tiny

@@ -12,6 +12,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from lad_drive import schemas
+
 # `conf/` sits at the repository root next to the packages (editable install). LAD_CONFIG_DIR overrides.
 CONF_DIR = Path(os.environ.get("LAD_CONFIG_DIR", Path(__file__).resolve().parents[1] / "conf"))
 
@@ -61,6 +63,7 @@ def _register_resolvers() -> None:
 
 
 _register_resolvers()
+schemas.register()  # conf/ files name their schema in their defaults list: it must be in the store first
 
 
 def select(cfg: Any, dotted: str, default: Any = None) -> Any:
@@ -85,12 +88,49 @@ def select(cfg: Any, dotted: str, default: Any = None) -> Any:
 
 
 def compose(overrides: list[str] | None = None, config_name: str = "train") -> DictConfig:
-    """Compose a config from ``conf/`` outside of a Hydra app (tests, notebooks, benchmarks)."""
+    """Compose a config from ``conf/`` outside of a Hydra app (tests, notebooks, benchmarks), checked against the
+    schemas like ``lad-train``'s: a wrong type, an unknown key or an unknown option is a one-line ConfigError."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
+    from hydra.errors import HydraException
 
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
+    from lad_drive.errors import ConfigError
+
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
+    except HydraException as exc:
+        cause = exc.__cause__ or exc
+        key = getattr(cause, "full_key", None)
+        raise ConfigError(f"{str(cause).splitlines()[0]}{f' (key {key})' if key else ''}") from exc
+    check_schema_keys(cfg)
+    return cfg
+
+
+def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:
+    """Dotted keys under a schema-typed section that its dataclass does not declare. Hydra's ``+key=value``
+    appends with ``force_add`` and so bypasses the schema; ``dict[str, Any]`` fields and untyped sections hold any
+    key."""
+    import dataclasses
+
+    schema = OmegaConf.get_type(node)
+    fields = {f.name for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else None
+    found = []
+    for key in node.keys():
+        if fields is not None and key not in fields:
+            found.append(f"{prefix}{key}")
+        elif isinstance(child := node._get_node(key), DictConfig) and not child._is_missing() and not child._is_none():
+            found += unknown_keys(child, f"{prefix}{key}.")
+    return found
+
+
+def check_schema_keys(cfg: DictConfig) -> None:
+    """A ConfigError naming every key an override added where a schema types the section (``+pretrain.lane_points=5``,
+    a target taken out, would otherwise be added silently and read by nothing)."""
+    from lad_drive.errors import ConfigError
+
+    if found := unknown_keys(cfg):
+        raise ConfigError(f"unknown config keys {found}: not in their schema (lad_drive/schemas/)")
 
 
 def compose_groups(overrides: list[str]) -> DictConfig:
@@ -141,7 +181,7 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
     is the base, then with ``overrides`` (see :func:`merge_dotlist`). Files other than the base are deltas: they
     state only what they change, and lists are replaced whole. ``base=None`` loads the named file alone.
 
-    ``schema`` (a structured-config dataclass, e.g. lad_drive.agent.schema.AgentConfig) is merged under everything:
+    ``schema`` (a structured-config dataclass, e.g. lad_drive.schemas.agent.AgentConfig) is merged under everything:
     a key it does not know or a value of the wrong type is then an error naming the key.
 
     Every problem is a one-line ConfigError naming ``what`` (default: the group) and, for an unknown name, the

@@ -32,7 +32,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from lad_drive.config import merge_onto_schema
+from lad_drive.config import check_schema_keys
 from lad_drive.errors import ConfigError
 from lad_drive.fingerprints import clear_stamp, digest, is_current, sha256_file, write_stamp
 
@@ -96,28 +96,15 @@ def _plain(node) -> Any:
 
 
 def _write_config(cfg: DictConfig, state: PipelineState) -> str:
-    """Check the typed sections, then write the fully resolved config next to the run (Hydra also keeps the
-    unresolved one)."""
-    check_typed_sections(cfg)
+    """Check that no override added a key a schema does not declare (Hydra composed the config onto the schemas,
+    lad_drive/schemas/), then write the fully resolved config next to the run (Hydra also keeps the unresolved
+    one): resolving it checks every interpolated value against its type."""
+    check_schema_keys(cfg)
     run_dir = Path(cfg.paths.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "resolved_config.yaml"
     path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     return str(path)
-
-
-def check_typed_sections(cfg: DictConfig) -> None:
-    """The resolved ``data``, ``model``, ``pretrain``, ``on_policy`` and ``optim`` sections against their schemas
-    (lad_drive/data/schema.py, lad_drive/models/schema.py, lad_drive/training/schema.py): a wrong type or an
-    unknown key (a user's dataset or model file, a stale override) is a ConfigError naming the key before any
-    stage runs."""
-    from lad_drive.data.schema import DataConfig
-    from lad_drive.models.schema import ModelConfig
-    from lad_drive.training.schema import OnPolicyConfig, Optim, PretrainConfig
-
-    for section, schema in (("data", DataConfig), ("model", ModelConfig), ("pretrain", PretrainConfig),
-                            ("on_policy", OnPolicyConfig), ("optim", Optim)):
-        merge_onto_schema(schema, OmegaConf.to_container(cfg[section], resolve=True), section)
 
 
 # --- data ------------------------------------------------------------------------------------------------

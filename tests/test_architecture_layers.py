@@ -18,17 +18,18 @@ ROOT = Path(__file__).resolve().parents[1]
 FLOORS = {
     "lad_drive": 0, "lad_drive.constants": 0, "lad_drive.errors": 0, "lad_drive.config": 0, "lad_drive.seeding": 0,
     "lad_drive.fingerprints": 0, "lad_drive.subcommands": 0, "lad_drive.parts": 0, "lad_drive.atomic": 0,
+    "lad_drive.schemas": 0,
     "lad_drive.data": 1,
     "lad_drive.models": 2,
     "lad_drive.training": 3, "lad_drive.eval": 3, "lad_drive.agent": 3, "lad_drive.sim": 3,
     "data_tools": 4,
     "lad_drive.pipeline": 5, "lad_drive.cli": 5, "lad_drive.reproduce": 5,
 }
-# The only imports between siblings of one floor: the config raises ConfigError; stamps are written atomically;
+# The only imports between siblings of one floor: the config raises ConfigError and stores the schemas; stamps are written atomically;
 # training logs the evaluation metrics and plots; the closed loop drives the agent in the world, whose observation
 # types the agent reads; `lad-train` runs the pipeline; the study sweeps it.
 SIBLING_ARROWS = {
-    ("lad_drive.config", "lad_drive.errors"), ("lad_drive.parts", "lad_drive.errors"),
+    ("lad_drive.config", "lad_drive.errors"), ("lad_drive.config", "lad_drive.schemas"), ("lad_drive.parts", "lad_drive.errors"),
     ("lad_drive.fingerprints", "lad_drive.atomic"),
     ("lad_drive.training", "lad_drive.eval"),
     ("lad_drive.eval", "lad_drive.agent"), ("lad_drive.eval", "lad_drive.sim"), ("lad_drive.agent", "lad_drive.sim"),

@@ -12,7 +12,6 @@ from omegaconf import OmegaConf
 
 from lad_drive.config import CONF_DIR, compose, cpu_precision, experiment_names, select
 from lad_drive.errors import ConfigError
-from lad_drive.pipeline import check_typed_sections
 
 EXPERIMENTS = experiment_names()
 
@@ -30,7 +29,9 @@ def test_experiment_composes_and_resolves(experiment, lad_env):
     assert resolved["paths"]["run_dir"].startswith(str(lad_env / "outputs"))
     for key in ("data", "model", "trainer", "logger", "callbacks"):
         assert key in resolved
-    check_typed_sections(cfg)  # its data and model sections match their schemas
+    # composed onto the schemas (lad_drive/schemas/): every key they declare has a value, none is left ``???``
+    assert "???" not in OmegaConf.to_yaml(cfg)
+    assert OmegaConf.get_type(cfg.model).__name__ == "ModelConfig" and OmegaConf.get_type(cfg.data).__name__ == "DataConfig"
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -158,7 +159,7 @@ def test_conf_files_are_read_by_the_one_loader():
 
 
 def test_the_agent_config_is_typed_a_misspelt_key_or_a_wrong_type_names_the_key():
-    """conf/agent/ is merged onto lad_drive/agent/schema.py: values keep their types, mistakes fail at load time."""
+    """conf/agent/ is merged onto lad_drive/schemas/agent.py: values keep their types, mistakes fail at load time."""
     from lad_drive.agent.config import as_agent_config, load_agent_config
 
     cfg = load_agent_config("default", ["controller.steer_scale=0.9"])
@@ -205,35 +206,40 @@ def test_the_pipeline_sizes_onednns_kernel_cache_unless_the_environment_does(mon
     assert os.environ[ONEDNN_CACHE_VARIABLE] == "2048"
 
 
-def test_the_data_section_is_typed_a_wrong_type_or_a_user_files_unknown_key_names_the_key(lad_env):
-    """lad-train's config stage checks the resolved ``data`` section (lad_drive/data/schema.py) before any stage:
-    Hydra's struct mode stops an override of an unknown key, the schema also a wrong type or a key that a user's
-    own dataset file adds."""
-    with pytest.raises(ConfigError, match=r"data config: .*could not be converted to Integer \(key batch_size\)"):
-        check_typed_sections(compose(["experiment=tiny", "data.batch_size=four"]))
-    cfg = compose(["experiment=tiny"])
-    OmegaConf.update(cfg, "data.features.augment.yaw_probability", 0.5, force_add=True)
-    with pytest.raises(ConfigError, match="yaw_probability"):
-        check_typed_sections(cfg)
+def test_the_data_section_is_typed_a_wrong_type_or_an_added_key_names_the_key(lad_env):
+    """conf/data files extend lad_drive/schemas/data.py (``defaults: [schema, ...]``): composing checks every
+    type, and a key that ``+data...=`` adds (Hydra's ``+`` bypasses the schema) is named too."""
+    with pytest.raises(ConfigError, match=r"could not be converted to Integer \(key data.batch_size\)"):
+        compose(["experiment=tiny", "data.batch_size=four"])
+    with pytest.raises(ConfigError, match="data.features.augment.yaw_probability"):
+        compose(["experiment=tiny", "+data.features.augment.yaw_probability=0.5"])
 
 
-def test_the_model_section_is_typed_too(lad_env):
-    """The same check for ``model`` (lad_drive/models/schema.py): every model file (tiny, smol, paper) and every
-    experiment's changes fit it (test_experiment_composes_and_resolves), a wrong type does not."""
-    with pytest.raises(ConfigError, match=r"model config: .*could not be converted to Integer \(key diffusion.d_model\)"):
-        check_typed_sections(compose(["experiment=tiny", "model.diffusion.d_model=big"]))
-    for model in ("paper", "smol"):
-        check_typed_sections(compose([f"model={model}"]))
+def test_the_model_section_is_typed_with_one_schema_per_vision_encoder(lad_env):
+    """The same for ``model`` (lad_drive/schemas/model.py): every model file (tiny, smol, paper) and every
+    experiment's changes fit it (test_experiment_composes_and_resolves), a wrong type does not. The vision
+    encoder is a subgroup (conf/model/vision_encoder/{small,lmdrive}.yaml), each kind typed by its own dataclass:
+    a composed config carries exactly its encoder's keys, and one kind's key on the other is an error."""
+    with pytest.raises(ConfigError, match=r"could not be converted to Integer \(key model.diffusion.d_model\)"):
+        compose(["experiment=tiny", "model.diffusion.d_model=big"])
+    tiny, paper = compose(["model=tiny"]).model.vision_encoder, compose(["model=paper"]).model.vision_encoder
+    assert (tiny.kind, paper.kind) == ("small", "lmdrive")
+    assert "camera_grids" in tiny and "rgb_backbone" not in tiny and "stages" not in tiny.lidar
+    assert "rgb_backbone" in paper and "camera_grids" not in paper and "stages" in paper.lidar
+    assert compose(["model/vision_encoder=lmdrive"]).model.vision_encoder.kind == "lmdrive"
+    with pytest.raises(ConfigError, match="rgb_backbone"):
+        compose(["model=tiny", "model.vision_encoder.rgb_backbone=resnet50d"])
 
 
 def test_the_pretrain_on_policy_and_optim_sections_are_typed_a_stale_key_is_named(lad_env):
-    """``pretrain`` (lad_drive/training/schema.py) too: ``+pretrain.lane_points=5`` — a target taken out — would
-    otherwise be added silently and read by nothing."""
-    with pytest.raises(ConfigError, match="lane_points"):
-        check_typed_sections(compose(["experiment=tiny", "+pretrain.lane_points=5"]))
-    with pytest.raises(ConfigError, match=r"pretrain config: .*\(key epochs\)"):
-        check_typed_sections(compose(["experiment=tiny", "pretrain.epochs=two"]))
-    with pytest.raises(ConfigError, match=r"on_policy config: .*\(key rounds\)"):
-        check_typed_sections(compose(["experiment=tiny", "on_policy.rounds=two"]))
-    with pytest.raises(ConfigError, match=r"optim config: .*\(key lr\)"):
-        check_typed_sections(compose(["experiment=tiny", "optim.lr=fast"]))
+    """conf/train.yaml extends lad_drive/schemas TrainConfig, whose ``pretrain``, ``on_policy`` and ``optim`` are
+    typed: ``+pretrain.lane_points=5`` — a target taken out — would otherwise be added silently and read by
+    nothing. ``lad-train`` runs the same key check at its config stage."""
+    with pytest.raises(ConfigError, match="pretrain.lane_points"):
+        compose(["experiment=tiny", "+pretrain.lane_points=5"])
+    with pytest.raises(ConfigError, match=r"\(key pretrain.epochs\)"):
+        compose(["experiment=tiny", "pretrain.epochs=two"])
+    with pytest.raises(ConfigError, match=r"\(key on_policy.rounds\)"):
+        compose(["experiment=tiny", "on_policy.rounds=two"])
+    with pytest.raises(ConfigError, match=r"\(key optim.lr\)"):
+        compose(["experiment=tiny", "optim.lr=fast"])

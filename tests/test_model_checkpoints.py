@@ -99,7 +99,7 @@ def test_missing_key_is_listed(encoder):
 
 
 def test_llava_folder_keys_load_and_extras_are_ignored_by_name(paper_cfg):
-    arch = {k: v for k, v in paper_cfg.llm.architecture.items()}
+    arch = {k: v for k, v in paper_cfg.llm.architecture.items() if v is not None}  # rope_theta None: the default
     with torch.device("meta"):
         llm = LlamaModel(LlamaConfig(vocab_size=32001, **arch))
     state = {**random_state("llava_v15_7b_llama", "meta"), **random_state("llava_v15_7b_extra_keys", "meta")}
@@ -112,7 +112,7 @@ def test_llava_folder_keys_load_and_extras_are_ignored_by_name(paper_cfg):
 
 def test_local_llama_folder_round_trip(tmp_path):
     cfg = tiny_cfg(["model.llm.source=pretrained", f"model.llm.path={tmp_path}"]).llm
-    arch = {k: v for k, v in cfg.architecture.items()}
+    arch = {k: v for k, v in cfg.architecture.items() if v is not None}  # rope_theta None: LlamaConfig's default
     torch.manual_seed(0)
     source = LlamaForCausalLM(LlamaConfig(vocab_size=50, **arch))
     source.save_pretrained(tmp_path)

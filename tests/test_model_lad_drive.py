@@ -211,12 +211,11 @@ def test_predict_runs_in_eval_mode_and_gives_back_the_mode_it_found(model, batch
 
 
 def test_a_model_config_saved_before_the_qformer_attention_key_builds_with_sdpa():
-    from omegaconf import OmegaConf, open_dict
+    from omegaconf import OmegaConf
 
     from lad_drive.models import WordTokenizer, build_model
 
-    cfg = tiny_cfg()
-    with open_dict(cfg):
-        del cfg.qformer["attn_implementation"]
-    old = build_model(OmegaConf.create(OmegaConf.to_container(cfg)), tokenizer=WordTokenizer.from_texts(["go"], max_length=8))
+    cfg = OmegaConf.to_container(tiny_cfg())  # a plain tree, as a checkpoint carries it
+    del cfg["qformer"]["attn_implementation"]
+    old = build_model(OmegaConf.create(cfg), tokenizer=WordTokenizer.from_texts(["go"], max_length=8))
     assert old.qformer.qformer.config._attn_implementation == "sdpa"

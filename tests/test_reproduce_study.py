@@ -63,7 +63,7 @@ def test_bad_study_input_is_a_one_line_config_error():
         load_study_config("default", ["tables.table3.rows=[[table3_nope,x]]"])
     with pytest.raises(ConfigError, match="multiple of 3"):
         load_study_config("default", ["multimodal.num_routes=4"])
-    # The study config is typed (lad_drive/reproduce/schema.py): a misspelt key or a wrong type names the key.
+    # The study config is typed (lad_drive/schemas/reproduce.py): a misspelt key or a wrong type names the key.
     with pytest.raises(ConfigError, match=r"Key 'seed' not in 'StudyConfig' \(key seed\)"):
         load_study_config("default", ["seed=[1]"])
     with pytest.raises(ConfigError, match=r"converted to Integer \(key multimodal\.num_routes\)"):

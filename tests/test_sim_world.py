@@ -135,7 +135,7 @@ def test_same_route_same_seed_gives_identical_observations():
 
 
 def test_the_world_config_is_typed_a_misspelt_or_mistyped_key_names_itself():
-    """conf/sim is merged onto lad_drive/sim/schema.py: a wrong key fails at load time, not routes into a suite;
+    """conf/sim is merged onto lad_drive/schemas/sim.py: a wrong key fails at load time, not routes into a suite;
     a plain dict tree (a composed config, a worker's copy) is checked the same way when a world is built."""
     from omegaconf import OmegaConf
 

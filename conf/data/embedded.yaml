@@ -1,5 +1,6 @@
 # The embedded default dataset: routes collected in the highway-env world, packed into clip shards.
 defaults:
+  - schema                            # lad_drive/schemas/data.py DataConfig: every key typed
   # `data.pack` IS the pack config the pipeline packs with (conf/pack/default.yaml, then the embedded delta, with
   # conf/labeling/default.yaml under `labeling`): `lad-data pack --config embedded` composes the same files the
   # same way, so `lad-train data.pack.cameras.front_crop=96` and a hand-run pack agree.

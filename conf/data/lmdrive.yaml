@@ -1,5 +1,6 @@
 # The LMDrive / GraphPilot dataset packed with `lad-data pack $LAD_DATASET_ROOT ${paths.data_dir}/lmdrive/shards`.
 defaults:
+  - schema                            # lad_drive/schemas/data.py DataConfig: every key typed
   - /pack@pack: [default]             # `data.pack` is the pack config (paper sizes), labeling under `labeling`
   - /labeling@pack.labeling: default
   - /anchors@anchors: default           # conf/anchors/default.yaml, as `lad-data anchors` reads it

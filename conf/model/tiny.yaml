@@ -1,34 +1,14 @@
 # CPU-sized LAD-Drive: same architecture as the paper config, small widths, random-initialised LLM.
 # Every key is documented in docs/model.md; experiments override them (e.g. model.kind=regression).
+defaults:
+  - schema                   # lad_drive/schemas/model.py ModelConfig: every key typed
+  - vision_encoder: small    # conf/model/vision_encoder/: small (CPU) | lmdrive (memfuser, paper)
+  - _self_
+
 name: lad_drive_tiny
 kind: diffusion              # diffusion (LAD-Drive) | regression (LMDrive heads, Table 3 rows 1-2)
 init_from: null              # LMDrive instruction-finetuned checkpoint: ln_vision, query_tokens, Q-Former and llm_proj
                              # start from it when training starts from scratch (paper §IV-B; paper-sized model only)
-
-vision_encoder:
-  kind: small                # small (CPU) | lmdrive (memfuser, paper)
-  checkpoint: null           # LMDrive encoder weights (lmdrive kind only)
-  require_checkpoint: false
-  frozen: true
-  chunk_size: 64             # frames per encoder call (bounds memory)
-  embed_dim: 64
-  views: [front, left, right, rear, center]
-  camera_grids: {front: 2, left: 1, right: 1, rear: 1, center: 1}   # tokens per view = grid^2
-  camera_widths: [16, 32, 64]
-  camera_kernels_strides: [[5, 4], [3, 2], [3, 2]]
-  lidar_grid: 4
-  num_heads: 4
-  ffn_dim: 128
-  dropout: 0.0
-  init_std: 0.02
-  lidar:
-    bn_eps: 1.0e-3
-    bn_momentum: 0.01
-    pillars:
-      range_lo: [-16.0, -32.0]   # ego frame (x forward, y left), metres
-      range_hi: [48.0, 32.0]
-      pixels_per_meter: 0.5
-      point_features: [16]
 
 qformer:
   hidden_size: 128

@@ -15,8 +15,8 @@ AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_
 
 def load_agent_config(name: str = "default", overrides: Sequence[str] | None = None) -> DictConfig:
     """``conf/agent/default.yaml``, merged with ``conf/agent/<name>.yaml`` and dotlist ``overrides``, on the typed
-    schema (lad_drive/agent/schema.py: a misspelt key or a wrong type is a ConfigError naming it)."""
-    from lad_drive.agent.schema import AgentConfig
+    schema (lad_drive/schemas/agent.py: a misspelt key or a wrong type is a ConfigError naming it)."""
+    from lad_drive.schemas.agent import AgentConfig
 
     return load_group("agent", name, overrides, schema=AgentConfig)
 
@@ -32,7 +32,7 @@ def as_agent_config(cfg: Any) -> DictConfig:
     if not isinstance(cfg, DictConfig):
         cfg = OmegaConf.create(cfg)
     if "agent" in cfg and "controller" not in cfg:
-        cfg = cfg.agent
+        return as_agent_config(cfg.agent)  # a full config: its agent section (null where it changes nothing)
     unknown = sorted(set(cfg.keys()) - set(AGENT_SECTIONS) - {"carla"})
     if unknown:
         raise ConfigError(f"agent config: unknown section(s) {unknown}; known: {list(AGENT_SECTIONS)}")

@@ -26,7 +26,7 @@ FOLDER_ONLY_KEYS = ("head_dim", "rope_parameters", "rope_scaling")
 
 def llama_config(cfg, vocab_size: int, pad_token_id: int) -> LlamaConfig:
     """LlamaConfig from the folder's ``config.json`` (pretrained) or from ``model.llm.architecture`` (random)."""
-    arch = {k: cfg.architecture[k] for k in ARCHITECTURE_KEYS if k in cfg.architecture}
+    arch = {k: cfg.architecture[k] for k in ARCHITECTURE_KEYS if cfg.architecture.get(k) is not None}
     if cfg.source == "pretrained":
         folder = llm_folder(cfg)
         if folder is not None:

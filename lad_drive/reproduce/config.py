@@ -17,10 +17,10 @@ def load_study_config(name_or_path: str | Path = BASE_NAME, overrides: Sequence[
     """``conf/reproduce/default.yaml``, merged with ``<name>.yaml`` (unless it is the default) and dotlist overrides.
 
     Lists (table rows, seeds, suites, overrides) are replaced, not concatenated, so a variant states them whole.
-    Everything is merged onto the typed schema (lad_drive/reproduce/schema.py): a misspelt key or a wrong type is a
+    Everything is merged onto the typed schema (lad_drive/schemas/reproduce.py): a misspelt key or a wrong type is a
     ConfigError naming the key.
     """
-    from lad_drive.reproduce.schema import StudyConfig
+    from lad_drive.schemas.reproduce import StudyConfig
 
     cfg = load_group("reproduce", name_or_path, overrides, base=BASE_NAME, what="study", schema=StudyConfig)
     validate_study_config(cfg)

@@ -52,9 +52,8 @@ def _agent_section(study_dir: Path, run: P.StudyRun) -> dict | None:
     resolved = P.run_dir(study_dir, run) / "resolved_config.yaml"
     if not resolved.is_file():
         return None
-    cfg = OmegaConf.load(resolved)
-    section = OmegaConf.to_container(cfg.agent, resolve=False) if "agent" in cfg else {}
-    return section or None
+    section = OmegaConf.load(resolved).get("agent")  # null where the experiment leaves conf/agent as it is
+    return (OmegaConf.to_container(section, resolve=False) or None) if section is not None else None
 
 
 def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = False,

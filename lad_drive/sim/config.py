@@ -19,9 +19,9 @@ def load_sim_config(overrides: Sequence[str] | None = None) -> DictConfig:
 
 
 def typed_sim_config(cfg: DictConfig) -> DictConfig:
-    """``cfg`` (the five parts) merged onto the schema (``lad_drive/sim/schema.py``): an unknown key or a wrong
+    """``cfg`` (the five parts) merged onto the schema (``lad_drive/schemas/sim.py``): an unknown key or a wrong
     type is a ConfigError naming the key; an override merged onto the result is checked the same way."""
-    from lad_drive.sim.schema import SimConfig
+    from lad_drive.schemas.sim import SimConfig
 
     if OmegaConf.get_type(cfg) is SimConfig:  # checked already (a world is built per route: ~50 ms saved each)
         return cfg

@@ -1,7 +1,7 @@
 """Vision encoders: LMDrive's memfuser (paper) and a small CPU encoder with the same interface.
 
 Both map one batch of frames (cameras, LiDAR, speed) to ``[F, N, C]`` tokens; :func:`build_vision_encoder` picks
-one from ``model.vision_encoder.kind``.
+one from ``model.vision_encoder.kind`` (the ``model/vision_encoder`` config subgroup: small | lmdrive).
 """
 
 from __future__ import annotations

@@ -1,9 +1,8 @@
 """The typed shape of the ``pretrain`` (the encoder's perception pretraining), ``on_policy`` (DAgger rounds) and
-``optim`` sections of ``conf/train.yaml``.
+``optim`` sections of ``conf/train.yaml``, fields of :class:`lad_drive.schemas.TrainConfig`.
 
-Checked with ``data`` and ``model`` before the first stage runs (``lad_drive/pipeline.py``,
-:func:`~lad_drive.pipeline.check_typed_sections`), so ``+pretrain.lane_points=5`` — a target that was taken out —
-or ``pretrain.epochs=two`` fails at once, naming the key, instead of being silently ignored.
+``pretrain.epochs=two`` fails when the config is composed; ``+pretrain.lane_points=5`` — a target that was taken
+out — fails at the config stage (:func:`lad_drive.config.check_schema_keys`) instead of being silently ignored.
 """
 
 from __future__ import annotations

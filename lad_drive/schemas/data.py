@@ -1,8 +1,8 @@
 """The typed shape of a dataset config (``conf/data/``): every key with its type, no values.
 
-``lad-train`` checks its resolved ``data`` section against :class:`DataConfig` before the first stage runs
-(``lad_drive/pipeline.py``, the config stage), so ``data.batch_size=four`` or a misspelt key in a user's dataset
-file fails at once, naming the key, instead of inside a data-loader worker an hour later. The ``pack`` and
+``conf/data/*.yaml`` extend :class:`DataConfig` (stored as ``data/schema``, lad_drive/schemas/__init__.py), so
+``data.batch_size=four`` or a misspelt key in a user's dataset file fails when the config is composed, naming the
+key, instead of inside a data-loader worker an hour later. The ``pack`` and
 ``anchors`` sections are the data tools' own configs, typed where those tools read them
 (``data_tools/pack_schema.py``; ``lad-data anchors``).
 """

@@ -1,10 +1,11 @@
 """The typed shape of a model config (``conf/model/``: tiny, smol, paper): every section and key with its type.
 
-``lad-train`` checks its resolved ``model`` section against :class:`ModelConfig` at the config stage
-(``lad_drive/pipeline.py``), so ``model.diffusion.d_model=big`` or a misspelt key in a user's model file fails
-before any stage runs. A checkpoint's own model config is *not* merged onto it: checkpoints carry the config they
-were trained with, and the code reads keys added since with their defaults. The vision encoder's section is the
-union of both encoders' keys (``kind: small`` for the embedded default, ``kind: lmdrive`` for the paper's).
+``conf/model/tiny.yaml`` extends :class:`ModelConfig` (stored as ``model/schema``, lad_drive/schemas/__init__.py),
+so ``model.diffusion.d_model=big`` or a misspelt key in a user's model file fails when the config is composed.
+The vision encoder is a subgroup with one dataclass per kind (``conf/model/vision_encoder/small.yaml`` extends
+:class:`SmallVisionEncoder`, ``lmdrive.yaml`` :class:`LMDriveVisionEncoder`): a config holds its encoder's keys
+only. A checkpoint's own model config is *not* merged onto it: checkpoints carry the config they were trained
+with, and the code reads keys added since with their defaults.
 """
 
 from __future__ import annotations
@@ -26,14 +27,21 @@ class Pillars:
 @dataclass
 class LidarBranch:
     pillars: Pillars = field(default_factory=Pillars)
-    bn_eps: float = MISSING  # small encoder
+    bn_eps: float = MISSING
     bn_momentum: float = MISSING
-    stages: list[Any] = MISSING  # LMDrive's encoder: [[width, blocks], ...]
+
+
+@dataclass
+class LMDriveLidarBranch(LidarBranch):
+    stages: list[Any] = MISSING  # [[width, blocks], ...]
     upsample_width: int = MISSING
 
 
 @dataclass
 class VisionEncoder:
+    """The keys both encoders read; each kind is a file of ``conf/model/vision_encoder/`` typed by its own
+    subclass, so a composed config carries exactly its encoder's keys."""
+
     kind: str = MISSING  # small | lmdrive
     checkpoint: str | None = MISSING
     require_checkpoint: bool = MISSING
@@ -44,14 +52,25 @@ class VisionEncoder:
     num_heads: int = MISSING
     ffn_dim: int = MISSING
     dropout: float = MISSING
+
+
+@dataclass
+class SmallVisionEncoder(VisionEncoder):
+    """``vision_encoder: small`` (lad_drive/models/vision/small.py)."""
+
     lidar: LidarBranch = field(default_factory=LidarBranch)
-    # kind: small
     camera_grids: dict[str, int] = field(default_factory=dict)
     camera_widths: list[int] = MISSING
     camera_kernels_strides: list[Any] = MISSING  # [[kernel, stride], ...]
     lidar_grid: int = MISSING
     init_std: float = MISSING
-    # kind: lmdrive
+
+
+@dataclass
+class LMDriveVisionEncoder(VisionEncoder):
+    """``vision_encoder: lmdrive`` (lad_drive/models/vision/memfuser.py)."""
+
+    lidar: LMDriveLidarBranch = field(default_factory=LMDriveLidarBranch)
     rgb_backbone: str = MISSING
     rgb_feature_index: int = MISSING
     bev_crop: list[int] = MISSING
@@ -88,7 +107,7 @@ class LLMArchitecture:
     num_key_value_heads: int = MISSING
     rms_norm_eps: float = MISSING
     max_position_embeddings: int = MISSING
-    rope_theta: float = MISSING  # absent: the LLaMA default
+    rope_theta: float | None = None  # None: the LLaMA default
 
 
 @dataclass
@@ -224,7 +243,7 @@ class ModelConfig:
     name: str = MISSING
     kind: str = MISSING  # diffusion (LAD-Drive) | regression (LMDrive's heads)
     init_from: str | None = MISSING
-    vision_encoder: VisionEncoder = field(default_factory=VisionEncoder)
+    vision_encoder: Any = MISSING  # a VisionEncoder subclass, chosen by the model file's vision_encoder default
     qformer: QFormer = field(default_factory=QFormer)
     llm: LLM = field(default_factory=LLM)
     tokenizer: Tokenizer = field(default_factory=Tokenizer)
