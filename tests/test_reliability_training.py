@@ -161,3 +161,32 @@ def test_openloop_on_a_damaged_shard_is_one_line(run, tmp_path, capsys, damage):
     assert err.startswith("lad-eval openloop: error: ") and "Traceback" not in err
     _assert_one_line_about(err.strip(), shards, "val")
     assert "val-000001.tar" in err
+
+
+def test_lightning_console_noise_is_dropped_and_its_other_lines_kept():
+    """Every stage builds a Trainer, and Lightning greets each with a hardware census and an advertisement:
+    ``quiet_lightning`` (called by every trainer the pipeline builds) drops those lines, never the ones that say
+    what happened (a fit that stopped, a checkpoint restored)."""
+    import logging
+
+    from lightning.pytorch.utilities.rank_zero import rank_zero_info
+
+    from lad_drive.training.fit import quiet_lightning
+
+    quiet_lightning()
+    quiet_lightning()  # idempotent: one filter however many trainers
+    log = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    seen: list[str] = []
+    handler = logging.Handler(logging.INFO)
+    handler.emit = lambda record: seen.append(record.getMessage())
+    log.addHandler(handler)
+    try:
+        for line in ("GPU available: False, used: False", "TPU available: False, using: 0 TPU cores",
+                     "💡 Tip: For seamless cloud logging and experiment tracking, try installing [litlogger]",
+                     "Loading `train_dataloader` to estimate number of stepping batches.",
+                     "`Trainer.fit` stopped: `max_epochs=2` reached."):
+            rank_zero_info(line)
+    finally:
+        log.removeHandler(handler)
+    assert seen == ["`Trainer.fit` stopped: `max_epochs=2` reached."]
+    assert sum(type(f).__name__ == "_LightningNoiseFilter" for f in log.filters) == 1

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+import logging
 import warnings
 from pathlib import Path
 from typing import Any
@@ -94,9 +95,27 @@ def _init_from(system, cfg: DictConfig) -> None:
         print(f"[lad-train] model.init_from {cfg.model.init_from}: {report.summary()}")
 
 
+# Console lines Lightning prints for every Trainer that ask nothing of the user (a `make train` builds seven, so
+# each came seven times): the hardware census, an advertisement, and a note on how it counts steps.
+LIGHTNING_NOISE = ("GPU available:", "TPU available:", "💡 Tip:", "Loading `train_dataloader` to estimate")
+
+
+class _LightningNoiseFilter(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.getMessage()).startswith(LIGHTNING_NOISE)
+
+
+def quiet_lightning() -> None:
+    """Drop :data:`LIGHTNING_NOISE` from Lightning's console logger (idempotent); its other lines stay."""
+    log = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    if not any(isinstance(f, _LightningNoiseFilter) for f in log.filters):
+        log.addFilter(_LightningNoiseFilter())
+
+
 def build_trainer(cfg: DictConfig, **overrides: Any) -> tuple[pl.Trainer, list]:
     from lad_drive.training.tracking import build_loggers
 
+    quiet_lightning()
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
     loggers = build_loggers(cfg)
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **overrides)
@@ -112,8 +131,9 @@ def _lightning_weights_only(trainer: pl.Trainer) -> dict[str, Any]:
 @contextlib.contextmanager
 def known_lightning_warnings_silenced(resuming: bool = False):
     """Around ``trainer.fit``: the warnings Lightning prints on every fit that ask nothing of the user — the frozen
-    encoder and LLM stay in eval mode on purpose (LADDriveModel.train), and Lightning's own pytree helper uses a
-    torch class that torch >= 2.10 deprecates. ``resuming`` (a fit that continues a checkpoint, e.g. stage 2 after
+    encoder and LLM stay in eval mode on purpose (LADDriveModel.train), Lightning's own pytree helper uses a
+    torch class that torch >= 2.10 deprecates, its model summary cannot size bf16 weights, and the stages of one
+    run share one wandb run on purpose (lad_drive/training/tracking.py). ``resuming`` (a fit that continues a checkpoint, e.g. stage 2 after
     stage 1) also silences "Checkpoint directory ... exists and is not empty": the folder holds the run's own
     earlier checkpoints on purpose."""
     with warnings.catch_warnings():
@@ -122,6 +142,8 @@ def known_lightning_warnings_silenced(resuming: bool = False):
         warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode", category=UserWarning)
         warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
                                 category=FutureWarning)
+        warnings.filterwarnings("ignore", message=r"Precision .* is not supported by the model summary")
+        warnings.filterwarnings("ignore", message=r"There is a wandb run already in progress")
         yield
 
 
@@ -149,11 +171,10 @@ def fit(cfg: DictConfig, max_epochs: int | None = None, ckpt_path: str | None = 
     datamodule = ClipDataModule(cfg.data, system.tokenizer, seed=int(cfg.seed))
     overrides = {} if max_epochs is None else {"max_epochs": int(max_epochs)}
     trainer, loggers = build_trainer(cfg, **overrides)
-    if trainer.is_global_zero:
-        log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
-    with damaged_shards_as_errors():
-        with known_lightning_warnings_silenced(resuming=ckpt_path is not None):
-            trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
+    with damaged_shards_as_errors(), known_lightning_warnings_silenced(resuming=ckpt_path is not None):
+        if trainer.is_global_zero:
+            log_metadata(loggers, run_metadata(cfg, str(cfg.data.shards_dir)))
+        trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path, **_lightning_weights_only(trainer))
     ckpt_dir = Path(str(cfg.paths.run_dir)) / "checkpoints"
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1}
     return {

@@ -240,7 +240,7 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
 
     from lad_drive.data.datamodule import ClipDataModule
     from lad_drive.models.tokenizer import build_tokenizer
-    from lad_drive.training.fit import known_lightning_warnings_silenced
+    from lad_drive.training.fit import known_lightning_warnings_silenced, quiet_lightning
 
     pcfg = cfg.pretrain
     if bool(pcfg.get("heading_target", False)):
@@ -268,6 +268,7 @@ def pretrain_encoder(cfg: DictConfig) -> dict[str, Any]:
     run_dir = Path(str(cfg.paths.run_dir)) / "pretrain_encoder"
     # Validate once, after the last epoch (the finetuning trainer's check_val_every_n_epoch can exceed
     # pretrain.epochs, which left the encoder's metrics empty): they travel in the encoder's metadata.
+    quiet_lightning()
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), max_epochs=int(pcfg.epochs),
                           check_val_every_n_epoch=max(1, int(pcfg.epochs)),
                           logger=CSVLogger(save_dir=str(run_dir), name="csv", version=""),
