@@ -119,7 +119,8 @@ def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:
     for key in node.keys():
         if fields is not None and key not in fields:
             found.append(f"{prefix}{key}")
-        elif isinstance(child := node._get_node(key), DictConfig) and not child._is_missing() and not child._is_none():
+        elif not (OmegaConf.is_missing(node, key) or OmegaConf.is_interpolation(node, key)) and isinstance(
+                child := node[key], DictConfig):  # no interpolation resolved: paths may not be set yet
             found += unknown_keys(child, f"{prefix}{key}.")
     return found
 
