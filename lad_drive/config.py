@@ -12,8 +12,6 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive import schemas
-
 # `conf/` sits at the repository root next to the packages (editable install). LAD_CONFIG_DIR overrides.
 CONF_DIR = Path(os.environ.get("LAD_CONFIG_DIR", Path(__file__).resolve().parents[1] / "conf"))
 
@@ -63,7 +61,6 @@ def _register_resolvers() -> None:
 
 
 _register_resolvers()
-schemas.register()  # conf/ files name their schema in their defaults list: it must be in the store first
 
 
 def select(cfg: Any, dotted: str, default: Any = None) -> Any:
@@ -94,8 +91,10 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
     from hydra import initialize_config_dir
     from hydra.errors import HydraException
 
+    from lad_drive import schemas
     from lad_drive.errors import ConfigError
 
+    schemas.register()  # conf/ files name their schema in their defaults list: it must be in the store first
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)

@@ -33,6 +33,9 @@ def _hydra_main(cfg: DictConfig) -> float | None:
 
 
 def main() -> None:
+    from lad_drive import schemas
+
+    schemas.register()  # conf/train.yaml and its groups extend the schemas: they must be in the store first
     _hydra_main()
 
 

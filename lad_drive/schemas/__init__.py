@@ -2,7 +2,8 @@
 ConfigStore.
 
 The schemas sit on the config floor (docs/architecture.md): plain dataclasses that import nothing of the project,
-so the composer (``lad_drive.config``) can register them before any package that reads a config is imported.
+so the composers (``lad_drive.config.compose``, ``lad-train``) can register them before any package that reads a
+config is imported.
 ``conf/`` files name their schema first in their defaults list (``defaults: [schema, _self_]``, Hydra's
 "extending a schema" pattern), so composing ``lad-train``'s tree checks every key and type of the ``data`` and
 ``model`` groups and of ``conf/train.yaml``'s own sections: a misspelt key or ``optim.lr=fast`` fails at compose
@@ -12,6 +13,7 @@ dataclasses by :func:`lad_drive.config.load_group`.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,8 +59,11 @@ SCHEMAS = (
 )
 
 
+@functools.cache
 def register() -> None:
-    """Put :data:`SCHEMAS` into Hydra's ConfigStore (idempotent: a second call stores the same nodes again)."""
+    """Put :data:`SCHEMAS` into Hydra's ConfigStore, once per process. Called where a config is composed
+    (``lad_drive.config.compose``, ``lad-train``), not on import: processes that only load a group (a closed-loop
+    worker, ``lad-eval``) need not import Hydra's store."""
     from hydra.core.config_store import ConfigStore
 
     store = ConfigStore.instance()
