@@ -84,6 +84,12 @@ def select(cfg: Any, dotted: str, default: Any = None) -> Any:
     return node
 
 
+def one_line(exc: BaseException) -> str:
+    """An OmegaConf/Hydra error as one line: its first line and, where it names one, the key."""
+    key = getattr(exc, "full_key", None)
+    return f"{str(exc).splitlines()[0]}{f' (key {key})' if key else ''}"
+
+
 def compose(overrides: list[str] | None = None, config_name: str = "train") -> DictConfig:
     """Compose a config from ``conf/`` outside of a Hydra app (tests, notebooks, benchmarks), checked against the
     schemas like ``lad-train``'s: a wrong type, an unknown key or an unknown option is a one-line ConfigError."""
@@ -99,9 +105,7 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
     except HydraException as exc:
-        cause = exc.__cause__ or exc
-        key = getattr(cause, "full_key", None)
-        raise ConfigError(f"{str(cause).splitlines()[0]}{f' (key {key})' if key else ''}") from exc
+        raise ConfigError(one_line(exc.__cause__ or exc)) from exc
     check_schema_keys(cfg)
     return cfg
 
@@ -169,9 +173,7 @@ def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
             delta = OmegaConf.from_dotlist(list(overrides))
         return OmegaConf.merge(cfg, delta)
     except Exception as exc:  # OmegaConf raises several types for malformed overrides
-        key = getattr(exc, "full_key", None)
-        where = f" (key {key})" if key else ""
-        raise ConfigError(f"bad {what} override in {overrides}: {str(exc).splitlines()[0]}{where}") from exc
+        raise ConfigError(f"bad {what} override in {overrides}: {one_line(exc)}") from exc
 
 
 def load_group(group: str, name_or_path: str | Path | None = "default", overrides=None, *,
@@ -241,7 +243,7 @@ def merge_checked(what: str, *configs) -> DictConfig:
     try:
         return OmegaConf.merge(*configs)
     except OmegaConfBaseException as exc:
-        raise ConfigError(f"{what} config: {str(exc).splitlines()[0]} (key {exc.full_key})") from None
+        raise ConfigError(f"{what} config: {one_line(exc)}") from None
 
 
 def typed(schema: type, cfg, what: str):
