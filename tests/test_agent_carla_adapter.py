@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
+from test_model_support import tiny_cfg
 
 from lad_drive.agent import carla_adapter
 from lad_drive.agent.carla_adapter import LADDriveCarlaAgent, get_entry_point
 from lad_drive.agent.route_planning import RouteInstructionPlanner, RouteTargetPlanner, road_option_name
-from lad_drive.config import CONF_DIR, compose
+from lad_drive.config import CONF_DIR
 from lad_drive.errors import ConfigError
 from lad_drive.models import build_model
 from lad_drive.sim.types import Control
@@ -96,7 +97,7 @@ def test_instructions_announce_the_next_manoeuvre_and_hold_their_text():
 
 def test_run_step_drives_the_agent_and_returns_a_control(adapter):
     torch.manual_seed(0)
-    model = build_model(compose(["model=tiny"]).model)
+    model = build_model(tiny_cfg())
     small = {"front_resize": [64, 48], "front_crop": 48, "side_resize": [48, 36], "side_crop": 32,
              "center_fraction": 0.16, "center_size": 32}
     adapter.cfg.preprocess.cameras = small

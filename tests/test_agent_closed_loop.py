@@ -11,9 +11,10 @@ import json
 import pytest
 import torch
 from omegaconf import OmegaConf
+from test_model_support import tiny_cfg
 
 from lad_drive.agent.config import load_agent_config
-from lad_drive.config import CONF_DIR, compose
+from lad_drive.config import CONF_DIR
 from lad_drive.eval.closed_loop import outcome_from_world_record, route_noise_seed, run_suite
 from lad_drive.eval.leaderboard import INFRACTION_KEYS, read_results, route_record
 from lad_drive.eval.summarize import summarize_files
@@ -41,7 +42,7 @@ def test_world_record_becomes_a_scored_lb1_record():
 
 def test_run_suite_writes_a_results_file_that_summarize_reads(tmp_path):
     torch.manual_seed(0)
-    model = build_model(compose(["model=tiny"]).model)
+    model = build_model(tiny_cfg())
     cfg = load_agent_config(overrides=["closed_loop.max_ticks=8", "controller.initial_brake_ticks=2",
                                        "inference.autocast_bf16=false", "closed_loop.bev_every=4"])
     cfg.preprocess.cameras = OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras
@@ -73,7 +74,7 @@ def checkpoint(tmp_path):
     from lad_drive.training.system import LADDriveSystem
 
     torch.manual_seed(0)
-    model_cfg = OmegaConf.to_container(compose(["model=tiny"]).model, resolve=False)
+    model_cfg = OmegaConf.to_container(tiny_cfg(), resolve=False)
     model_cfg["llm"]["path"] = None
     cameras = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras)
     run_config = {"model": {"name": model_cfg["name"]},
@@ -124,7 +125,7 @@ def test_route_parts_merge_into_the_single_run_file(tmp_path, capsys):
     from lad_drive.errors import ConfigError
 
     torch.manual_seed(0)
-    model = build_model(compose(["model=tiny"]).model)
+    model = build_model(tiny_cfg())
     cfg = load_agent_config(overrides=["closed_loop.max_ticks=6", "controller.initial_brake_ticks=2"])
     cfg.preprocess.cameras = OmegaConf.load(CONF_DIR / "pack" / "embedded.yaml").cameras
     common = dict(suite="tiny", seed=3, cfg={"agent": cfg}, run_cfg={"data": {"features": {"lidar_max_points": 256}}},

@@ -13,10 +13,10 @@ import copy
 import numpy as np
 import pytest
 import torch
+from test_model_support import tiny_cfg
 
 from lad_drive.agent.config import load_agent_config
 from lad_drive.agent.loading import build_agent
-from lad_drive.config import compose
 from lad_drive.errors import ConfigError
 from lad_drive.models import build_model
 from lad_drive.sim.types import Observation
@@ -29,7 +29,7 @@ RUN_CFG = {"model": {"name": "lad_drive_tiny"}, "data": {"features": {"max_frame
 @pytest.fixture(scope="module")
 def tiny_model():
     torch.manual_seed(0)
-    return build_model(compose(["model=tiny"]).model)
+    return build_model(tiny_cfg())
 
 
 def _agent_cfg(**overrides):
@@ -62,7 +62,7 @@ def test_agent_brakes_first_then_drives_from_its_trajectory(tiny_model):
 
 
 def test_bf16_decoder_option_keeps_float32_outputs_and_bad_dtypes_are_refused():
-    model = build_model(compose(["model=tiny"]).model)  # the agent casts its model's heads
+    model = build_model(tiny_cfg())  # the agent casts its model's heads
     agent = build_agent(model, _agent_cfg(**{"inference.decoder_dtype": "bfloat16",
                                              "controller.initial_brake_ticks": 0}), RUN_CFG)
     decoder = model.diffusion_decoder

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from test_model_support import tiny_cfg
 
-from lad_drive.config import compose
 from lad_drive.reproduce.counterfactual import endpoint_spread, one_hot_intent
 from lad_drive.reproduce.figures import plot_calibration_grid, plot_counterfactual_panel, plot_mode_outcomes
 
@@ -14,7 +14,7 @@ from lad_drive.reproduce.figures import plot_calibration_grid, plot_counterfactu
 def _model(use_lateral: bool):
     from lad_drive.models import build_model
 
-    cfg = compose(["model=tiny"]).model
+    cfg = tiny_cfg()
     cfg.diffusion.state_intent.use_lateral = use_lateral
     torch.manual_seed(0)
     return build_model(cfg).eval()  # no dropout: identical inputs must decode identically
