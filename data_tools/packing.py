@@ -39,7 +39,7 @@ from data_tools.lmdrive_source import DatasetRoot, SourceError, load_measurement
 from data_tools.pack_schema import PackConfig
 from data_tools.samples import RouteArrays, SampleOptions, SkipClip, build_sample
 from lad_drive.atomic import tmp_name, write_json_atomic
-from lad_drive.config import compose_groups, is_group_entry, load_group, merge_checked, typed
+from lad_drive.config import load_group, merge_checked, typed
 from lad_drive.data.instructions import InstructionTable
 from lad_drive.data.sensors import CameraSizes
 from lad_drive.data.shards import MANIFEST_NAME, ShardManifest, ShardWriter, file_stamp
@@ -64,22 +64,14 @@ def load_pack_config(name_or_path: str | Path = "default", overrides: Mapping | 
     """``conf/pack/<name>.yaml`` (or a YAML path) over ``default.yaml``, with ``conf/labeling/<labeling>.yaml`` under
     ``labeling``.
 
-    Files of conf/ are composed by Hydra from the same defaults list the pipeline's ``data.pack`` uses
-    (``+pack=[default,<name>]``, ``+labeling@pack.labeling=<labeling>``), so `lad-data pack --config embedded` and
-    the pipeline read one config; a YAML path of the user's is merged the same way by hand. ``overrides`` (a nested
-    mapping) is merged last. Returns a plain dict (what the manifest records).
+    Both are composed by Hydra (:func:`lad_drive.config.load_group`) from the files the pipeline's ``data.pack``
+    lists, so `lad-data pack --config embedded` and the pipeline read one config; a YAML path of the user's is
+    merged over ``default.yaml``. ``overrides`` (a nested mapping) is merged last. Returns a plain dict (what the
+    manifest records).
     """
-    from hydra.core.global_hydra import GlobalHydra
-
-    name, label = str(name_or_path or "default"), labeling or "default"
-    if is_group_entry("pack", name) and not isinstance(label, Mapping) and is_group_entry("labeling", label) \
-            and not GlobalHydra.instance().is_initialized():
-        packs = "default" if name == "default" else f"[default,{name}]"
-        cfg = compose_groups([f"+pack={packs}", f"+labeling@pack.labeling={label}"]).pack
-    else:
-        cfg = load_group("pack", name_or_path)
-        label_cfg = OmegaConf.create(dict(label)) if isinstance(label, Mapping) else load_group("labeling", label)
-        cfg = OmegaConf.merge(cfg, {"labeling": label_cfg})
+    label = labeling or "default"
+    label_cfg = OmegaConf.create(dict(label)) if isinstance(label, Mapping) else load_group("labeling", label)
+    cfg = OmegaConf.merge(load_group("pack", name_or_path), {"labeling": label_cfg})
     if overrides:
         cfg = merge_checked("pack", cfg, OmegaConf.create(_plain(overrides)))
     return OmegaConf.to_container(cfg, resolve=True)

@@ -5,6 +5,9 @@ Import this module before composing a config (the CLIs and the tests do) so the 
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import functools
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -93,8 +96,18 @@ def one_line(exc: BaseException) -> str:
 def compose(overrides: list[str] | None = None, config_name: str = "train") -> DictConfig:
     """Compose a config from ``conf/`` outside of a Hydra app (tests, notebooks, benchmarks), checked against the
     schemas like ``lad-train``'s: a wrong type, an unknown key or an unknown option is a one-line ConfigError."""
+    cfg = _hydra_compose(config_name, overrides)
+    check_schema_keys(cfg)
+    return cfg
+
+
+def _hydra_compose(config_name: str | None, overrides, what: str | None = None) -> DictConfig:
+    """Hydra's compose of ``conf/`` with the schemas registered. Inside a running Hydra app (``lad-train``, whose
+    search path is ``conf/`` too) it composes with that app's Hydra, which allows one context at a time; elsewhere
+    it opens its own. A composition error is a one-line ConfigError (naming ``what`` when given)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
 
     from lad_drive import schemas
@@ -102,20 +115,18 @@ def compose(overrides: list[str] | None = None, config_name: str = "train") -> D
 
     schemas.register()  # conf/ files name their schema in their defaults list: it must be in the store first
     try:
+        if GlobalHydra.instance().is_initialized():
+            return hydra_compose(config_name=config_name, overrides=list(overrides or []))
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []), return_hydra_config=False)
+            return hydra_compose(config_name=config_name, overrides=list(overrides or []))
     except HydraException as exc:
-        raise ConfigError(one_line(exc.__cause__ or exc)) from exc
-    check_schema_keys(cfg)
-    return cfg
+        raise ConfigError(f"{what + ' config: ' if what else ''}{one_line(exc.__cause__ or exc)}") from exc
 
 
 def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:
     """Dotted keys under a schema-typed section that its dataclass does not declare. Hydra's ``+key=value``
     appends with ``force_add`` and so bypasses the schema; ``dict[str, Any]`` fields and untyped sections hold any
     key."""
-    import dataclasses
-
     schema = OmegaConf.get_type(node)
     fields = {f.name for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else None
     found = []
@@ -137,26 +148,9 @@ def check_schema_keys(cfg: DictConfig) -> None:
         raise ConfigError(f"unknown config keys {found}: not in their schema (lad_drive/schemas/)")
 
 
-def compose_groups(overrides: list[str]) -> DictConfig:
-    """A tree of ``conf/`` groups alone, without train.yaml: Hydra's compose with no primary config and ``+group=…``
-    overrides (``+pack=[default,embedded]``) — how `lad-data` builds the pack config the pipeline's ``data.pack``
-    composes from the same defaults list. Outside a running Hydra app only (Hydra allows one at a time)."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return hydra_compose(config_name=None, overrides=list(overrides), return_hydra_config=False)
-
-
 def _is_user_file(entry: str) -> bool:
     """A YAML path of the user's (a ``.yaml``/``.yml`` name or a path), not the name of a file in a conf/ group."""
     return Path(entry).suffix in (".yaml", ".yml") or os.sep in entry
-
-
-def is_group_entry(group: str, name) -> bool:
-    """Whether ``name`` names a file of ``conf/<group>/`` (not a YAML path of the user's)."""
-    entry = str(name)
-    return not _is_user_file(entry) and (CONF_DIR / group / f"{entry}.yaml").is_file()
 
 
 def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
@@ -178,13 +172,12 @@ def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
 
 def load_group(group: str, name_or_path: str | Path | None = "default", overrides=None, *,
                base: str | None = "default", what: str | None = None, schema: type | None = None) -> DictConfig:
-    """The one loader of a ``conf/<group>/`` file outside a Hydra app (agent, sim, pack, labeling, anchors,
-    reproduce, ...): ``<base>.yaml``, merged with ``name_or_path`` (a file of the group, or a YAML path) unless it
-    is the base, then with ``overrides`` (see :func:`merge_dotlist`). Files other than the base are deltas: they
-    state only what they change, and lists are replaced whole. ``base=None`` loads the named file alone.
-
-    ``schema`` (a structured-config dataclass, e.g. lad_drive.schemas.agent.AgentConfig) is merged under everything:
-    a key it does not know or a value of the wrong type is then an error naming the key.
+    """The one loader of a ``conf/<group>/`` config outside ``lad-train``'s own tree (agent, sim, pack, labeling,
+    anchors, reproduce, ...): Hydra composes ``<base>.yaml`` then ``name_or_path`` (``+group@_global_=[base,name]``:
+    a file of the group is a delta that states only what it changes, lists replaced whole); a YAML path of the
+    user's is merged on top the same way; ``overrides`` (see :func:`merge_dotlist`) last. ``base=None`` loads the
+    named file alone. Groups with a schema in Hydra's ConfigStore (agent, sim, reproduce: ``defaults: [schema,
+    _self_]``) come out typed; ``schema`` types the others (and a user's file read alone).
 
     Every problem is a one-line ConfigError naming ``what`` (default: the group) and, for an unknown name, the
     files the group holds.
@@ -195,26 +188,41 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
     folder = CONF_DIR / group
     name = str(name_or_path or base or "default")
 
-    def path_of(entry: str) -> Path:
-        path = Path(entry)
-        if _is_user_file(entry):
-            if not path.is_file():
-                raise ConfigError(f"{what} config {path} does not exist")
-            return path
-        path = folder / f"{entry}.yaml"
-        if not path.is_file():
+    def check(entry: str) -> str:
+        if not (folder / f"{entry}.yaml").is_file():
             if entry == base or not folder.is_dir():
-                raise ConfigError(f"{what} config {path} is missing (set LAD_CONFIG_DIR to a full conf/ tree)")
+                raise ConfigError(f"{what} config {folder / entry}.yaml is missing (set LAD_CONFIG_DIR to a full "
+                                  "conf/ tree)")
             known = sorted(p.stem for p in folder.glob("*.yaml"))
             raise ConfigError(f"{what} config {entry!r} not found (conf/{group}/ holds {known})")
-        return path
+        return entry
 
-    cfg = OmegaConf.load(path_of(base)) if base is not None else OmegaConf.create({})
-    if name != base:
-        cfg = OmegaConf.merge(cfg, OmegaConf.load(path_of(name)))
-    if schema is not None:
+    user_file = Path(name) if _is_user_file(name) else None
+    if user_file is not None and not user_file.is_file():
+        raise ConfigError(f"{what} config {user_file} does not exist")
+    entries = [check(e) for e in dict.fromkeys(([base] if base is not None else []) + ([] if user_file else [name]))]
+    cfg = OmegaConf.create({})
+    if entries:
+        cfg = copy.deepcopy(_composed_group(group, tuple(entries), what))
+        if dataclasses.is_dataclass(composed := OmegaConf.get_type(cfg)):
+            schema = schema or composed
+    if user_file is not None:
+        cfg = merge_checked(what, cfg, OmegaConf.load(user_file))
+    if schema is not None and not (user_file is None and OmegaConf.get_type(cfg) is schema):
         cfg = merge_onto_schema(schema, cfg, what)
     return merge_dotlist(cfg, overrides, what)
+
+
+@functools.lru_cache(maxsize=64)
+def _composed_group(group: str, entries: tuple[str, ...], what: str) -> DictConfig:
+    """``conf/<group>/`` files composed by Hydra, typed by their schema where they extend one; cached (a world is
+    built per route from the default tree, and composing costs ~0.2 s), so callers get a copy."""
+    # composed at the root (@_global_): an error names the key as the group's files spell it
+    cfg = _hydra_compose(None, [f"+{group}@_global_=[{','.join(entries)}]"], what)
+    OmegaConf.set_struct(cfg, None)  # unset Hydra's flag: the schema merged on below closes what it types
+    if dataclasses.is_dataclass(schema := OmegaConf.get_type(cfg)):
+        cfg = merge_onto_schema(schema, cfg, what)  # OmegaConf's flags: dataclass sections closed, dict fields open
+    return cfg
 
 
 def merge_onto_schema(schema: type, cfg, what: str) -> DictConfig:
@@ -256,7 +264,6 @@ def typed(schema: type, cfg, what: str):
 def _tuples(built):
     """``built`` with tuple-typed fields as tuples again (OmegaConf returns lists), in nested dataclasses too:
     frozen dataclasses stay hashable and compare equal to their defaults."""
-    import dataclasses
     import typing
 
     hints = typing.get_type_hints(type(built))

@@ -146,7 +146,8 @@ def test_a_misspelt_or_mistyped_pack_key_fails_before_packing_naming_the_key(tmp
     """The composed pack config is checked against data_tools/pack_schema.py (the packer's own dataclasses for
     clips, cameras and labeling) before a single clip is planned."""
     generate_routes(tmp_path / "src", 1, seed=1, image_size=(48, 36), lidar_points=50)
-    for overrides, message in (({"shards": {"clip_per_shard": 8}}, r"pack config: Key 'clip_per_shard' is not in"),
+    for overrides, message in (({"shards": {"clip_per_shard": 8}},
+                                r"pack config: Key 'clip_per_shard' not in 'Shards' \(key shards.clip_per_shard\)"),
                                ({"cameras": {"front_crop": "big"}}, r"'big'.*\(key cameras.front_crop\)"),
                                ({"labeling": {"turn_heading_deg": "steep"}}, r"key labeling.turn_heading_deg")):
         with pytest.raises(ConfigError, match=message):

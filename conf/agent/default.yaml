@@ -1,5 +1,8 @@
 # Closed-loop agent (lad_drive/agent): controller, history buffer, inference. Loaded by
 # lad_drive.agent.config.load_agent_config(); other files in this folder are deltas merged on top of this one.
+defaults:
+  - schema     # lad_drive/schemas/agent.py: every key and type checked when composed
+  - _self_
 
 # LMDrive's control law with LAD-Drive's re-tuned turn gains (lad_drive/agent/pid.py).
 controller:

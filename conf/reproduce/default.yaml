@@ -2,6 +2,9 @@
 # `make reproduce` runs this file; `make reproduce QUICK=1` merges quick.yaml over it.
 # Every (experiment, seed) is trained with `lad-train experiment=<row> seed=<seed>` on ONE shared dataset,
 # then evaluated open loop (`lad-eval openloop`) and closed loop (`lad-eval closed-loop`) on each suite.
+defaults:
+  - schema     # lad_drive/schemas/reproduce.py: every key and type checked when composed
+  - _self_
 name: default
 tables:
   table3:

@@ -1,6 +1,7 @@
 # The embedded highway-env world: `sim=default` composes the parts below under `sim.{world,sensors,expert,suites,recorder}`.
-# Outside a Hydra app, `lad_drive.sim.load_sim_config()` builds the same tree.
+# `lad_drive.sim.load_sim_config()` composes the same tree. `schema` (lad_drive/schemas/sim.py) types every key.
 defaults:
+  - schema
   - world@world
   - sensors@sensors
   - expert@expert

@@ -16,9 +16,7 @@ AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_
 def load_agent_config(name: str = "default", overrides: Sequence[str] | None = None) -> DictConfig:
     """``conf/agent/default.yaml``, merged with ``conf/agent/<name>.yaml`` and dotlist ``overrides``, on the typed
     schema (lad_drive/schemas/agent.py: a misspelt key or a wrong type is a ConfigError naming it)."""
-    from lad_drive.schemas.agent import AgentConfig
-
-    return load_group("agent", name, overrides, schema=AgentConfig)
+    return load_group("agent", name, overrides)
 
 
 def as_agent_config(cfg: Any) -> DictConfig:

@@ -20,9 +20,7 @@ def load_study_config(name_or_path: str | Path = BASE_NAME, overrides: Sequence[
     Everything is merged onto the typed schema (lad_drive/schemas/reproduce.py): a misspelt key or a wrong type is a
     ConfigError naming the key.
     """
-    from lad_drive.schemas.reproduce import StudyConfig
-
-    cfg = load_group("reproduce", name_or_path, overrides, base=BASE_NAME, what="study", schema=StudyConfig)
+    cfg = load_group("reproduce", name_or_path, overrides, base=BASE_NAME, what="study")
     validate_study_config(cfg)
     return cfg
 

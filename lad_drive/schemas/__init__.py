@@ -7,8 +7,8 @@ config is imported.
 ``conf/`` files name their schema first in their defaults list (``defaults: [schema, _self_]``, Hydra's
 "extending a schema" pattern), so composing ``lad-train``'s tree checks every key and type of the ``data`` and
 ``model`` groups and of ``conf/train.yaml``'s own sections: a misspelt key or ``optim.lr=fast`` fails at compose
-time, naming the key. Groups loaded outside a Hydra app (agent, sim, reproduce) are merged onto the same
-dataclasses by :func:`lad_drive.config.load_group`.
+time, naming the key. The groups ``lad-train``'s tree does not hold (agent, sim, reproduce) extend theirs the same
+way and are composed by :func:`lad_drive.config.load_group`.
 """
 
 from __future__ import annotations
@@ -19,8 +19,11 @@ from typing import Any
 
 from omegaconf import MISSING
 
+from lad_drive.schemas.agent import AgentConfig
 from lad_drive.schemas.data import DataConfig
 from lad_drive.schemas.model import LMDriveVisionEncoder, ModelConfig, SmallVisionEncoder
+from lad_drive.schemas.reproduce import StudyConfig
+from lad_drive.schemas.sim import SimConfig
 from lad_drive.schemas.training import OnPolicyConfig, Optim, PretrainConfig
 
 
@@ -56,6 +59,9 @@ SCHEMAS = (
     ("model", "schema", ModelConfig),
     ("model/vision_encoder", "small_schema", SmallVisionEncoder),
     ("model/vision_encoder", "lmdrive_schema", LMDriveVisionEncoder),
+    ("agent", "schema", AgentConfig),
+    ("sim", "schema", SimConfig),
+    ("reproduce", "schema", StudyConfig),
 )
 
 

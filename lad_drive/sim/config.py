@@ -1,4 +1,4 @@
-"""Load the embedded-world configuration (``conf/sim``) outside a Hydra app: same tree as ``sim=default``."""
+"""Load the embedded-world configuration (``conf/sim``): the tree ``sim=default`` composes."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from lad_drive.config import load_group, merge_dotlist, merge_onto_schema
+from lad_drive.config import load_group, merge_onto_schema
 from lad_drive.errors import ConfigError
 
 SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder")
@@ -14,8 +14,7 @@ SIM_PARTS: tuple[str, ...] = ("world", "sensors", "expert", "suites", "recorder"
 
 def load_sim_config(overrides: Sequence[str] | None = None) -> DictConfig:
     """``{world, sensors, expert, suites, recorder}`` from ``conf/sim/*.yaml`` with dotlist overrides (``sensors.cameras.width=96``)."""
-    parts = {name: load_group("sim", name, base=None, what="embedded world") for name in SIM_PARTS}
-    return merge_dotlist(typed_sim_config(OmegaConf.create(parts)), overrides, "embedded world")
+    return load_group("sim", "default", overrides, what="embedded world")
 
 
 def typed_sim_config(cfg: DictConfig) -> DictConfig:
