@@ -25,8 +25,9 @@ from lad_drive.constants import LATERAL_ACTION_INDEX
 from lad_drive.reproduce import plan as P
 from lad_drive.reproduce import steps as S
 from lad_drive.reproduce.aggregate import aggregate, run_metrics
-from lad_drive.reproduce.report import git_commit, machine_info, now_utc, render_block, write_results_doc
+from lad_drive.reproduce.report import machine_info, now_utc, render_block, write_results_doc
 from lad_drive.reproduce.sittings import kept_figures, merge_sittings, previous_summary, runs_every_table
+from lad_drive.training.tracking import git_revision
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 STEP_ENVIRONMENT = {"SDL_VIDEODRIVER": "offscreen", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
@@ -88,7 +89,7 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     t0 = time.perf_counter()
     # A run without its checkpoint has not been trained (report_only: its steps are not run, only listed).
     unfinished = {f"train {run.name}" for run in runs if not P.checkpoint_path(study_dir, run).is_file()}
-    commit = git_commit(REPO_ROOT)  # before the study rewrites results.md and its figures (tracked files)
+    commit = git_revision(REPO_ROOT, mark_dirty=True) or "unknown"  # before the study rewrites results.md and its figures (tracked files)
     failures: list[str] = []
     per_run: dict[str, dict] = {}
     total = len(shared) + (len(mm_steps) if cfg.multimodal.enabled else 0) + \

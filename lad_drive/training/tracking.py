@@ -101,13 +101,18 @@ def build_loggers(cfg: DictConfig) -> list[Logger]:
     return loggers
 
 
-def git_revision(repo_dir: str | Path = ".") -> str | None:
-    """The commit the code runs from (logged with every run), or None outside a git checkout."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo_dir, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
+def git_revision(repo_dir: str | Path = ".", mark_dirty: bool = False) -> str | None:
+    """The commit the code runs from (logged with every run; ``+dirty`` appended when ``mark_dirty`` and the
+    working tree has changes), or None outside a git checkout."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", *args], cwd=repo_dir, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    sha = git("rev-parse", "HEAD") or None
+    return f"{sha}+dirty" if sha and mark_dirty and git("status", "--porcelain") else sha
 
 
 def run_metadata(cfg: DictConfig, shards_dir: str | Path | None = None) -> dict[str, Any]:
