@@ -480,6 +480,17 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
 # --- evaluation and summary --------------------------------------------------------------------------------
 
 
+def _json_output(cfg: DictConfig, out: Path, fingerprint: str, make: Callable[[], dict]) -> dict:
+    """The stage's JSON result ``out``: read back when its stamp records ``fingerprint``, else remade by ``make``
+    (which writes ``out`` and returns its content) and stamped; a run that fails half-way leaves no stamp."""
+    if _skip(cfg) and is_current(out, fingerprint):
+        return json.loads(out.read_text())
+    clear_stamp(out)
+    result = make()
+    write_stamp(out, fingerprint)
+    return result
+
+
 def _stage_openloop(cfg: DictConfig, state: PipelineState) -> dict:
     """Open-loop metrics of the checkpoint on the validation shards (JSON + Markdown + figures)."""
     from lad_drive.eval.openloop import evaluate_checkpoint
@@ -488,12 +499,8 @@ def _stage_openloop(cfg: DictConfig, state: PipelineState) -> dict:
     out = Path(str(cfg.paths.run_dir)) / "eval" / "openloop" / "openloop.json"
     max_batches = cfg.pipeline.get("openloop_max_batches")
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "max_batches": max_batches})
-    if _skip(cfg) and is_current(out, fingerprint):
-        report = json.loads(out.read_text())
-    else:
-        clear_stamp(out)
-        report = evaluate_checkpoint(ckpt, out_dir=out.parent, max_batches=max_batches)
-        write_stamp(out, fingerprint)
+    report = _json_output(cfg, out, fingerprint, lambda: evaluate_checkpoint(ckpt, out_dir=out.parent,
+                                                                          max_batches=max_batches))
     m = report["metrics"]
     state.openloop_report = report["paths"]["markdown"]
     return {"ADE": m["ade"], "FDE": m["fde"], "minADE": m["min_ade"], "L2@avg": m["l2_avg"],
@@ -521,13 +528,9 @@ def _stage_closed_loop(cfg: DictConfig, state: PipelineState) -> dict | str:
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "suite": suite, "seed": seed,
                           "max_routes": max_routes, "agent": agent_cfg, "sim": _plain(load_sim_config())})
     state.closed_loop_results = str(out)
-    if _skip(cfg) and is_current(out, fingerprint):
-        return _closed_loop_summary(json.loads(out.read_text()))
-    clear_stamp(out)
-    results = run_suite(str(state.checkpoint(cfg)), suite=suite, seed=seed, cfg=agent_cfg, out_dir=str(out.parent),
-                        max_routes=max_routes, workers=int(cfg.pipeline.get("closed_loop_workers", 1)))
-    write_stamp(out, fingerprint)
-    return _closed_loop_summary(results)
+    return _closed_loop_summary(_json_output(cfg, out, fingerprint, lambda: run_suite(
+        str(state.checkpoint(cfg)), suite=suite, seed=seed, cfg=agent_cfg, out_dir=str(out.parent),
+        max_routes=max_routes, workers=int(cfg.pipeline.get("closed_loop_workers", 1)))))
 
 
 def _stage_expert(cfg: DictConfig, state: PipelineState) -> dict | str:
@@ -541,12 +544,8 @@ def _stage_expert(cfg: DictConfig, state: PipelineState) -> dict | str:
     out = Path(str(cfg.paths.run_dir)) / "eval" / "expert" / f"{suite}_seed{seed}.json"
     fingerprint = digest({"suite": suite, "seed": seed, "max_routes": max_routes, "sim": _plain(load_sim_config())})
     state.expert_results = str(out)
-    if _skip(cfg) and is_current(out, fingerprint):
-        return _closed_loop_summary(json.loads(out.read_text()))
-    clear_stamp(out)
-    results = run_expert_suite(suite, seed=seed, out_path=out, max_routes=max_routes)
-    write_stamp(out, fingerprint)
-    return _closed_loop_summary(results)
+    return _closed_loop_summary(_json_output(cfg, out, fingerprint, lambda: run_expert_suite(
+        suite, seed=seed, out_path=out, max_routes=max_routes)))
 
 
 def _stage_intent(cfg: DictConfig, state: PipelineState) -> dict:
@@ -557,15 +556,13 @@ def _stage_intent(cfg: DictConfig, state: PipelineState) -> dict:
     radius, max_batches = float(cfg.pipeline.get("junction_radius_m", 20.0)), cfg.pipeline.get("openloop_max_batches")
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "junction_radius_m": radius,
                           "max_batches": max_batches})
-    if _skip(cfg) and is_current(out, fingerprint):
-        metrics = json.loads(out.read_text())
-    else:
-        clear_stamp(out)
+    def make() -> dict:
         metrics = evaluate_intent(state.checkpoint(cfg), radius, max_batches=max_batches)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(metrics, indent=1))
-        write_stamp(out, fingerprint)
-    state.intent_metrics = metrics
+        return metrics
+
+    state.intent_metrics = metrics = _json_output(cfg, out, fingerprint, make)
     return {"spread_m": metrics["counterfactual_spread_m"], "flip_rate": metrics["instruction_flip_rate"]}
 
 
