@@ -147,6 +147,38 @@ def test_load_group_is_a_base_plus_a_delta_plus_overrides(tmp_path):
         load_group("reproduce", overrides=["seeds=[1"], what="study")
 
 
+def test_every_group_is_composed_by_hydra_typed_by_its_schema_also_inside_a_running_hydra_app():
+    """load_group composes with Hydra (``+group@_global_=[default,<delta>]``): the agent, sim and study files extend
+    their ConfigStore schema (``defaults: [schema, _self_]``), so what comes out is typed. Inside ``lad-train`` (a
+    running Hydra app, which allows one context at a time) it composes with that app's Hydra: here a context of
+    our own stands in for it."""
+    from hydra import initialize_config_dir
+
+    from lad_drive import config
+    from lad_drive.agent.config import load_agent_config
+    from lad_drive.config import CONF_DIR, load_group
+    from lad_drive.reproduce.config import load_study_config
+    from lad_drive.schemas.agent import AgentConfig
+    from lad_drive.schemas.reproduce import StudyConfig
+    from lad_drive.schemas.sim import SimConfig
+    from lad_drive.sim.config import load_sim_config
+
+    outside = load_agent_config("carla")
+    assert OmegaConf.get_type(outside) is AgentConfig and outside.inference.tick_s == 0.05  # the delta's value
+    assert OmegaConf.get_type(load_sim_config()) is SimConfig
+    quick = load_study_config("quick")
+    assert OmegaConf.get_type(quick) is StudyConfig and dict(quick.closed_loop_routes) == {"tiny": 1}
+    assert set(load_study_config("quick", ["closed_loop_routes={short: 2}"]).closed_loop_routes) == {"tiny", "short"}
+    sim = OmegaConf.to_container(load_sim_config())
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):  # as lad-train's @hydra.main does
+        config._composed_group.cache_clear()  # compose again, now inside the app
+        assert OmegaConf.to_container(load_agent_config("carla")) == OmegaConf.to_container(outside)
+        assert OmegaConf.to_container(load_sim_config()) == sim
+    cached = load_group("pack")
+    cached.jpeg_quality = 1  # callers get a copy of the composed (cached) tree
+    assert load_group("pack").jpeg_quality != 1
+
+
 def test_conf_files_are_read_by_the_one_loader():
     """Only lad_drive/config.py opens conf/ YAML files (Hydra composes the rest); a run's resolved_config.yaml is
     an artefact, read where it is used."""
