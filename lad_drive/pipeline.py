@@ -462,13 +462,16 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
         console.rule(f"[bold]lad-train[/] on_policy round {r}/{rounds}: "
                      "drive, then data, cache_features, stage1, stage2")
         sub = _round_config(cfg, routes, root, encoder)
+        t0 = time.perf_counter()
         shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r,
                                                    Path(str(sub.paths.run_dir)) / "checkpoints")
-        console.print(f"[lad-train] round {r} routes: {shown[f'round{r}_routes']}")
+        console.print(f"[lad-train] round {r} routes ({time.perf_counter() - t0:.1f}s): {shown[f'round{r}_routes']}")
         sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)
         for name in ("data", "cache_features", "stage1", "stage2"):
+            t0 = time.perf_counter()
             shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)
-            console.print(f"[lad-train] round {r} {name}: {shown[f'round{r}_{name}']}")
+            console.print(f"[lad-train] round {r} {name} ({time.perf_counter() - t0:.1f}s): "
+                          f"{shown[f'round{r}_{name}']}")
         state.last_ckpt, state.val_metrics = sub_state.last_ckpt, sub_state.val_metrics
         features = sub_state.features_dir
         state.dashboard = sub_state.dashboard or state.dashboard
