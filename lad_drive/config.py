@@ -208,7 +208,7 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
             schema = schema or composed
     if user_file is not None:
         cfg = merge_checked(what, cfg, OmegaConf.load(user_file))
-    if schema is not None and not (user_file is None and OmegaConf.get_type(cfg) is schema):
+    if schema is not None and (user_file is not None or OmegaConf.get_type(cfg) is not schema):  # not typed yet
         cfg = merge_onto_schema(schema, cfg, what)
     return merge_dotlist(cfg, overrides, what)
 
