@@ -54,3 +54,13 @@ def test_lad_train_user_error_is_one_line_and_exit_2(lad_env):
     assert out.returncode == 2, out.stderr
     assert "Traceback" not in out.stderr
     assert "lad-train: error:" in out.stderr and "anchors" in out.stderr
+
+
+def test_lad_train_composes_the_groups_it_loads_with_its_own_hydra(lad_env):
+    """Inside `lad-train` (a running Hydra app) the stages load conf/sim and conf/agent through the same loader as
+    everywhere else: it composes them with the app's Hydra, which allows no second context."""
+    out = _run(str(BIN / "lad-train"), "experiment=tiny", "pipeline.stages=[expert]",
+               "pipeline.closed_loop_max_routes=1")
+    assert out.returncode == 0, out.stderr[-2000:]
+    results = list((lad_env / "outputs").rglob("eval/expert/tiny_seed42.json"))
+    assert len(results) == 1 and "Traceback" not in out.stderr
