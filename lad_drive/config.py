@@ -171,13 +171,13 @@ def merge_dotlist(cfg: DictConfig, overrides, what: str) -> DictConfig:
 
 
 def load_group(group: str, name_or_path: str | Path | None = "default", overrides=None, *,
-               base: str | None = "default", what: str | None = None, schema: type | None = None) -> DictConfig:
+               base: str | None = "default", what: str | None = None) -> DictConfig:
     """The one loader of a ``conf/<group>/`` config outside ``lad-train``'s own tree (agent, sim, pack, labeling,
     anchors, reproduce, ...): Hydra composes ``<base>.yaml`` then ``name_or_path`` (``+group@_global_=[base,name]``:
     a file of the group is a delta that states only what it changes, lists replaced whole); a YAML path of the
     user's is merged on top the same way; ``overrides`` (see :func:`merge_dotlist`) last. ``base=None`` loads the
     named file alone. Groups with a schema in Hydra's ConfigStore (agent, sim, reproduce: ``defaults: [schema,
-    _self_]``) come out typed; ``schema`` types the others (and a user's file read alone).
+    _self_]``) come out typed, and a user's file merged onto them is checked against it.
 
     Every problem is a one-line ConfigError naming ``what`` (default: the group) and, for an unknown name, the
     files the group holds.
@@ -201,15 +201,9 @@ def load_group(group: str, name_or_path: str | Path | None = "default", override
     if user_file is not None and not user_file.is_file():
         raise ConfigError(f"{what} config {user_file} does not exist")
     entries = [check(e) for e in dict.fromkeys(([base] if base is not None else []) + ([] if user_file else [name]))]
-    cfg = OmegaConf.create({})
-    if entries:
-        cfg = copy.deepcopy(_composed_group(group, tuple(entries), what))
-        if dataclasses.is_dataclass(composed := OmegaConf.get_type(cfg)):
-            schema = schema or composed
+    cfg = copy.deepcopy(_composed_group(group, tuple(entries), what)) if entries else OmegaConf.create({})
     if user_file is not None:
         cfg = merge_checked(what, cfg, OmegaConf.load(user_file))
-    if schema is not None and (user_file is not None or OmegaConf.get_type(cfg) is not schema):  # not typed yet
-        cfg = merge_onto_schema(schema, cfg, what)
     return merge_dotlist(cfg, overrides, what)
 
 

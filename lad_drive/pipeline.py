@@ -559,6 +559,7 @@ def _stage_intent(cfg: DictConfig, state: PipelineState) -> dict:
     radius, max_batches = float(cfg.pipeline.get("junction_radius_m", 20.0)), cfg.pipeline.get("openloop_max_batches")
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "junction_radius_m": radius,
                           "max_batches": max_batches})
+
     def make() -> dict:
         metrics = evaluate_intent(state.checkpoint(cfg), radius, max_batches=max_batches)
         out.parent.mkdir(parents=True, exist_ok=True)

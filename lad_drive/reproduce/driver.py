@@ -89,7 +89,8 @@ def run_study(cfg: DictConfig, study_dir: Path | None = None, dry_run: bool = Fa
     t0 = time.perf_counter()
     # A run without its checkpoint has not been trained (report_only: its steps are not run, only listed).
     unfinished = {f"train {run.name}" for run in runs if not P.checkpoint_path(study_dir, run).is_file()}
-    commit = git_revision(REPO_ROOT, mark_dirty=True) or "unknown"  # before the study rewrites results.md and its figures (tracked files)
+    # before the study rewrites results.md and its figures (tracked files)
+    commit = git_revision(REPO_ROOT, mark_dirty=True) or "unknown"
     failures: list[str] = []
     per_run: dict[str, dict] = {}
     total = len(shared) + (len(mm_steps) if cfg.multimodal.enabled else 0) + \

@@ -133,9 +133,9 @@ def known_lightning_warnings_silenced(resuming: bool = False):
     """Around ``trainer.fit``: the warnings Lightning prints on every fit that ask nothing of the user — the frozen
     encoder and LLM stay in eval mode on purpose (LADDriveModel.train), Lightning's own pytree helper uses a
     torch class that torch >= 2.10 deprecates, its model summary cannot size bf16 weights, and the stages of one
-    run share one wandb run on purpose (lad_drive/training/tracking.py). ``resuming`` (a fit that continues a checkpoint, e.g. stage 2 after
-    stage 1) also silences "Checkpoint directory ... exists and is not empty": the folder holds the run's own
-    earlier checkpoints on purpose."""
+    run share one wandb run on purpose (lad_drive/training/tracking.py). ``resuming`` (a fit that continues a
+    checkpoint, e.g. stage 2 after stage 1) also silences "Checkpoint directory ... exists and is not empty": the
+    folder holds the run's own earlier checkpoints on purpose."""
     with warnings.catch_warnings():
         if resuming:
             warnings.filterwarnings("ignore", message=r"Checkpoint directory .* exists and is not empty")
