@@ -92,6 +92,9 @@ diffusion:
     use_ego: true
     use_lateral: true
     use_longitudinal: false
+    use_target_point: false  # not in the paper (docs/model.md, "Target point"): the route's target point [2] joins c
+    target_point_scale_m: 25.0   # its x, y are divided by this (the route nodes lie 7.5-25 m ahead)
+    target_point_dropout: 0.0    # training frames whose target point is zeroed, so the decoder must read p̂ too
   anchor_encoder:
     point_embed_dim: 32      # sine features per coordinate per waypoint
     sine_scale: 6.283185307179586

@@ -86,8 +86,15 @@ class LADDriveModel(nn.Module):
             raise ConfigError("model.diffusion.state_intent.use_longitudinal needs model.action_decoder.longitudinal")
         if dcfg.bottleneck not in ("mlp", "bypass"):
             raise ConfigError(f"model.diffusion.bottleneck must be 'mlp' or 'bypass', got {dcfg.bottleneck!r}")
+        if not 0.0 <= float(si.target_point_dropout) < 1.0:
+            raise ConfigError(f"model.diffusion.state_intent.target_point_dropout must be in [0, 1), "
+                              f"got {si.target_point_dropout}")
+        if si.use_target_point and float(si.target_point_scale_m) <= 0:
+            raise ConfigError(f"model.diffusion.state_intent.target_point_scale_m must be > 0, "
+                              f"got {si.target_point_scale_m}")
         state_dim = (int(dcfg.ego_dim) if si.use_ego else 0) + (NUM_LATERAL_ACTIONS if si.use_lateral else 0)
         state_dim += NUM_LONGITUDINAL_ACTIONS if si.use_longitudinal else 0
+        state_dim += 2 if si.use_target_point else 0
         self.upstream_parity = bool(dcfg.upstream_parity)
         self.diffusion_decoder = DiffusionDecoder(dcfg, hidden, state_dim, self.upstream_parity)
         self.schedule = TruncatedDDIM(dcfg.schedule, self.upstream_parity)
@@ -171,15 +178,38 @@ class LADDriveModel(nn.Module):
 
     def _state_intent(self, ego: torch.Tensor, actions: dict[str, torch.Tensor],
                       lateral_probs: torch.Tensor | None = None) -> torch.Tensor | None:
-        """c = ego ⊕ p̂ (⊕ longitudinal p̂); ``lateral_probs`` is the p̂ to condition on when the caller already has it
-        (inference: the prediction's own or a forced one), else the softmax of the action decoder's logits."""
+        """c = ego ⊕ p̂ (⊕ longitudinal p̂) (⊕ target point); ``ego`` is a row of :meth:`rows` (the ego status, then
+        the target point when the model reads one); ``lateral_probs`` is the p̂ to condition on when the caller
+        already has it (inference: the prediction's own or a forced one), else the softmax of the action decoder's
+        logits."""
         si = self.cfg.diffusion.state_intent
-        parts = [ego] if si.use_ego else []
+        ego_dim = int(self.cfg.diffusion.ego_dim)
+        parts = [ego[:, :ego_dim]] if si.use_ego else []
         if si.use_lateral:
             parts.append(actions["lateral_logits"].float().softmax(-1) if lateral_probs is None else lateral_probs)
         if si.use_longitudinal:
             parts.append(actions["longitudinal_logits"].float().softmax(-1))
+        if si.use_target_point:
+            parts.append(ego[:, ego_dim:])
         return torch.cat(parts, dim=-1) if parts else None
+
+    def _target_point_seen_from(self, ego: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+        """``ego`` rows with the target point turned into the frame the trajectory heads predict in: that of a car
+        turned by −δ (the heading head's frame, see training_loss), so the point and the path share one frame."""
+        if not self.cfg.diffusion.state_intent.use_target_point:
+            return ego
+        d = int(self.cfg.diffusion.ego_dim)
+        return torch.cat([ego[:, :d], turn_points(ego[:, d:], -delta)], dim=-1)
+
+    def _drop_target_point(self, ego: torch.Tensor) -> torch.Tensor:
+        """Training only: zero the target point of a random share of rows, so p̂ keeps a say in the decoder."""
+        si = self.cfg.diffusion.state_intent
+        p = float(si.target_point_dropout)
+        if not (si.use_target_point and self.training and p > 0):
+            return ego
+        d = int(self.cfg.diffusion.ego_dim)
+        keep = (torch.rand(ego.shape[0], 1, device=ego.device) >= p).to(ego.dtype)
+        return torch.cat([ego[:, :d], ego[:, d:] * keep], dim=-1)
 
     def _decode(self, points_ego: torch.Tensor, t: torch.Tensor, context: torch.Tensor, state: torch.Tensor | None):
         """Decoder call in ego-frame metres (frame change for upstream parity handled here); a deployment decoder
@@ -204,11 +234,19 @@ class LADDriveModel(nn.Module):
     def rows(self, features: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per valid frame: the LLM readout [N, H], the decoder context [N, 1, H] (the paper's h′: the readout as
         one token) and the ego status [N, E], in float32 — what :meth:`heads_from_rows` takes (frames in
-        ``frame_mask`` order)."""
+        ``frame_mask`` order). With ``state_intent.use_target_point`` the ego rows end with the frame's route
+        target point (ego frame) divided by ``target_point_scale_m``: E = ego_dim + 2."""
         readout, _ = self._backbone(features)
         valid = features["frame_mask"]
         readout = readout[valid].float()  # heads run in float32
-        return readout, readout[:, None], features["ego_status"][valid].float()
+        ego = features["ego_status"][valid].float()
+        si = self.cfg.diffusion.state_intent
+        if si.use_target_point:
+            if "target_point" not in features:
+                raise ValueError("model.diffusion.state_intent.use_target_point needs features['target_point']")
+            target = features["target_point"][valid].float() / float(si.target_point_scale_m)
+            ego = torch.cat([ego, target], dim=-1)
+        return readout, readout[:, None], ego
 
     def _with_tokens(self, features: dict) -> dict:
         """``features`` with the vision tokens computed once, for the paths that read them besides the Q-Former."""
@@ -234,6 +272,8 @@ class LADDriveModel(nn.Module):
             out["loss_heading"] = float(self.cfg.heading_head.loss_weight) * self.heading_head.loss(
                 features["vision_tokens"][valid], offset)
             gt = turn_points(gt, -offset)
+            ego = self._target_point_seen_from(ego, offset)
+        ego = self._drop_target_point(ego)
         if self.drivable_head is not None:
             # The grid as the tokens see it: the moved car's (the augmentation moved the grid with the sensors).
             if "road_bev" not in targets:
@@ -312,10 +352,14 @@ class LADDriveModel(nn.Module):
         readout, context, ego = self.rows(features)
         valid = features["frame_mask"]
         pick = _last_valid(valid)[valid] if last_frame_only else slice(None)  # one row per clip, or every valid row
-        rows = self.heads_from_rows(readout[pick], context[pick], ego[pick], generator, lateral_probs)
         tokens = features["vision_tokens"][valid][pick] if "vision_tokens" in features else None  # the heads' input
+        ego = ego[pick]
+        delta = None
         if self.heading_head is not None:
             delta = self.heading_head.correction(tokens)
+            ego = self._target_point_seen_from(ego, delta)
+        rows = self.heads_from_rows(readout[pick], context[pick], ego, generator, lateral_probs)
+        if delta is not None:
             rows["trajectory"], rows["modes"] = turn_points(rows["trajectory"], delta), turn_points(rows["modes"], delta)
             rows["heading_correction"] = delta
         if self.drivable_head is not None and self.drivable_head.filter_modes:

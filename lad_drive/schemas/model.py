@@ -166,6 +166,9 @@ class StateIntent:
     use_ego: bool = MISSING
     use_lateral: bool = MISSING
     use_longitudinal: bool = MISSING
+    use_target_point: bool = MISSING
+    target_point_scale_m: float = MISSING
+    target_point_dropout: float = MISSING
 
 
 @dataclass
