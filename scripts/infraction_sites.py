@@ -5,7 +5,7 @@ nearest to it — inside a junction or not, its RoadOption, how far off the rout
 
 Why: DS is lost mostly to layout collisions (docs/results.md §15: 150 in 192 validation routes); whether they
 happen on open road or in junctions, and on the inside or the outside of a turn, says which fix can help
-(§17: two thirds inside junctions, on the inside of the turn — the car turns early and cuts the corner).
+(§17: two thirds inside junctions, most of the turns' on the outside of the turn — the car turns too little).
 The routes are rebuilt from each record's ``route_id`` (``SUITE_SEED_INDEX``), so only embedded suites work.
 """
 
@@ -50,7 +50,7 @@ def collision_sites(paths: list[str]) -> list[dict]:
                     point = np.array([float(where.group(1)), float(where.group(2))])
                     i = int(np.argmin(np.linalg.norm(route.points - point, axis=1)))
                     offset = point - route.points[i]
-                    side = float(np.cos(route.heading[i]) * offset[1] - np.sin(route.heading[i]) * offset[0])
+                    side = route.left_offset(point, i)
                     rows.append({"kind": kind, "junction": bool(route.junction[i]), "option": int(route.options[i]),
                                  "distance_m": float(np.linalg.norm(offset)), "side_m": side,
                                  "to_junction_m": float(np.min(np.abs(junction_s - route.s[i])))

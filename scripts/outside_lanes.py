@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,10 +80,7 @@ def drive(world, agent, route, noise_seed: int, near_m: float) -> tuple[list, fl
         near = len(junction_s) and float(np.min(np.abs(junction_s - world.progress))) < near_m
         place = "junction" if path.junction[i] else "near" if near else "open"
         outside = not world.raster.lookup(world.raster.route_lanes, xy[None])[0]
-        # the world frame is y-down (highway-env): the car's left of the route's heading is + here
-        d = xy - path.points[i]
-        offset = float(math.sin(path.heading[i]) * d[0] - math.cos(path.heading[i]) * d[1])
-        ticks.append((step, place, outside, offset))
+        ticks.append((step, place, outside, path.left_offset(xy, i)))
     return ticks, sum(t[0] for t in ticks)
 
 

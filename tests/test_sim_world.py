@@ -161,3 +161,22 @@ def test_route_points_by_arc_length_clamp_at_both_ends(world):
     s = np.array([-5.0, 0.0, 0.3, 10.0, route.length, route.length + 50.0])
     assert route.indices(s).tolist() == [route.at(v) for v in s]
     assert route.at(-5.0) == 0 and route.at(route.length + 50.0) == len(route.s) - 1
+
+
+@pytest.mark.parametrize("index", [0, 40, -30])
+def test_left_offset_of_the_route_is_the_ego_frame_left(index):
+    """RoutePath.left_offset (the scripts' side of the route) agrees with the ego frame's y (+ = left) of a car on
+    the route point, heading along it: in the y-down world the driver's left is (sin h, −cos h)."""
+    from lad_drive.data.frames import carla_world_to_gps, carla_yaw_to_compass
+    from lad_drive.sim.config import as_sim_config, plain_config
+    from lad_drive.sim.scene import build_scene
+    from lad_drive.sim.suites import load_suite
+
+    route = build_scene(load_suite("tiny", seed=1001)[0], plain_config(as_sim_config(None)).world.road).route
+    i = index % len(route.points)
+    here, h = route.points[i], float(route.heading[i])
+    for d in ([0.0, -2.0], [1.5, 3.0], [-0.5, 0.7]):
+        point = here + np.asarray(d)
+        ego = gps_to_ego(np.array(carla_world_to_gps(*point)), np.array(carla_world_to_gps(*here)),
+                         carla_yaw_to_compass(h))
+        assert route.left_offset(point, i) == pytest.approx(float(ego[1]), abs=1e-6)

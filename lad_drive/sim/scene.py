@@ -123,6 +123,13 @@ class RoutePath:
         """:meth:`at` of every arc length in ``s``."""
         return np.minimum(np.searchsorted(self.s, np.asarray(s, dtype=np.float64)), len(self.s) - 1)
 
+    def left_offset(self, position, index: int) -> float:
+        """Signed distance (m) of a world point from route point ``index`` across the route's heading, + = left
+        of the driving direction. The world is y-down, so the driver's left is (sin h, −cos h), not (−sin h, cos h)."""
+        d = np.asarray(position, dtype=np.float64)[:2] - self.points[index]
+        h = float(self.heading[index])
+        return float(math.sin(h) * d[0] - math.cos(h) * d[1])
+
     def project(self, position: np.ndarray, s_hint: float, window: float) -> tuple[float, float]:
         """(arc length, distance) of the closest route point within ``window`` m of ``s_hint``."""
         lo, hi = np.searchsorted(self.s, [s_hint - window, s_hint + window])
