@@ -4,7 +4,7 @@ Contracts: off (the paper's c = ego ⊕ p̂), the target point changes nothing; 
 (ego frame, divided by ``target_point_scale_m``) — and the decoder's trajectory depends on it; with the heading
 head the point is turned into the frame the trajectory heads predict in, so a rotated window (targets and point
 turned together) gives the same trajectory losses as the plain one; ``target_point_dropout`` zeroes the point of a
-share of training rows only, never at inference."""
+share of training rows only, never at inference; at inference the point is turned by the head's δ̂."""
 
 from __future__ import annotations
 
@@ -70,6 +70,22 @@ def test_a_rotated_window_turns_the_point_with_the_targets():
     c = model.training_loss(turned_features, {**turned, "heading_offset": torch.zeros_like(turned["heading_offset"])},
                             lambda_action=1.0)
     assert not torch.allclose(a["loss_wp"], c["loss_wp"], atol=1e-5)
+
+
+def test_inference_turns_the_point_by_the_heading_heads_correction():
+    """At inference the point is turned by −δ̂ (the head's estimate), the frame the trajectory heads predict in;
+    ``inference_rows`` is what ``predict`` and the counterfactual decodes (eval/intent.py) give the heads."""
+    model = tiny_model([*ON, "model.heading_head.enabled=true"])
+    model.eval()
+    features, _ = random_batch(model)
+    with torch.no_grad():
+        _, _, ego = model.rows(features)
+        inputs = model.inference_rows(features)
+    assert inputs.delta is not None and inputs.delta.shape == (ego.shape[0],)
+    assert torch.equal(inputs.ego[:, :3], ego[:, :3])  # the ego status itself is not turned
+    assert torch.allclose(inputs.ego[:, 3:], turn_points(ego[:, 3:], -inputs.delta))
+    last = model.inference_rows(features, last_frame_only=True)
+    assert last.ego.shape[0] == features["frame_mask"].shape[0]  # one row per clip
 
 
 def test_dropout_zeroes_points_in_training_only():

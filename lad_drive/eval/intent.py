@@ -113,8 +113,8 @@ def intent_metrics(model, data_cfg, seed: int = 0, junction_radius_m: float = 20
         if model.kind == "diffusion":
             near = (distance <= junction_radius_m)[valid]
             if near.any():
-                readout, context, ego = model.rows(features)
-                readout, context, ego = readout[near], context[near], ego[near]
+                inputs = model.inference_rows(features)  # the ego rows as predict gives them to the heads
+                readout, context, ego = inputs.readout[near], inputs.context[near], inputs.ego[near]
                 endpoints = []
                 for action in range(NUM_LATERAL_ACTIONS):
                     forced = torch.nn.functional.one_hot(torch.tensor(action), NUM_LATERAL_ACTIONS).float()

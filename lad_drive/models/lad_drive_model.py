@@ -7,6 +7,8 @@ buffers saved with the weights.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 from omegaconf import OmegaConf
@@ -28,6 +30,19 @@ from lad_drive.models.truncated_diffusion import TrajectoryNormaliser, Truncated
 from lad_drive.models.vision import build_vision_encoder, encode_valid_frames
 
 KINDS = ("diffusion", "regression")
+
+
+@dataclass(frozen=True)
+class HeadInputs:
+    """The heads' inputs at inference (:meth:`LADDriveModel.inference_rows`): readout [N, H], decoder context
+    [N, 1, H], ego rows [N, E] in the heading head's frame, vision tokens [N, K, C] (None without them) and the
+    heading head's δ̂ [N] (None without the head)."""
+
+    readout: torch.Tensor
+    context: torch.Tensor
+    ego: torch.Tensor
+    tokens: torch.Tensor | None
+    delta: torch.Tensor | None
 
 
 def _frame_matrix(convert) -> torch.Tensor:
@@ -346,8 +361,10 @@ class LADDriveModel(nn.Module):
         finally:
             self.train()
 
-    def _predict(self, features: dict, generator: torch.Generator | None, last_frame_only: bool = False,
-                 lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def inference_rows(self, features: dict, last_frame_only: bool = False) -> HeadInputs:
+        """What the heads read at inference, per valid frame (or the last valid frame of each clip): :meth:`rows`,
+        with the target point turned by the heading head's −δ̂ as in training, the vision tokens and δ̂. The one
+        place that turn is made, for :meth:`predict` and the counterfactual decodes (lad_drive/eval/intent.py)."""
         features = self._with_tokens(features)
         readout, context, ego = self.rows(features)
         valid = features["frame_mask"]
@@ -358,7 +375,14 @@ class LADDriveModel(nn.Module):
         if self.heading_head is not None:
             delta = self.heading_head.correction(tokens)
             ego = self._target_point_seen_from(ego, delta)
-        rows = self.heads_from_rows(readout[pick], context[pick], ego, generator, lateral_probs)
+        return HeadInputs(readout[pick], context[pick], ego, tokens, delta)
+
+    def _predict(self, features: dict, generator: torch.Generator | None, last_frame_only: bool = False,
+                 lateral_probs: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        valid = features["frame_mask"]
+        inputs = self.inference_rows(features, last_frame_only)
+        tokens, delta = inputs.tokens, inputs.delta
+        rows = self.heads_from_rows(inputs.readout, inputs.context, inputs.ego, generator, lateral_probs)
         if delta is not None:
             rows["trajectory"], rows["modes"] = turn_points(rows["trajectory"], delta), turn_points(rows["modes"], delta)
             rows["heading_correction"] = delta
