@@ -13,6 +13,11 @@ batches; the first pass over them is a warm-up. docs/results.md §21.
     .venv/bin/python benchmarks/train_step.py               # ~2 minutes on 2 CPU cores
     .venv/bin/python benchmarks/train_step.py --batches 20 --passes 2 --no-knobs
 
+On a CPU without native bf16 (no ``avx512_bf16`` / ``amx_bf16``: ``lad_cpu_precision`` picks float32 and `make
+train` never runs bf16) autocast emulates bf16 at ~5x float32's step time, so the bf16 rows there run
+``--slow-bf16-batches`` batches over two passes and the knob row is left out, unless ``--batches``/``--passes``
+are given: the full default took ~10 minutes on a 2-core AVX2 EPYC at 2.0 GHz.
+
 Last line: ``train_step: R.RRx (target >= 1.10x)``, the bf16 step with oneDNN's default cache over the step with
 the pipeline's.
 """
@@ -116,8 +121,10 @@ def in_subprocess(precision: str, cache: int, knobs: str, args) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batches", type=int, default=40, help="distinct batches per pass (default 40)")
-    parser.add_argument("--passes", type=int, default=3, help="passes over them; the first is a warm-up (default 3)")
+    parser.add_argument("--batches", type=int, default=None, help="distinct batches per pass (default 40)")
+    parser.add_argument("--passes", type=int, default=None, help="passes over them; the first is a warm-up (default 3)")
+    parser.add_argument("--slow-bf16-batches", type=int, default=8,
+                        help="bf16 rows' batches where the CPU has no native bf16 (default 8, over two passes)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2, as make train)")
     parser.add_argument("--no-knobs", action="store_true", help="skip the row of the speed knob (~20 s)")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
@@ -126,16 +133,23 @@ def main() -> None:
     if args.worker:
         print(json.dumps(measure(args.worker, args.batches, args.passes, args.threads, args.knobs)))
         return
+    native_bf16 = cpu_precision() == "bf16-mixed"
+    explicit = args.batches is not None or args.passes is not None
+    args.batches, args.passes = args.batches or 40, args.passes or 3
+    bf16_args = args if native_bf16 or explicit else argparse.Namespace(
+        **{**vars(args), "batches": min(args.batches, args.slow_bf16_batches), "passes": min(args.passes, 2)})
     pipeline_cache = int(compose([]).onednn_primitive_cache)
     settings = [("32-true", pipeline_cache, ""), ("bf16-mixed", DEFAULT_CACHE, ""), ("bf16-mixed", pipeline_cache, "")]
-    if not args.no_knobs:
+    if not args.no_knobs and (native_bf16 or explicit):
         settings += [("bf16-mixed", pipeline_cache, k) for k in KNOBS if k]
-    rows = {s: in_subprocess(*s, args) for s in settings}
+    rows = {s: in_subprocess(*s, args if s[0] == "32-true" else bf16_args) for s in settings}
     steady = {s: statistics.median(r["per_pass_ms"][1:] or r["per_pass_ms"]) for s, r in rows.items()}
     flags = sorted(set(Path("/proc/cpuinfo").read_text(errors="replace").split()) & {"amx_bf16", "avx512_bf16"})
-    table = Table(title=f"tiny training step, {args.batches} batches of varied shape × {args.passes} passes, "
-                        f"{args.threads} threads (CPU bf16 flags: {', '.join(flags) or 'none'}; "
-                        f"lad_cpu_precision picks {cpu_precision()})")
+    shape = f"{args.batches} batches of varied shape × {args.passes} passes"
+    if bf16_args is not args:
+        shape += f" (bf16 rows: {bf16_args.batches} × {bf16_args.passes}, emulated bf16)"
+    table = Table(title=f"tiny training step, {shape}, {args.threads} threads (CPU bf16 flags: "
+                        f"{', '.join(flags) or 'none'}; lad_cpu_precision picks {cpu_precision()})")
     for column in ("precision", "oneDNN cache", "knobs", "ms/step, 1st pass", "ms/step, later"):
         table.add_column(column)
     for (precision, cache, knobs), r in rows.items():
