@@ -3,6 +3,8 @@ tiny size (paper scale swaps in the tiny model and embedded data, since LLaVA we
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -24,6 +26,13 @@ def test_every_paper_row_has_an_experiment():
     assert {"tiny", "paper", "pretrain_encoder"} | TABLE_ROWS <= set(EXPERIMENTS)
 
 
+def _converted_smol_llm() -> Path | None:
+    """The real SmolLM2 folder that `make smol-llm` writes into the checkout's data/ (lad_env points the data root at
+    a temporary folder, so the `smol` experiment must be told where the weights are, or skip without them)."""
+    folder = Path(__file__).resolve().parents[1] / "data" / "smol" / "SmolLM2-135M-Instruct"
+    return folder if (folder / "config.json").is_file() else None
+
+
 def _anchors():
     t = np.arange(1, 6) * 0.5
     return np.stack([np.stack([v * t, c * t], -1) for v in (1, 3) for c in (-0.5, 0, 0.5)]).astype(np.float32)
@@ -40,6 +49,11 @@ def test_experiment_trains_one_step_at_tiny_size(experiment, lad_env):
     from lad_drive.training.system import LADDriveSystem
 
     overrides = [f"experiment={experiment}"] + (TINY_SCALE if experiment == "paper" else [])
+    if experiment == "smol":
+        folder = _converted_smol_llm()
+        if folder is None:
+            pytest.skip("no converted SmolLM2 in data/smol/ (run `make smol-llm` once)")
+        overrides.append(f"model.llm.path={folder}")
     cfg = compose(overrides)
     assert cfg.experiment_name == experiment
     stats = {"normalisation": {"low": [-2.0, -4.0], "high": [10.0, 4.0]}}
