@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from lad_drive.agent.config import load_agent_config
-from lad_drive.agent.pid import PIDController, WaypointController
+from lad_drive.agent.pid import PIDController, WaypointController, path_curvature
 from lad_drive.errors import ConfigError
 
 
@@ -27,6 +27,7 @@ def test_default_constants_match_the_paper_and_lmdrive(controller_cfg):
     assert (controller_cfg.max_throttle, controller_cfg.clip_delta) == (0.75, 0.35)
     assert (controller_cfg.brake_speed, controller_cfg.brake_ratio, controller_cfg.steer_scale) == (0.1, 1.1, 0.8)
     assert controller_cfg.initial_brake_ticks == 20
+    assert controller_cfg.max_lateral_accel_mps2 is None  # LMDrive's law: no curvature speed cap by default
 
 
 def test_pid_integral_is_the_mean_of_a_zero_filled_window():
@@ -93,3 +94,30 @@ def test_partial_agent_configs_complete_from_the_defaults():
     assert cfg.buffer.max_frames is None and cfg.controller.steer_scale == 0.8  # null: the trained window
     with pytest.raises(ConfigError, match="unknown section"):
         as_agent_config({"controler": {}})
+
+
+def _arc(radius_m: float, step_m: float, n: int = 5) -> np.ndarray:
+    """Waypoints on a left-hand circle of ``radius_m`` through the origin, ``step_m`` of arc apart."""
+    phi = np.arange(1, n + 1) * step_m / radius_m
+    return np.stack([radius_m * np.sin(phi), radius_m * (1.0 - np.cos(phi))], -1)
+
+
+def test_path_curvature_of_a_circle_is_one_over_its_radius():
+    assert path_curvature(_arc(10.0, 2.0)) == pytest.approx(0.1, rel=1e-9)
+    assert path_curvature(_arc(10.0, 2.0) * np.array([1.0, -1.0])) == pytest.approx(0.1, rel=1e-9)  # right turn
+    assert path_curvature(np.stack([np.arange(1, 6) * 2.0, np.zeros(5)], -1)) == 0.0
+    assert path_curvature(np.zeros((5, 2))) == 0.0  # a plan to stand still has no turn in it
+
+
+def test_lateral_acceleration_cap_slows_into_sharp_turns_only(controller_cfg):
+    """v* = 2·‖wp0 − wp1‖ = 8 m/s on a 10 m radius; a 2 m/s² cap allows √(2 · 10) ≈ 4.47 m/s there and leaves a
+    straight plan (κ = 0) alone."""
+    turn = _arc(10.0, 4.0)
+    assert WaypointController(controller_cfg).desired_speed(turn) == pytest.approx(2 * np.linalg.norm(turn[0] - turn[1]))
+    capped = WaypointController(dict(controller_cfg) | {"max_lateral_accel_mps2": 2.0})
+    assert capped.desired_speed(turn) == pytest.approx(math.sqrt(20.0))
+    straight = np.stack([np.arange(1, 6) * 4.0, np.zeros(5)], -1)
+    assert capped.desired_speed(straight) == pytest.approx(8.0)
+    assert capped.step(turn, speed=6.0).braking  # 6 / 4.47 > brake_ratio 1.1: the law brakes into the turn
+    with pytest.raises(ConfigError, match="max_lateral_accel_mps2"):
+        WaypointController(dict(controller_cfg) | {"max_lateral_accel_mps2": 0.0})

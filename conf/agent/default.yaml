@@ -21,6 +21,8 @@ controller:
   steer_scale: 0.8             # final steer multiplier
   min_speed_for_steer: 0.01    # no steering while (nearly) stopped (m/s)
   initial_brake_ticks: 20      # full brake for the first ticks of a route (the history still fills)
+  max_lateral_accel_mps2: null # null: LMDrive's law. A number caps the desired speed at sqrt(a / kappa), kappa the
+                               # largest curvature of the planned path (car + waypoints): slower into sharp turns
 
 # History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
 buffer:

@@ -59,10 +59,26 @@ class ControlDecision:
     braking: bool
 
 
+def path_curvature(waypoints: np.ndarray, min_chord_m: float = 0.5) -> float:
+    """Largest Menger curvature 4·area / (|ab|·|bc|·|ca|) over consecutive triples of the path that starts at the
+    car (the origin) and runs through ``waypoints`` [N, 2]; triples with a chord under ``min_chord_m`` (a car
+    that plans to stop) are skipped, so near-coincident points do not read as a sharp turn."""
+    pts = np.concatenate([np.zeros((1, 2)), np.asarray(waypoints, dtype=np.float64)])
+    a, b, c = pts[:-2], pts[1:-1], pts[2:]
+    ab, bc, ca = (np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1), np.linalg.norm(a - c, axis=1))
+    ca = np.maximum(ca, 1e-9)  # a path that comes back to a point: the largest curvature, not a division by 0
+    cross = np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    ok = np.minimum(ab, bc) >= min_chord_m
+    if not ok.any():
+        return 0.0
+    return float(np.max(2.0 * cross[ok] / (ab[ok] * bc[ok] * ca[ok])))
+
+
 class WaypointController:
     """LMDrive's ``control_pid`` on project-frame waypoints.
 
-    1. desired speed = ‖wp_a − wp_b‖ / waypoint spacing (= 2·‖wp0 − wp1‖ at 0.5 s);
+    1. desired speed = ‖wp_a − wp_b‖ / waypoint spacing (= 2·‖wp0 − wp1‖ at 0.5 s); optionally (not LMDrive's)
+       capped at √(a_lat / κ), κ the planned path's largest curvature (``max_lateral_accel_mps2``);
     2. brake if desired speed < ``brake_speed`` or speed / desired speed > ``brake_ratio``;
     3. aim point = mean of the aim waypoints; heading error = atan2(−y_left, x_fwd) in units of 90°
        (positive = target to the right, the CARLA steer sign), zero while nearly stopped;
@@ -90,6 +106,8 @@ class WaypointController:
             self.waypoint_dt_s = float(cfg["waypoint_dt_s"])
             self.aim_waypoints = [int(i) for i in cfg["aim_waypoints"]]
             self.speed_waypoints = [int(i) for i in cfg["speed_waypoints"]]
+            cap = cfg.get("max_lateral_accel_mps2")
+            self.max_lateral_accel = None if cap is None else float(cap)
         except KeyError as exc:
             raise ConfigError(f"agent.controller.{exc.args[0]} is missing (see conf/agent/default.yaml)") from None
         if len(self.speed_waypoints) != 2:
@@ -98,6 +116,8 @@ class WaypointController:
             raise ConfigError(f"agent.controller.brake_speed must be > 0 (it guards v/v*), got {self.brake_speed}")
         if self.waypoint_dt_s <= 0:
             raise ConfigError(f"agent.controller.waypoint_dt_s must be > 0, got {self.waypoint_dt_s}")
+        if self.max_lateral_accel is not None and self.max_lateral_accel <= 0:
+            raise ConfigError(f"agent.controller.max_lateral_accel_mps2 must be > 0 or null, got {cap}")
 
     def reset(self) -> None:
         self.turn_pid.reset()
@@ -105,7 +125,12 @@ class WaypointController:
 
     def desired_speed(self, waypoints: np.ndarray) -> float:
         a, b = self.speed_waypoints
-        return float(np.linalg.norm(waypoints[a] - waypoints[b])) / self.waypoint_dt_s
+        desired = float(np.linalg.norm(waypoints[a] - waypoints[b])) / self.waypoint_dt_s
+        if self.max_lateral_accel is not None:
+            kappa = path_curvature(waypoints)
+            if kappa > 0.0:
+                desired = min(desired, math.sqrt(self.max_lateral_accel / kappa))
+        return desired
 
     def steering_angle(self, aim: np.ndarray, speed: float) -> float:
         """Heading error to the aim point in units of 90°, positive to the right (CARLA steer sign)."""

@@ -38,6 +38,7 @@ class Controller:
     steer_scale: float = MISSING
     min_speed_for_steer: float = MISSING
     initial_brake_ticks: int = MISSING
+    max_lateral_accel_mps2: float | None = MISSING
 
 
 @dataclass
