@@ -105,6 +105,10 @@ def test_cli_refuses_a_checkpoint_that_does_not_match_the_agent(checkpoint, tmp_
                      "buffer.max_frames=80"])
     err = capsys.readouterr().err
     assert code == 2 and "agent.buffer.max_frames=80 exceeds" in err and "Traceback" not in err
+    code = lad_eval(["closed-loop", "--ckpt", str(checkpoint), "--out", str(tmp_path / "y.json"), "--workers", "2",
+                     "--max-routes", "2", "buffer.max_frames=80"])
+    err = capsys.readouterr().err  # the workers' error reaches the user, not a broken process pool
+    assert code == 2 and "agent.buffer.max_frames=80 exceeds" in err and "Traceback" not in err
     assert lad_eval(["closed-loop", "--ckpt", str(tmp_path / "missing.ckpt")]) == 2
 
 

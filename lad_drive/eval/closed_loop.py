@@ -143,18 +143,26 @@ _WORKER: dict = {}
 
 
 def _worker_init(checkpoint: str, agent_cfg: dict, sim_cfg: dict, run_cfg: Any) -> None:
-    """One agent and one world per worker process, built once (one intra-op thread: the workers fill the cores)."""
+    """One agent and one world per worker process, built once (one intra-op thread: the workers fill the cores).
+
+    A failure is kept and raised by the worker's first route, so the parent re-raises its error (a bad checkpoint
+    or agent config reads as with one worker) instead of a pool broken by a failed initializer."""
     from lad_drive.sim import EmbeddedWorld
 
     torch.set_num_threads(1)
-    agent_cfg = OmegaConf.create(agent_cfg)
-    _WORKER.update(agent=build_agent(checkpoint, agent_cfg, run_cfg), world=EmbeddedWorld(OmegaConf.create(sim_cfg)),
-                   loop_cfg=agent_cfg.closed_loop)
+    try:
+        agent_cfg = OmegaConf.create(agent_cfg)
+        _WORKER.update(agent=build_agent(checkpoint, agent_cfg, run_cfg),
+                       world=EmbeddedWorld(OmegaConf.create(sim_cfg)), loop_cfg=agent_cfg.closed_loop)
+    except Exception as exc:  # noqa: BLE001 - handed to the parent through the first future
+        _WORKER["error"] = exc
 
 
 def _worker_drive(route_dict: dict, index: int, seed: int, suite: str, out_path: str, gif: bool) -> dict:
     from lad_drive.sim.types import RouteSpec
 
+    if "error" in _WORKER:
+        raise _WORKER["error"]
     return _drive_route(_WORKER["agent"], _WORKER["world"], RouteSpec.from_dict(route_dict), index, seed,
                         _WORKER["loop_cfg"], suite, Path(out_path), gif)
 
