@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -57,3 +60,12 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+def smol_data_dirs() -> list[Path]:
+    """Where `make smol-llm` leaves the real SmolLM2 wheel and weights: ``$LAD_DATA_DIR/smol`` when set, then the
+    checkout's ``data/smol`` (tests under ``lad_env`` point LAD_DATA_DIR at a temporary folder, so the checkout's
+    copy is what they find)."""
+    roots = [Path(os.environ["LAD_DATA_DIR"])] if os.environ.get("LAD_DATA_DIR") else []
+    roots.append(Path(__file__).resolve().parents[1] / "data")
+    return [root / "smol" for root in roots]

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
+from test_model_support import smol_data_dirs
 from test_training_features import make_clip
 
+from data_tools.smol_llm import REQUIRED_FILES
 from lad_drive.config import compose, experiment_names
 from lad_drive.data.collate import collate_clips
 from lad_drive.data.features import ClipFeatureBuilder
@@ -27,10 +29,13 @@ def test_every_paper_row_has_an_experiment():
 
 
 def _converted_smol_llm() -> Path | None:
-    """The real SmolLM2 folder that `make smol-llm` writes into the checkout's data/ (lad_env points the data root at
-    a temporary folder, so the `smol` experiment must be told where the weights are, or skip without them)."""
-    folder = Path(__file__).resolve().parents[1] / "data" / "smol" / "SmolLM2-135M-Instruct"
-    return folder if (folder / "config.json").is_file() else None
+    """The real SmolLM2 folder `make smol-llm` converted, with every file the loader needs (lad_env moves the data
+    root to a temporary folder, so the `smol` experiment must be told where the weights are, or skip without them)."""
+    for root in smol_data_dirs():
+        folder = root / "SmolLM2-135M-Instruct"
+        if all((folder / name).is_file() for name in REQUIRED_FILES):
+            return folder
+    return None
 
 
 def _anchors():

@@ -106,7 +106,7 @@ class WaypointController:
             self.waypoint_dt_s = float(cfg["waypoint_dt_s"])
             self.aim_waypoints = [int(i) for i in cfg["aim_waypoints"]]
             self.speed_waypoints = [int(i) for i in cfg["speed_waypoints"]]
-            cap = cfg.get("max_lateral_accel_mps2")
+            cap = cfg["max_lateral_accel_mps2"]
             self.max_lateral_accel = None if cap is None else float(cap)
         except KeyError as exc:
             raise ConfigError(f"agent.controller.{exc.args[0]} is missing (see conf/agent/default.yaml)") from None

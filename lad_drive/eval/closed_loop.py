@@ -154,7 +154,7 @@ def _worker_init(checkpoint: str, agent_cfg: dict, sim_cfg: dict, run_cfg: Any) 
         agent_cfg = OmegaConf.create(agent_cfg)
         _WORKER.update(agent=build_agent(checkpoint, agent_cfg, run_cfg),
                        world=EmbeddedWorld(OmegaConf.create(sim_cfg)), loop_cfg=agent_cfg.closed_loop)
-    except Exception as exc:  # noqa: BLE001 - handed to the parent through the first future
+    except Exception as exc:  # handed to the parent through the first future
         _WORKER["error"] = exc
 
 
