@@ -187,6 +187,37 @@ def test_left_out_weights_can_be_pointed_at_a_copy_on_another_machine(runs, tmp_
         load_system(auto["last_ckpt"], frozen_paths={"model.llm.path": str(tmp_path)})
 
 
+def test_a_relative_encoder_path_is_found_from_the_checkpoint_upward(runs, tmp_path, monkeypatch):
+    """A run records its encoder relative to where it ran (``data/embedded/encoder/encoder.pt`` in ``make train``);
+    its checkpoints load from any working directory, the path looked up from the checkpoint's folder upward."""
+    from lad_drive.models.trained import load_model_from_checkpoint
+    from lad_drive.training.checkpoint import load_system
+
+    root, encoder, results = runs
+    cfg, auto = results["auto"]
+    blob = _blob(auto["last_ckpt"])
+    relative = str(encoder.relative_to(root))  # "encoder/encoder.pt"
+    blob["hyper_parameters"]["frozen_sources"]["vision_encoder"]["path"] = relative
+    blob["lad_frozen_weights"]["dropped"][0]["path"] = relative
+    ckpt = root / "outputs_relative" / "run" / "checkpoints" / "last.ckpt"
+    ckpt.parent.mkdir(parents=True)
+    torch.save(blob, ckpt)
+    monkeypatch.chdir(tmp_path)  # a folder where "encoder/encoder.pt" does not exist
+    model, hparams = load_model_from_checkpoint(ckpt)
+    assert hparams["frozen_sources"]["vision_encoder"]["path"] == str(encoder)
+    assert load_system(ckpt).hparams["frozen_sources"]["vision_encoder"]["path"] == str(encoder)
+    batch = _val_batch(cfg, load_system(auto["last_ckpt"]).tokenizer)
+    want = load_model_from_checkpoint(auto["last_ckpt"])[0].predict(batch["features"],
+                                                                     generator=torch.Generator().manual_seed(3))
+    got = model.predict(batch["features"], generator=torch.Generator().manual_seed(3))
+    assert torch.equal(want["trajectory"], got["trajectory"])
+    elsewhere = tmp_path / "elsewhere" / "last.ckpt"  # nothing above this copy holds the file: the usual error
+    elsewhere.parent.mkdir()
+    shutil.copy2(ckpt, elsewhere)
+    with pytest.raises(ConfigError, match=rf"{ENCODER_KEY}='encoder/encoder\.pt', which is missing"):
+        load_model_from_checkpoint(elsewhere)
+
+
 def test_resume_with_another_encoder_file_is_refused(runs, tmp_path, lad_roots):
     """``on_load_checkpoint`` (what ``trainer.fit(ckpt_path=...)`` calls before loading weights) checks the
     encoder the *current* config loads against the hash the checkpoint recorded."""

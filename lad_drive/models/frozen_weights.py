@@ -104,16 +104,36 @@ def apply_sources(model_cfg: dict, sources: Mapping[str, Mapping[str, str]]) -> 
     return cfg
 
 
-def relocated_sources(path: Path, blob: Mapping[str, Any], frozen_paths: Mapping[str, str]) -> dict:
-    """``frozen_sources`` of the checkpoint ``blob`` (read from ``path``) with the given config keys pointing at new
-    paths."""
+def located_sources(path: Path, blob: Mapping[str, Any], frozen_paths: Mapping[str, str] | None = None) -> dict:
+    """``{"frozen_sources": ...}`` of the checkpoint ``blob`` (read from ``path``) as loading should use them ({}
+    when it left nothing out).
+
+    ``frozen_paths`` ({config key: path}) points parts at copies on another machine. A relative path that does not
+    exist from the working directory is looked up from the checkpoint's folder and each folder above it: a run
+    records its files relative to where it ran (``data/embedded/encoder/encoder.pt``), so without this its
+    checkpoints would load only from that folder. The weights' sha256 still decides whether a file found is theirs.
+    """
     sources = {k: dict(v) for k, v in ((blob.get("hyper_parameters") or {}).get("frozen_sources") or {}).items()}
     by_key = {source["config_key"]: source for source in sources.values()}
-    for key, new_path in frozen_paths.items():
+    for key, new_path in (frozen_paths or {}).items():
         if key not in by_key:
             raise ConfigError(f"{path} left out no frozen weights under {key} (it left out: {sorted(by_key) or 'none'})")
         by_key[key]["path"] = str(new_path)
-    return {"frozen_sources": sources}
+    for source in sources.values():
+        source["path"] = _beside_checkpoint(Path(path), str(source["path"]))
+    return {"frozen_sources": sources} if sources else {}
+
+
+def _beside_checkpoint(checkpoint: Path, recorded: str) -> str:
+    """``recorded`` if it exists (or is absolute), else the first ``<folder>/<recorded>`` that exists for the
+    checkpoint's folder and its parents, else ``recorded`` (the missing-file error then names it)."""
+    relative = Path(recorded).expanduser()
+    if relative.is_absolute() or relative.exists():
+        return recorded
+    for folder in checkpoint.resolve().parents:
+        if (folder / relative).exists():
+            return str(folder / relative)
+    return recorded
 
 
 def sources_hparam(dropped: list[FrozenSource]) -> dict[str, dict[str, str]]:

@@ -15,7 +15,7 @@ from torch import nn
 from lad_drive.errors import ConfigError
 from lad_drive.models import build_model
 from lad_drive.models.checkpoints import read_checkpoint
-from lad_drive.models.frozen_weights import MODEL_PREFIX, FrozenWeights, apply_sources, file_sources, relocated_sources
+from lad_drive.models.frozen_weights import MODEL_PREFIX, FrozenWeights, apply_sources, file_sources, located_sources
 from lad_drive.models.tokenizer import tokenizer_from_json_dict
 
 
@@ -39,13 +39,13 @@ def load_model_from_checkpoint(path: str | Path, map_location: str | torch.devic
     ``hparams["run_config"]`` is the fully resolved training config (data sizes, seed, ...), ``hparams["tokenizer"]``
     the tokenizer JSON, ``hparams["anchors"]`` / ``["anchor_stats"]`` the trajectory anchors. Frozen parts the
     checkpoint left out (``training.checkpoint.frozen_weights``) are rebuilt from the files it records (sha256
-    checked); ``frozen_paths`` ({config key: path}) points them at copies on another machine.
+    checked; a relative path is also looked up from the checkpoint's folder upward); ``frozen_paths`` ({config key:
+    path}) points them at copies on another machine.
     """
     path = Path(path)
     blob = read_checkpoint(path)
     hparams = dict(blob["hyper_parameters"])
-    if frozen_paths:
-        hparams.update(relocated_sources(path, blob, frozen_paths))
+    hparams.update(located_sources(path, blob, frozen_paths))
     try:
         model, model_cfg = model_from_hparams(hparams["model_cfg"], hparams.get("anchors"), hparams.get("anchor_stats"),
                                               hparams.get("tokenizer"), hparams.get("frozen_sources"))
