@@ -14,6 +14,9 @@ route sampled at the expert's target speed (the "oracle" waypoints):
   would give as a mode filter;
 * ``on_road``: the same with the drivable area (any road surface or junction, not only the route's lanes): what a
   perception that cannot know the route could supply.
+* ``own_lanes``: the same with the lanes that run the car's way (a lane whose direction at the waypoint is within
+  90° of the car's heading, on any road) and junction surfaces: what a lane-level perception that cannot know the
+  route could supply — it vetoes the oncoming lanes, which ``on_road`` allows.
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
@@ -38,6 +41,7 @@ from lad_drive.sim.raster import ego_points_to_world
 from lad_drive.sim.types import Control
 
 WAYPOINT_DT_S = 0.5
+SELECTIONS = ("best_mode", "on_route", "on_road", "own_lanes")  # the model draws the modes, the script picks one
 
 
 def oracle_waypoints(world) -> np.ndarray:
@@ -92,14 +96,60 @@ def to_world(world, points: np.ndarray) -> np.ndarray:
     return ego_points_to_world(world.ego.position, float(world.ego.heading), points)
 
 
+def lane_directions(world) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per raster pixel of the route's scene: the unit direction (x, y) of the lane drawn there (0 off every lane)
+    and the junction mask, drawn once per route (cached on the raster)."""
+    raster = world.raster
+    cached = getattr(raster, "_lane_directions", None)
+    if cached is not None:
+        return cached
+    import cv2
+
+    shape = raster.drivable.shape
+    dx, dy, junction = np.zeros(shape, np.float32), np.zeros(shape, np.float32), np.zeros(shape, np.uint8)
+
+    def px(points):
+        return np.round(raster.to_px(points) * 8).astype(np.int32)  # 3 fractional bits, as build_raster
+
+    for poly in world.scene.junction_polygons:
+        cv2.fillPoly(junction, [px(poly)], 1, shift=3)
+    for lane in world.scene.lanes:
+        line, half = lane.polyline, lane.lane.width / 2.0
+        for a, b in zip(line[:-1], line[1:]):
+            step = b - a
+            length = float(np.linalg.norm(step))
+            if length < 1e-6:
+                continue
+            u = step / length
+            n = np.array([-u[1], u[0]]) * half
+            quad = px(np.stack([a + n, b + n, b - n, a - n]))
+            cv2.fillPoly(dx, [quad], float(u[0]), shift=3)
+            cv2.fillPoly(dy, [quad], float(u[1]), shift=3)
+    raster._lane_directions = (dx, dy, junction)
+    return raster._lane_directions
+
+
+def on_own_lanes(world, points: np.ndarray) -> np.ndarray:
+    """Bool per world point: on a junction, or on a lane running within 90° of the car's heading."""
+    dx, dy, junction = lane_directions(world)
+    raster, h = world.raster, float(world.ego.heading)
+    along = raster.lookup(dx, points) * math.cos(h) + raster.lookup(dy, points) * math.sin(h)
+    return (raster.lookup(junction, points) > 0) | (along > 0.0)
+
+
 def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
-    """The mode to drive in the ``best_mode`` / ``on_route`` diagnoses (see the module docstring)."""
+    """The mode to drive in the ``best_mode`` / ``on_route`` / ``on_road`` / ``own_lanes`` diagnoses (see the
+    module docstring)."""
     modes = np.asarray(tick.modes)
     if mode == "best_mode":
         return modes[int(np.argmin(np.linalg.norm(modes - oracle[None], axis=-1).mean(-1)))]
     raster = world.raster
-    mask = raster.route_lanes if mode == "on_route" else raster.drivable
-    keep = raster.lookup(mask, to_world(world, modes).reshape(-1, 2)).reshape(len(modes), -1).all(axis=1)
+    points = to_world(world, modes).reshape(-1, 2)
+    if mode == "own_lanes":
+        keep = on_own_lanes(world, points).reshape(len(modes), -1).all(axis=1)
+    else:
+        mask = raster.route_lanes if mode == "on_route" else raster.drivable
+        keep = raster.lookup(mask, points).reshape(len(modes), -1).all(axis=1)
     if not keep.any():
         return tick.trajectory
     scores = np.where(keep, np.asarray(tick.mode_scores, dtype=np.float64), -np.inf)
@@ -124,7 +174,7 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                     control = Control(decision.steer, decision.throttle, decision.brake).clipped()
             else:
                 control = agent.step(obs, timestamp=obs.tick * world.tick_s)
-                if mode in ("best_mode", "on_route", "on_road") and agent.last.modes is not None:
+                if mode in SELECTIONS and agent.last.modes is not None:
                     agent.last.trajectory = select_mode(mode, world, agent.last, oracle)
                     decision = controller.step(agent.last.trajectory, float(world.ego.speed))
                     control = Control(decision.steer, decision.throttle, decision.brake).clipped()
@@ -154,7 +204,7 @@ def main() -> None:
     parser.add_argument("--suite", default="tiny")
     parser.add_argument("--seed", type=int, default=42, help="the run's seed (routes and diffusion noise)")
     parser.add_argument("--modes", nargs="+", default=["oracle", "expert", "model"],
-                        choices=["oracle", "expert", "model", "best_mode", "on_route", "on_road"])
+                        choices=["oracle", "expert", "model", *SELECTIONS])
     parser.add_argument("--trace", type=int, default=None, metavar="INDEX",
                         help="print every 10th tick of this route (index in the suite) in the model / expert modes")
     args = parser.parse_args()
