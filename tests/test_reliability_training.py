@@ -66,8 +66,9 @@ def _with_wandb(cfg):
     return cfg
 
 
-def test_resume_appends_to_metrics_csv_and_continues_the_wandb_run(run, tmp_path, lad_roots):
-    """Stage 1 then a resumed stage 2 (`make train`): the CSV holds both epochs, wandb one run id throughout."""
+def test_resume_appends_to_metrics_csv_and_continues_the_wandb_run(run, tmp_path, lad_roots, capfd):
+    """Stage 1 then a resumed stage 2 (`make train`): the CSV holds both epochs, wandb one run id throughout, and
+    wandb prints no warning about the deprecated ``anonymous`` setting (Lightning passes it; we drop it)."""
     import wandb
 
     root, _, _ = run
@@ -89,6 +90,7 @@ def test_resume_appends_to_metrics_csv_and_continues_the_wandb_run(run, tmp_path
     # wandb appends "-1" to the folder of a resume that starts within the same second as the run before it
     same_run = re.compile(rf"offline-run-\d{{8}}_\d{{6}}-{re.escape(run_id)}(-\d+)?")
     assert offline_runs and all(same_run.fullmatch(name) for name in offline_runs), offline_runs
+    assert "anonymous" not in capfd.readouterr().err
 
 
 def test_wandb_run_id_belongs_to_the_run_folder(lad_env, monkeypatch):
@@ -99,6 +101,7 @@ def test_wandb_run_id_belongs_to_the_run_folder(lad_env, monkeypatch):
         cfg = compose(["experiment=tiny", "logger=default"])
         (logger,) = [lg for lg in build_loggers(cfg) if isinstance(lg, WandbLogger)]
         assert logger._wandb_init.get("resume") == "allow"
+        assert "anonymous" not in logger._wandb_init  # wandb warns whenever the key is passed, even as None
         return logger.version
 
     first = wandb_id("run-a")

@@ -88,9 +88,16 @@ def persistent_run_id(save_dir: str | Path) -> str:
 def _instantiate_logger(node: DictConfig) -> Logger:
     """One logger of ``cfg.logger``; a wandb logger without an explicit ``id`` gets its run folder's id."""
     target = node.get("_target_")
-    if target and issubclass(get_class(target), WandbLogger) and not node.get("id"):
-        return instantiate(node, id=persistent_run_id(node.get("save_dir") or "."))
-    return instantiate(node)
+    if not (target and issubclass(get_class(target), WandbLogger)):
+        return instantiate(node)
+    logger = instantiate(node, id=persistent_run_id(node.get("save_dir") or ".")) if not node.get("id") \
+        else instantiate(node)
+    init = getattr(logger, "_wandb_init", None)
+    if isinstance(init, dict) and init.get("anonymous") is None:
+        # Lightning passes anonymous=None to wandb.init whatever the user set, and wandb >= 0.19 warns that the
+        # (deprecated) setting "has no effect" whenever the key is present: without it the first run prints no warning.
+        init.pop("anonymous", None)
+    return logger
 
 
 def build_loggers(cfg: DictConfig) -> list[Logger]:
