@@ -20,6 +20,10 @@ route sampled at the expert's target speed (the "oracle" waypoints):
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
+    python scripts/closed_loop_diagnosis.py CKPT --seed 1001 --modes model own_lanes --out DIR   # results files
+
+``--out`` writes each mode's drives as a leaderboard results file ``DIR/<mode>_<suite>_seed<seed>.json``, to pair
+with ``lad-eval summarize --compare``; the ``model`` file equals ``lad-eval closed-loop``'s at one thread per route.
 
 Used for docs/results.md, "Why the closed loop fails". Needs SDL_VIDEODRIVER=offscreen on a headless machine.
 """
@@ -29,6 +33,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -36,7 +41,7 @@ from lad_drive.agent.config import as_agent_config
 from lad_drive.agent.pid import WaypointController
 from lad_drive.constants import NUM_WAYPOINTS
 from lad_drive.eval.closed_loop import outcome_from_world_record, route_noise_seed, sim_config, suite_routes
-from lad_drive.eval.leaderboard import route_record
+from lad_drive.eval.leaderboard import results_document, route_record, write_results
 from lad_drive.sim.raster import ego_points_to_world
 from lad_drive.sim.types import Control
 
@@ -158,7 +163,7 @@ def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
 
 def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int],
           trace: int | None = None, trace_every: int = 10) -> list[dict]:
-    rows = []
+    rows, records = [], []
     for index, route in enumerate(routes):
         obs = world.reset(route)
         controller.reset()
@@ -186,7 +191,9 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                     control = world.expert_control()
             headings.append(heading_error_deg(world))
             obs, done = world.step(control)
-        record = route_record(outcome_from_world_record(world.route_record(), index, time.perf_counter() - started))
+        record = route_record(outcome_from_world_record(world.route_record(), index, time.perf_counter() - started,
+                                                        {"noise_seed": route_noise_seed(seed, route.route_id)}))
+        records.append(record)
         err = np.abs(np.asarray(errors)) if errors else np.array([np.nan])
         away = np.abs([h for h in headings if h is not None]) if any(h is not None for h in headings) \
             else np.array([np.nan])
@@ -195,7 +202,7 @@ def drive(mode: str, routes, world, agent, controller, seed: int, aim: list[int]
                      "infractions": sorted(k for k, v in record["infractions"].items() if v),
                      "lat_mean": float(np.mean(err)), "lat_p90": float(np.percentile(err, 90)),
                      "head_mean": float(np.mean(away)), "head_p90": float(np.percentile(away, 90))})
-    return rows
+    return rows, records
 
 
 def main() -> None:
@@ -207,6 +214,8 @@ def main() -> None:
                         choices=["oracle", "expert", "model", *SELECTIONS])
     parser.add_argument("--trace", type=int, default=None, metavar="INDEX",
                         help="print every 10th tick of this route (index in the suite) in the model / expert modes")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write each mode's drives as DIR/<mode>_<suite>_seed<seed>.json (leaderboard format)")
     args = parser.parse_args()
 
     from lad_drive.agent.loading import build_agent
@@ -220,7 +229,11 @@ def main() -> None:
     controller = WaypointController(agent_cfg["controller"])
     aim = [int(i) for i in agent_cfg["controller"]["aim_waypoints"]]
     for mode in args.modes:
-        rows = drive(mode, routes, world, agent, controller, args.seed, aim, args.trace)
+        rows, records = drive(mode, routes, world, agent, controller, args.seed, aim, args.trace)
+        if args.out is not None:
+            path = write_results(args.out / f"{mode}_{args.suite}_seed{args.seed}.json",
+                                 results_document(records, len(routes), extra={"diagnosis_mode": mode}))
+            print(f"wrote {path}")
         print(f"\n{mode}: mean DS {np.mean([r['DS'] for r in rows]):.1f}")
         print(f"{'route':<16} {'DS':>6} {'RC':>6} {'lat mean':>9} {'lat p90':>8} {'|head| mean':>11} "
               f"{'|head| p90':>10}  infractions")
