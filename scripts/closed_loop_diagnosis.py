@@ -101,45 +101,10 @@ def to_world(world, points: np.ndarray) -> np.ndarray:
     return ego_points_to_world(world.ego.position, float(world.ego.heading), points)
 
 
-def lane_directions(world) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per raster pixel of the route's scene: the unit direction (x, y) of the lane drawn there (0 off every lane)
-    and the junction mask, drawn once per route (cached on the raster)."""
-    raster = world.raster
-    cached = getattr(raster, "_lane_directions", None)
-    if cached is not None:
-        return cached
-    import cv2
-
-    shape = raster.drivable.shape
-    dx, dy, junction = np.zeros(shape, np.float32), np.zeros(shape, np.float32), np.zeros(shape, np.uint8)
-
-    def px(points):
-        return np.round(raster.to_px(points) * 8).astype(np.int32)  # 3 fractional bits, as build_raster
-
-    for poly in world.scene.junction_polygons:
-        cv2.fillPoly(junction, [px(poly)], 1, shift=3)
-    for lane in world.scene.lanes:
-        line, half = lane.polyline, lane.lane.width / 2.0
-        for a, b in zip(line[:-1], line[1:]):
-            step = b - a
-            length = float(np.linalg.norm(step))
-            if length < 1e-6:
-                continue
-            u = step / length
-            n = np.array([-u[1], u[0]]) * half
-            quad = px(np.stack([a + n, b + n, b - n, a - n]))
-            cv2.fillPoly(dx, [quad], float(u[0]), shift=3)
-            cv2.fillPoly(dy, [quad], float(u[1]), shift=3)
-    raster._lane_directions = (dx, dy, junction)
-    return raster._lane_directions
-
-
 def on_own_lanes(world, points: np.ndarray) -> np.ndarray:
-    """Bool per world point: on a junction, or on a lane running within 90° of the car's heading."""
-    dx, dy, junction = lane_directions(world)
-    raster, h = world.raster, float(world.ego.heading)
-    along = raster.lookup(dx, points) * math.cos(h) + raster.lookup(dy, points) * math.sin(h)
-    return (raster.lookup(junction, points) > 0) | (along > 0.0)
+    """Bool per world point: on a junction, or on a lane running within 90° of the car's heading (what
+    ``recorder.road_bev: own_direction`` records for model.drivable_head)."""
+    return world.lane_directions.own_direction(points, float(world.ego.heading))
 
 
 def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:

@@ -124,6 +124,50 @@ def build_raster(scene: Scene, world_cfg, camera_cfg, brightness: float = 1.0) -
     return raster
 
 
+@dataclass
+class LaneDirections:
+    """Per raster pixel, the unit direction (x, y; world frame) of the lane drawn there (0 off every lane) and
+    the junction surfaces: which road surface runs the car's way (:meth:`own_direction`)."""
+
+    raster: MapRaster
+    dx: np.ndarray  # H x W float32
+    dy: np.ndarray  # H x W float32
+    junction: np.ndarray  # H x W uint8
+
+    @classmethod
+    def build(cls, scene: Scene, raster: MapRaster) -> LaneDirections:
+        """Each lane segment's strip (the lane's width) filled with the segment's direction; where two lanes of one
+        direction meet, either is right; lanes of opposite directions meet only at their shared edge."""
+        shape = raster.drivable.shape
+        dx, dy, junction = np.zeros(shape, np.float32), np.zeros(shape, np.float32), np.zeros(shape, np.uint8)
+
+        def poly_px(points):
+            return np.round(raster.to_px(points) * 8).astype(np.int32)  # 3 fractional bits, as build_raster
+
+        for poly in scene.junction_polygons:
+            cv2.fillPoly(junction, [poly_px(poly)], 1, shift=3)
+        for sl in scene.lanes:
+            line, half = sl.polyline, sl.lane.width / 2.0
+            step = np.diff(line, axis=0)
+            length = np.linalg.norm(step, axis=1)
+            for a, b, d, n in zip(line[:-1], line[1:], step, length):
+                if n < 1e-6:
+                    continue
+                u = d / n
+                normal = np.array([-u[1], u[0]]) * half
+                quad = [poly_px(np.stack([a + normal, b + normal, b - normal, a - normal]))]
+                cv2.fillPoly(dx, quad, float(u[0]), shift=3)
+                cv2.fillPoly(dy, quad, float(u[1]), shift=3)
+        return cls(raster, dx, dy, junction)
+
+    def own_direction(self, points: np.ndarray, heading: float) -> np.ndarray:
+        """Bool per world point [N, 2]: on a junction surface, or on a lane running within 90° of ``heading``
+        (rad, the world's convention) — the oncoming lanes and everything off the road are False."""
+        points = np.atleast_2d(points)
+        along = self.raster.lookup(self.dx, points) * np.cos(heading) + self.raster.lookup(self.dy, points) * np.sin(heading)
+        return (self.raster.lookup(self.junction, points) > 0) | (along > 0.0)
+
+
 def ego_grid(raster: MapRaster, mask: np.ndarray, position, heading: float, lo, hi, cells: int) -> np.ndarray:
     """``mask`` sampled at the centres of a ``cells`` x ``cells`` grid in the ego frame of a car at ``position``
     (world, y-down) heading ``heading`` (rad, the world's convention): uint8 [cells, cells], row i = x forward from
