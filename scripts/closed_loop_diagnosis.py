@@ -17,6 +17,9 @@ route sampled at the expert's target speed (the "oracle" waypoints):
 * ``own_lanes``: the same with the lanes that run the car's way (a lane whose direction at the waypoint is within
   90° of the car's heading, on any road) and junction surfaces: what a lane-level perception that cannot know the
   route could supply — it vetoes the oncoming lanes, which ``on_road`` allows.
+* ``toward_target``: the most confident mode among those whose path (the car, then its waypoints) passes within
+  ``TARGET_MARGIN_M`` of the closest approach any mode makes to the route's target point (the agent's own input,
+  LMDrive's RoutePlanner point): no privileged map, only what a leaderboard agent is given.
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
@@ -46,7 +49,8 @@ from lad_drive.sim.raster import ego_points_to_world
 from lad_drive.sim.types import Control
 
 WAYPOINT_DT_S = 0.5
-SELECTIONS = ("best_mode", "on_route", "on_road", "own_lanes")  # the model draws the modes, the script picks one
+SELECTIONS = ("best_mode", "on_route", "on_road", "own_lanes", "toward_target")
+TARGET_MARGIN_M = 2.0  # toward_target: how much farther from the target point than the closest mode a kept mode may pass  # the model draws the modes, the script picks one
 
 
 def oracle_waypoints(world) -> np.ndarray:
@@ -107,6 +111,16 @@ def on_own_lanes(world, points: np.ndarray) -> np.ndarray:
     return world.lane_directions.own_direction(points, float(world.ego.heading))
 
 
+def target_distances(modes: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """[K]: the distance from ``target`` [2] to each mode's path, the polyline from the car (the origin) through its
+    waypoints [K, W, 2] (ego frame)."""
+    paths = np.concatenate([np.zeros((len(modes), 1, 2)), modes], axis=1)
+    a, b = paths[:, :-1], paths[:, 1:]
+    d = b - a
+    t = np.clip(((target - a) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-9), 0.0, 1.0)
+    return np.linalg.norm(a + t[..., None] * d - target, axis=-1).min(axis=1)
+
+
 def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
     """The mode to drive in the ``best_mode`` / ``on_route`` / ``on_road`` / ``own_lanes`` diagnoses (see the
     module docstring)."""
@@ -117,6 +131,9 @@ def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
     points = to_world(world, modes).reshape(-1, 2)
     if mode == "own_lanes":
         keep = on_own_lanes(world, points).reshape(len(modes), -1).all(axis=1)
+    elif mode == "toward_target":
+        distance = target_distances(modes, np.asarray(tick.target_point, dtype=np.float64))
+        keep = distance <= distance.min() + TARGET_MARGIN_M
     else:
         mask = raster.route_lanes if mode == "on_route" else raster.drivable
         keep = raster.lookup(mask, points).reshape(len(modes), -1).all(axis=1)
