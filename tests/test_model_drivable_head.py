@@ -134,33 +134,6 @@ def test_the_world_records_the_drivable_area_the_route_runs_on(tmp_path):
     assert car == 1 and 0.05 < grid.mean() < 0.95  # the car is on the road, and the grid is not all road
 
 
-def test_the_own_direction_grid_drops_the_oncoming_lane():
-    """``recorder.road_bev: own_direction``: the same grid without the lanes that run against the car (a two-way
-    straight: the car's two lanes stay, the oncoming lane on its left and everything off the road read 0)."""
-    from test_sim_world import SMALL, straight_route
-
-    from lad_drive.errors import ConfigError
-    from lad_drive.sim import EmbeddedWorld, load_sim_config
-
-    world = EmbeddedWorld(load_sim_config(SMALL))
-    world.reset(straight_route(lanes=2))  # ego in the left one of two lanes its way, the oncoming lane left of it
-    road, own = world.road_bev(), world.road_bev("own_direction")
-    assert own.dtype == np.uint8 and own.shape == road.shape
-    assert not (own & ~road.astype(bool)).any(), "only road surface can run the car's way"
-    ahead, lane = int(-ROAD_BEV_LO[0]) + 8, 3.5  # the row 8 m ahead of the car; lanes are 3.5 m wide
-
-    def at(y_m: float) -> tuple[int, int]:  # (road, own) at ego y (+ = left) on that row
-        j = int(y_m - ROAD_BEV_LO[1])
-        return int(road[ahead, j]), int(own[ahead, j])
-
-    assert at(0.0) == (1, 1)  # the car's lane
-    assert at(-lane) == (1, 1)  # the other lane its way, on its right
-    assert at(lane) == (1, 0)  # the oncoming lane: road, but not the car's way
-    assert at(2 * lane) == at(-2 * lane) == (0, 0)  # off the road
-    with pytest.raises(ConfigError, match="recorder.road_bev"):
-        world.road_bev("lanes")
-
-
 def test_the_head_is_clipped_apart_so_the_planner_trains_as_without_it():
     """Global-norm clipping over every weight let the head's large BCE gradients shrink the planner's updates (a
     run with the head trained a different planner, docs/results.md §13): the system clips the head on its own."""

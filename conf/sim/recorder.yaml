@@ -7,5 +7,3 @@ timestamp_step_s: 61          # seconds between consecutive routes' timestamps
 seed_stride_s: 100000         # seconds between the timestamps of different seeds
 preview_routes: 4             # first routes shown in OUT/synth_preview.jpg: map + one camera frame (0 = none)
 multiprocessing_context: spawn  # worker start method; spawn is safe inside processes that already run torch/OpenCV
-road_bev: drivable            # road_bev/%04d.png, model.drivable_head's target: drivable (any road or junction surface)
-                              # | own_direction (junctions and the lanes running the car's way; docs/results.md §35)

@@ -265,7 +265,6 @@ class Recorder:
     seed_stride_s: int = MISSING
     preview_routes: int = MISSING
     multiprocessing_context: str = MISSING
-    road_bev: str = MISSING
 
 
 @dataclass

@@ -61,7 +61,7 @@ def record_route(world, spec: RouteSpec, root: Path, cfg, seed: int, index: int,
     while True:
         control, extra = drive(obs)
         recorder.add(obs, {**world.measurements(), **extra}, world.actors_data(), world.progress,
-                     road_bev=world.road_bev(str(cfg.recorder.road_bev)))
+                     road_bev=world.road_bev())
         obs, done = world.step(control)
         driven.append(world.ego.position.copy())
         if done or world.tick >= max_ticks:

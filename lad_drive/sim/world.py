@@ -13,7 +13,7 @@ import numpy as np
 from highway_env.road.road import Road
 
 from lad_drive.constants import ROAD_BEV_CELLS, ROAD_BEV_HI, ROAD_BEV_LO
-from lad_drive.data.frames import carla_world_to_gps, carla_yaw_to_compass, grid_centres
+from lad_drive.data.frames import carla_world_to_gps, carla_yaw_to_compass
 from lad_drive.errors import ConfigError
 from lad_drive.seeding import stable_seed
 from lad_drive.sim.cameras import BoxActor, CameraRig
@@ -23,7 +23,7 @@ from lad_drive.sim.infractions import InfractionMonitor
 from lad_drive.sim.lidar import Lidar, barrier_segments
 from lad_drive.sim.lights import RED, LightController
 from lad_drive.sim.navigation import Stretch, misleading_instruction, plan_instructions, stretch_at
-from lad_drive.sim.raster import LaneDirections, build_raster, ego_grid, ego_points_to_world
+from lad_drive.sim.raster import LaneDirections, build_raster, ego_grid
 from lad_drive.sim.scene import Scene, build_scene
 from lad_drive.sim.types import Control, Observation, RouteSpec
 from lad_drive.sim.vehicles import EgoVehicle, TrafficVehicle, as_box, spawn_traffic
@@ -60,7 +60,7 @@ class EmbeddedWorld:
         night = route.weather_id in set(int(v) for v in cfg.sensors.cameras.night_weathers)
         brightness = float(cfg.sensors.cameras.night_brightness) if night else 1.0
         self.raster = build_raster(self.scene, cfg.world, cfg.sensors.cameras, brightness)
-        self._lane_directions: LaneDirections | None = None  # drawn on first use (own-direction grids only)
+        self._lane_directions: LaneDirections | None = None  # drawn on first use
         self.cameras = CameraRig(cfg.sensors.cameras, brightness)
         self.lidar = Lidar(cfg.sensors.lidar, barrier_segments(self.scene.barriers),
                            np.random.default_rng(_seed("lidar", route.scene_seed)))
@@ -239,24 +239,16 @@ class EmbeddedWorld:
             "weather_id": int(self.spec.weather_id),
         }
 
-    def road_bev(self, kind: str = "drivable") -> np.ndarray:
-        """The area around the car the recorder writes as ``road_bev/%04d.png`` (uint8 [ROAD_BEV_CELLS]², ego
-        frame), the target of model.drivable_head. ``kind`` (``recorder.road_bev``): ``drivable`` = any road or
-        junction surface; ``own_direction`` = junction surfaces and the lanes running within 90° of the car's
-        heading, so the oncoming lanes read 0 (a lane-level target: docs/results.md §35)."""
-        position, heading = self.ego.position, float(self.ego.heading)
-        if kind == "drivable":
-            return ego_grid(self.raster, self.raster.drivable, position, heading, ROAD_BEV_LO, ROAD_BEV_HI,
-                            ROAD_BEV_CELLS)
-        if kind == "own_direction":
-            points = ego_points_to_world(position, heading, grid_centres(ROAD_BEV_LO, ROAD_BEV_HI, ROAD_BEV_CELLS))
-            own = self.lane_directions.own_direction(points.reshape(-1, 2), heading)
-            return own.reshape(ROAD_BEV_CELLS, ROAD_BEV_CELLS).astype(np.uint8)
-        raise ConfigError(f"recorder.road_bev must be drivable or own_direction, got {kind!r}")
+    def road_bev(self) -> np.ndarray:
+        """The drivable area around the car (uint8 [ROAD_BEV_CELLS]², 1 = road or junction surface) in its ego
+        frame: the recorder's ``road_bev/%04d.png``, the target of model.drivable_head."""
+        return ego_grid(self.raster, self.raster.drivable, self.ego.position, float(self.ego.heading),
+                        ROAD_BEV_LO, ROAD_BEV_HI, ROAD_BEV_CELLS)
 
     @property
     def lane_directions(self) -> LaneDirections:
-        """Which way each lane pixel of this route's scene runs (drawn once per route, on first use)."""
+        """Which way each lane pixel of this route's scene runs (drawn once per route, on first use; the
+        ``own_lanes`` selection of scripts/closed_loop_diagnosis.py reads it)."""
         if self._lane_directions is None:
             self._lane_directions = LaneDirections.build(self.scene, self.raster)
         return self._lane_directions
