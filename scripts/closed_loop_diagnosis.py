@@ -19,7 +19,8 @@ route sampled at the expert's target speed (the "oracle" waypoints):
   route could supply — it vetoes the oncoming lanes, which ``on_road`` allows.
 * ``toward_target``: the most confident mode among those whose path (the car, then its waypoints) passes within
   ``TARGET_MARGIN_M`` of the closest approach any mode makes to the route's target point (the agent's own input,
-  LMDrive's RoutePlanner point): no privileged map, only what a leaderboard agent is given.
+  LMDrive's RoutePlanner point): no privileged map, only what a leaderboard agent is given — the agent's
+  ``inference.target_margin_m`` (lad_drive/agent/mode_selection.py).
 
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes oracle expert model
     python scripts/closed_loop_diagnosis.py outputs/tiny/checkpoints/last.ckpt --modes model --trace 0   # per tick
@@ -41,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from lad_drive.agent.config import as_agent_config
+from lad_drive.agent.mode_selection import toward_point
 from lad_drive.agent.pid import WaypointController
 from lad_drive.constants import NUM_WAYPOINTS
 from lad_drive.eval.closed_loop import outcome_from_world_record, route_noise_seed, sim_config, suite_routes
@@ -111,16 +113,6 @@ def on_own_lanes(world, points: np.ndarray) -> np.ndarray:
     return world.lane_directions.own_direction(points, float(world.ego.heading))
 
 
-def target_distances(modes: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """[K]: the distance from ``target`` [2] to each mode's path, the polyline from the car (the origin) through its
-    waypoints [K, W, 2] (ego frame)."""
-    paths = np.concatenate([np.zeros((len(modes), 1, 2)), modes], axis=1)
-    a, b = paths[:, :-1], paths[:, 1:]
-    d = b - a
-    t = np.clip(((target - a) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-9), 0.0, 1.0)
-    return np.linalg.norm(a + t[..., None] * d - target, axis=-1).min(axis=1)
-
-
 def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
     """The mode to drive in the ``best_mode`` / ``on_route`` / ``on_road`` / ``own_lanes`` diagnoses (see the
     module docstring)."""
@@ -131,9 +123,8 @@ def select_mode(mode: str, world, tick, oracle: np.ndarray) -> np.ndarray:
     points = to_world(world, modes).reshape(-1, 2)
     if mode == "own_lanes":
         keep = on_own_lanes(world, points).reshape(len(modes), -1).all(axis=1)
-    elif mode == "toward_target":
-        distance = target_distances(modes, np.asarray(tick.target_point, dtype=np.float64))
-        keep = distance <= distance.min() + TARGET_MARGIN_M
+    elif mode == "toward_target":  # the agent's inference.target_margin_m, applied here to the model's own drive
+        return modes[toward_point(modes, tick.mode_scores, tick.target_point, TARGET_MARGIN_M)]
     else:
         mask = raster.route_lanes if mode == "on_route" else raster.drivable
         keep = raster.lookup(mask, points).reshape(len(modes), -1).all(axis=1)

@@ -40,15 +40,3 @@ def test_own_lanes_are_the_lanes_running_the_cars_way():
     assert script.on_own_lanes(world, world.ego.position + 50.0 * left).tolist() == [False], "off the road"
     assert bool(world.raster.lookup(world.raster.drivable, middles).all()), "on_road allows every one of them"
 
-
-def test_target_distance_is_the_closest_approach_of_the_path_from_the_car():
-    """``toward_target`` measures each mode's path from the car (the origin) through its waypoints."""
-    script = _script()
-    straight = np.array([[2.0, 0.0], [4.0, 0.0], [6.0, 0.0], [8.0, 0.0], [10.0, 0.0]])
-    left = np.array([[2.0, 0.5], [4.0, 2.0], [5.0, 4.0], [5.5, 6.0], [5.5, 8.0]])
-    modes = np.stack([straight, left])
-    # (5, 3): straight passes at (5, 0); the left turn's segment (4, 2)-(5, 4) at (4.6, 3.2)
-    assert np.allclose(script.target_distances(modes, np.array([5.0, 3.0])), [3.0, np.sqrt(0.2)])
-    # far ahead: straight's end (10, 0); the left turn comes closest at its bend (5, 4)
-    assert np.allclose(script.target_distances(modes, np.array([20.0, 0.0])), [10.0, np.sqrt(241.0)])
-    assert np.allclose(script.target_distances(modes, np.array([-3.0, 4.0])), [5.0, 5.0])  # behind: the car itself

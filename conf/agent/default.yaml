@@ -47,6 +47,9 @@ inference:
                                # the modes its drivable-area grid calls off-road (an error without the head)
   drivable_threshold: null     # null: the checkpoint's model.drivable_head.threshold; else the road probability
                                # below which a waypoint's cell is off-road
+  target_margin_m: null        # null: drive the most confident mode (the paper). A number m: the most confident of
+                               # the modes whose path passes within m metres of the closest any mode comes to the
+                               # route's target point (lad_drive/agent/mode_selection.py; docs/results.md §35)
   device: auto                 # auto | cpu | cuda
   num_threads: 0               # torch CPU threads (0 = leave torch's default)
 

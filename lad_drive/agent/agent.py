@@ -5,7 +5,9 @@ Q-Former on it alone (its vision tokens and Q-Former tokens are cached in the fr
 tokens depend only on that frame and the instruction), build the window's features with the training feature
 builder (so the ego-status yaw reference is the oldest buffered frame, like the clip start in training), run
 ``model.predict`` with ``vision_tokens`` and ``frame_queries`` and a per-route seeded generator, take the
-highest-confidence trajectory of the newest frame and turn it into a control with the LMDrive PID law.
+highest-confidence trajectory of the newest frame (or, with ``inference.target_margin_m``, the most confident of
+the modes heading for the route's target point: :mod:`lad_drive.agent.mode_selection`) and turn it into a control
+with the LMDrive PID law.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 import torch
 
 from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
+from lad_drive.agent.mode_selection import toward_point
 from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
 from lad_drive.data.features import ClipFeatureBuilder
@@ -75,6 +78,8 @@ class LADDriveAgent:
             head_dtype = resolve_dtype(str(inference["head_dtype"]), "agent.inference.head_dtype")
             decoder_dtype = resolve_dtype(str(inference["decoder_dtype"]), "agent.inference.decoder_dtype")
             pack_weights = bool(inference["pack_weights"])
+            margin = inference["target_margin_m"]
+            self.target_margin_m = None if margin is None else float(margin)
             drivable = {"filter_modes": inference.get("drivable_filter"),
                         "threshold": inference.get("drivable_threshold")}
             self.device = _device(str(inference["device"]))
@@ -83,6 +88,8 @@ class LADDriveAgent:
             raise ConfigError(f"agent config lacks {exc.args[0]!r} (see conf/agent/default.yaml)") from None
         if self.tick_s <= 0:
             raise ConfigError(f"agent.inference.tick_s must be > 0, got {self.tick_s}")
+        if self.target_margin_m is not None and self.target_margin_m < 0:
+            raise ConfigError(f"agent.inference.target_margin_m must be >= 0 or null, got {self.target_margin_m}")
         if threads > 0:
             torch.set_num_threads(threads)
         if self.buffer.max_frames > builder.max_frames:
@@ -197,6 +204,9 @@ class LADDriveAgent:
         info.trajectory = prediction["trajectory"]  # the highest-confidence mode of this tick (the paper's argmax)
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
+        if self.target_margin_m is not None and info.modes is not None and len(info.modes) > 1:
+            info.trajectory = info.modes[toward_point(info.modes, info.mode_scores, info.target_point,
+                                                      self.target_margin_m)]
         info.action_probs = prediction.get("action_probs")
         if "heading_correction" in prediction:
             info.heading_correction = float(prediction["heading_correction"])

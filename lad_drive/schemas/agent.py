@@ -59,6 +59,7 @@ class Inference:
     pack_weights: bool = MISSING
     drivable_filter: bool | None = MISSING
     drivable_threshold: float | None = MISSING
+    target_margin_m: float | None = MISSING
     device: str = MISSING
     num_threads: int = MISSING
 

@@ -1,0 +1,33 @@
+"""Which of the decoder's modes the agent drives: the most confident one, or the most confident that heads where the
+route goes.
+
+Why (not in the paper; docs/closed_loop.md, "Toward the target point"; docs/results.md §35): the 20 modes usually
+hold a plan that follows the route — driving the one nearest the route scores 70 DS where the most confident one
+scores 39 — and the car has the route's target point as an input (LMDrive's RoutePlanner point, derived from the
+route a leaderboard agent is handed; the shards' ``target_point``). A mode whose path passes far farther from that
+point than another mode's is a different road or manoeuvre; among the modes that pass about as close as the
+closest, the model's confidence still decides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def path_distances(modes: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """[K]: the distance from ``point`` [2] to each mode's path — the polyline from the car (the ego-frame origin)
+    through its waypoints [K, W, 2]."""
+    modes = np.asarray(modes, dtype=np.float64)
+    point = np.asarray(point, dtype=np.float64)
+    paths = np.concatenate([np.zeros((len(modes), 1, 2)), modes], axis=1)
+    start, step = paths[:, :-1], np.diff(paths, axis=1)
+    along = np.clip(((point - start) * step).sum(-1) / np.maximum((step * step).sum(-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(start + along[..., None] * step - point, axis=-1).min(axis=1)
+
+
+def toward_point(modes: np.ndarray, scores: np.ndarray, point: np.ndarray, margin_m: float) -> int:
+    """Index of the highest-scoring mode among those whose path passes within ``margin_m`` of the closest approach
+    any mode makes to ``point`` (the closest mode always qualifies, so there is always a choice)."""
+    distance = path_distances(modes, point)
+    near = distance <= distance.min() + float(margin_m)
+    return int(np.argmax(np.where(near, np.asarray(scores, dtype=np.float64), -np.inf)))
