@@ -61,6 +61,11 @@ optim:
   init_lr: 1.0e-5
   min_lr: 1.0e-5
   warmup_fraction: 0.1
+agent:                      # the closed-loop stage's agent (the DAgger rounds drive with conf/agent/default.yaml)
+  inference:
+    target_margin_m: 2.0    # drive the most confident of the modes heading for the route's target point, not the
+                            # most confident of all: +20.5 DS [+15.7, +25.3] on the validation routes of two seeds
+                            # (docs/results.md §35; the paper's argmax: null)
 on_policy:
   rounds: 2                 # two DAgger rounds, the expert taking over where the car deviates: +5.2 DS [+2.5, +7.8]
                             # over 4 training seeds x 96 validation routes, +6.6 on the fresh ones (docs/results.md §19)
