@@ -233,6 +233,15 @@ def _stage_data(cfg: DictConfig, state: PipelineState) -> str:
     return f"{routes}; {packed}; {anchors}"
 
 
+def _round_data(cfg: DictConfig, state: PipelineState, routes_fingerprint: str) -> str:
+    """A DAgger round's data stage: pack its routes (the previous round's + its drives, made by the round's
+    collection and fingerprinted there) and fit anchors. It never generates routes: a synth recipe that changed
+    since the round was driven must not re-synthesise the base routes over the round's folder and drop its drives
+    from the index."""
+    packed, state.shards_fingerprint = _pack(cfg, routes_fingerprint)
+    return f"round routes; {packed}; {_fit_anchors(cfg, state.shards_fingerprint)}"
+
+
 def _shards_fingerprint(cfg: DictConfig, state: PipelineState) -> str:
     """The shards' content fingerprint (from this run's data stage, else from the manifest on disk)."""
     if state.shards_fingerprint is None:
@@ -412,7 +421,7 @@ def _round_config(cfg: DictConfig, routes: Path, root: Path, encoder: str) -> Di
 
 
 def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Path, index_offset: int,
-                   checkpoints: Path) -> str:
+                   checkpoints: Path) -> tuple[str, str]:
     """Drive the training-split routes with the current checkpoint, the expert taking over on deviation, into
     ``routes`` = hard links of ``base`` + the new drives. Up to date for the same checkpoint bytes, base routes,
     schedule and routes; new drives also remove the round's ``checkpoints``, trained on the old ones (training is
@@ -430,13 +439,13 @@ def _collect_round(cfg: DictConfig, state: PipelineState, base: Path, routes: Pa
     fingerprint = digest({"checkpoint": state.checkpoint_fingerprint(cfg), "base": sha256_file(base / DATASET_INDEX),
                           "schedule": schedule, "routes": [s.to_dict() for s in specs], "index_offset": index_offset})
     if _skip(cfg) and is_current(side, fingerprint):
-        return "routes up to date"
+        return "routes up to date", fingerprint
     shutil.rmtree(routes, ignore_errors=True)
     shutil.rmtree(checkpoints, ignore_errors=True)
     results = collect_on_policy(state.checkpoint(cfg), routes, specs, sim, schedule, int(gen.seed), index_offset,
                                 base=base, workers=int(ocfg.workers))
     write_stamp(side, fingerprint)
-    return describe_round(results)
+    return describe_round(results), fingerprint
 
 
 def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
@@ -463,13 +472,14 @@ def _stage_on_policy(cfg: DictConfig, state: PipelineState) -> dict | str:
                      "drive, then data, cache_features, stage1, stage2")
         sub = _round_config(cfg, routes, root, encoder)
         t0 = time.perf_counter()
-        shown[f"round{r}_routes"] = _collect_round(cfg, state, base, routes, int(cfg.on_policy.index_offset) * r,
-                                                   Path(str(sub.paths.run_dir)) / "checkpoints")
+        shown[f"round{r}_routes"], routes_fingerprint = _collect_round(
+            cfg, state, base, routes, int(cfg.on_policy.index_offset) * r, Path(str(sub.paths.run_dir)) / "checkpoints")
         console.print(f"[lad-train] round {r} routes ({time.perf_counter() - t0:.1f}s): {shown[f'round{r}_routes']}")
         sub_state = PipelineState(encoder_checkpoint=encoder, reuse_features_dir=features)
         for name in ("data", "cache_features", "stage1", "stage2"):
             t0 = time.perf_counter()
-            shown[f"round{r}_{name}"] = STAGES[name](sub, sub_state)
+            shown[f"round{r}_{name}"] = _round_data(sub, sub_state, routes_fingerprint) if name == "data" \
+                else STAGES[name](sub, sub_state)
             console.print(f"[lad-train] round {r} {name} ({time.perf_counter() - t0:.1f}s): "
                           f"{shown[f'round{r}_{name}']}")
         state.last_ckpt, state.val_metrics = sub_state.last_ckpt, sub_state.val_metrics

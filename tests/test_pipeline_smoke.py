@@ -80,6 +80,14 @@ def test_make_train_pipeline_end_to_end(lad_env, capsys):
     report_again = json.loads((run_dir / "eval" / "openloop" / "openloop.json").read_text())
     assert report_again == report, "an up-to-date open-loop stage reads its report back, it does not recompute it"
 
+    # A changed generation recipe re-makes the base routes, never a round's: the round's folder keeps its drives
+    # (its data stage only packs what the round's collection made; it once re-generated the base over them).
+    run_pipeline(compose(MICRO + ["data.generate.testgen_lidar_points=401"]))
+    out = capsys.readouterr().out
+    round_again = (round1 / "routes" / "dataset_index.txt").read_text().splitlines()
+    assert round_again == round_index, "the round's aggregate lost its drives"
+    assert "6 routes (testgen)" in out and "round routes" in out
+
 
 def _check_summary_schema(summary: dict, seed: int) -> None:
     """The keys checks read (docs/training.md, "summary.json"): plain numbers, DS/RC in 0-100."""
