@@ -72,3 +72,15 @@ def test_the_agent_drives_the_selected_mode(margin, tiny_model):
 def test_a_negative_margin_is_a_config_error(tiny_model):
     with pytest.raises(ConfigError, match="target_margin_m"):
         build_agent(tiny_model, _agent_cfg(**{"inference.target_margin_m": -1.0}), RUN_CFG)
+
+
+def test_the_embedded_default_selects_toward_the_target_in_its_closed_loop_stage_only():
+    """``experiment=tiny`` sets the margin for the closed-loop stage's agent (the experiment's ``agent`` section);
+    the DAgger rounds build their agent from conf/agent/default.yaml, where it stays null (the paper's argmax), so
+    the expert labels the model's own choices and the trained model does not depend on the selection."""
+    from lad_drive.agent.config import as_agent_config, load_agent_config
+    from lad_drive.config import compose
+
+    cfg = compose(["experiment=tiny"])
+    assert as_agent_config(cfg).inference.target_margin_m == 2.0
+    assert load_agent_config().inference.target_margin_m is None
