@@ -179,9 +179,9 @@ def test_new_drives_remove_the_checkpoints_a_round_trained_on_the_old_ones(lad_e
     (base / DATASET_INDEX).write_text("[]")
     stale = tmp_path / "round1" / "run" / "checkpoints" / "last.ckpt"
 
-    def collect() -> str:
+    def collect() -> str:  # what the round's drives did (the second value is their fingerprint)
         return _collect_round(compose(["experiment=tiny"]), PipelineState(last_ckpt=str(model)), base,
-                              tmp_path / "round1" / "routes", 1000, stale.parent)
+                              tmp_path / "round1" / "routes", 1000, stale.parent)[0]
 
     for _ in range(2):
         stale.parent.mkdir(parents=True, exist_ok=True)
