@@ -228,9 +228,7 @@ def _fit_anchors(cfg: DictConfig, shards_fingerprint: str) -> str:
 def _stage_data(cfg: DictConfig, state: PipelineState) -> str:
     """Generate (synth / testgen) → pack into clip shards → fit k-means anchors."""
     routes, routes_fingerprint = _generate_routes(cfg)
-    packed, state.shards_fingerprint = _pack(cfg, routes_fingerprint)
-    anchors = _fit_anchors(cfg, state.shards_fingerprint)
-    return f"{routes}; {packed}; {anchors}"
+    return f"{routes}; {_pack_and_fit(cfg, state, routes_fingerprint)}"
 
 
 def _round_data(cfg: DictConfig, state: PipelineState, routes_fingerprint: str) -> str:
@@ -238,8 +236,13 @@ def _round_data(cfg: DictConfig, state: PipelineState, routes_fingerprint: str) 
     collection and fingerprinted there) and fit anchors. It never generates routes: a synth recipe that changed
     since the round was driven must not re-synthesise the base routes over the round's folder and drop its drives
     from the index."""
+    return f"round routes; {_pack_and_fit(cfg, state, routes_fingerprint)}"
+
+
+def _pack_and_fit(cfg: DictConfig, state: PipelineState, routes_fingerprint: str | None) -> str:
+    """What both data stages do after the routes exist: pack them into shards, then fit the anchors on those."""
     packed, state.shards_fingerprint = _pack(cfg, routes_fingerprint)
-    return f"round routes; {packed}; {_fit_anchors(cfg, state.shards_fingerprint)}"
+    return f"{packed}; {_fit_anchors(cfg, state.shards_fingerprint)}"
 
 
 def _shards_fingerprint(cfg: DictConfig, state: PipelineState) -> str:

@@ -51,8 +51,8 @@ from lad_drive.sim.raster import ego_points_to_world
 from lad_drive.sim.types import Control
 
 WAYPOINT_DT_S = 0.5
-SELECTIONS = ("best_mode", "on_route", "on_road", "own_lanes", "toward_target")
-TARGET_MARGIN_M = 2.0  # toward_target: how much farther from the target point than the closest mode a kept mode may pass  # the model draws the modes, the script picks one
+SELECTIONS = ("best_mode", "on_route", "on_road", "own_lanes", "toward_target")  # the model draws, the script picks
+TARGET_MARGIN_M = 2.0  # toward_target: experiment=tiny's agent.inference.target_margin_m (docs/results.md §35)
 
 
 def oracle_waypoints(world) -> np.ndarray:
@@ -108,8 +108,8 @@ def to_world(world, points: np.ndarray) -> np.ndarray:
 
 
 def on_own_lanes(world, points: np.ndarray) -> np.ndarray:
-    """Bool per world point: on a junction, or on a lane running within 90° of the car's heading (what
-    ``recorder.road_bev: own_direction`` records for model.drivable_head)."""
+    """Bool per world point: on a junction, or on a lane running within 90° of the car's heading (the world's lane
+    directions: the map a lane-level perception would have to learn)."""
     return world.lane_directions.own_direction(points, float(world.ego.heading))
 
 
