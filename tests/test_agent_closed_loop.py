@@ -95,7 +95,13 @@ def test_cli_closed_loop_from_a_checkpoint(checkpoint, tmp_path, capsys):
                      "--max-routes", "1", "closed_loop.max_ticks=4", "inference.autocast_bf16=false"])
     assert code == 0
     assert "DS" in capsys.readouterr().out
-    assert read_results(out).records[0]["meta"]["ticks"] == 4
+    meta = read_results(out).records[0]["meta"]
+    assert meta["ticks"] == 4 and "safety_brake_ticks" not in meta  # the default results file is unchanged
+    guarded = tmp_path / "tiny_cli_guarded.json"
+    assert lad_eval(["closed-loop", "--ckpt", str(checkpoint), "--suite", "tiny", "--out", str(guarded),
+                     "--max-routes", "1", "closed_loop.max_ticks=4", "inference.autocast_bf16=false",
+                     "safety_brake.enabled=true"]) == 0
+    assert 0 <= read_results(guarded).records[0]["meta"]["safety_brake_ticks"] <= 4  # how often the guard braked
 
 
 def test_cli_refuses_a_checkpoint_that_does_not_match_the_agent(checkpoint, tmp_path, capsys):

@@ -184,3 +184,19 @@ def test_the_agent_drives_the_highest_confidence_mode_of_each_tick(tiny_model):
     for t in range(3):
         agent.step(_observation(t))
         np.testing.assert_array_equal(agent.last.trajectory, agent.last.modes[int(np.argmax(agent.last.mode_scores))])
+
+
+def test_the_safety_brake_stops_the_car_and_leaves_the_steer_to_the_plan(tiny_model):
+    """``agent.safety_brake`` (off by default): an obstacle in the selected trajectory's corridor means a full
+    brake and no throttle; the steer is the control law's, as without the guard."""
+    from lad_drive.agent.safety_brake import SafetyBrake
+
+    free = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 1}), RUN_CFG)
+    guarded = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 1,
+                                                    "safety_brake.enabled": True}), RUN_CFG)
+    assert free.safety_brake.enabled is False and guarded.safety_brake.enabled is True
+    guarded.safety_brake = type("Blocked", (SafetyBrake,), {"obstacle_ahead": lambda self, *a: True})(enabled=True)
+    for t in range(3):
+        plain, braked = free.step(_observation(t)), guarded.step(_observation(t))
+    assert guarded.last.safety_brake and not free.last.safety_brake
+    assert braked.brake == 1.0 and braked.throttle == 0.0 and braked.steer == pytest.approx(plain.steer)

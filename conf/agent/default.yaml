@@ -24,6 +24,19 @@ controller:
   max_lateral_accel_mps2: null # null: LMDrive's law. A number caps the desired speed at sqrt(a / kappa), kappa the
                                # largest curvature of the planned path (car + waypoints): slower into sharp turns
 
+# A LiDAR guard under the planner (lad_drive/agent/safety_brake.py; not in the paper): brake when returns taller than
+# the road's kerbs stand in the selected trajectory's corridor within the braking distance. Never steers.
+safety_brake:
+  enabled: false
+  half_width_m: 1.2            # corridor half width around the path (the car is 2 m wide)
+  min_distance_m: 4.0          # braking distance = min_distance_m + headway_s * speed
+  headway_s: 1.0
+  min_height_m: 1.1            # returns counted from this height above the ground (the embedded kerbs are 1 m walls)
+  max_height_m: 2.5            # ... up to this one (overhead structures do not stop the car)
+  min_points: 3                # this many returns in the corridor stop the car
+  sensor_height_m: 2.5         # the LiDAR's height above the ground (its clouds' origin; LMDrive's rig)
+  sensor_x_m: 1.3              # the LiDAR's mount ahead of the vehicle origin (conf/sim/sensors.yaml)
+
 # History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
 buffer:
   max_frames: null             # frames in the window; null = the checkpoint's training window (data.max_frames, 40 = 8 s at paper scale)

@@ -13,7 +13,7 @@ with the LMDrive PID law.
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,7 @@ from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
 from lad_drive.agent.mode_selection import toward_point
 from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
+from lad_drive.agent.safety_brake import SafetyBrake
 from lad_drive.data.features import ClipFeatureBuilder
 from lad_drive.errors import ConfigError
 from lad_drive.models.inference import prepare_for_inference, resolve_dtype
@@ -48,6 +49,7 @@ class TickInfo:
     heading_correction: float | None = None  # rad, model.heading_head's turn of the trajectory (None without one)
     decision: ControlDecision | None = None
     control: Control | None = None
+    safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
 
 
 def _device(name: str) -> torch.device:
@@ -68,6 +70,7 @@ class LADDriveAgent:
         try:
             buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
             self.controller = WaypointController(agent_cfg["controller"])
+            self.safety_brake = SafetyBrake.from_config(agent_cfg.get("safety_brake"))
             self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
             self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
             self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
@@ -211,6 +214,10 @@ class LADDriveAgent:
         if "heading_correction" in prediction:
             info.heading_correction = float(prediction["heading_correction"])
         info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
+        if self.safety_brake.obstacle_ahead(frame.get("lidar"), info.trajectory, float(frame["speed"])):
+            info.safety_brake = True
+            info.decision = replace(info.decision, throttle=0.0, brake=self.controller.brake_value,
+                                    braking=True)
         info.control = Control(info.decision.steer, info.decision.throttle, info.decision.brake).clipped()
         self.last = info
         return info.control

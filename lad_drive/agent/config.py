@@ -10,7 +10,8 @@ from omegaconf import DictConfig, OmegaConf
 from lad_drive.config import load_group, merge_checked
 from lad_drive.errors import ConfigError
 
-AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "closed_loop", "preprocess", "expect")
+AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "safety_brake", "closed_loop", "preprocess",
+                                   "expect")
 
 
 def load_agent_config(name: str = "default", overrides: Sequence[str] | None = None) -> DictConfig:

@@ -12,6 +12,8 @@ from typing import Any
 
 from omegaconf import MISSING
 
+from lad_drive.agent.safety_brake import SafetyBrake  # its own dataclass is the section's schema (one field list)
+
 
 @dataclass
 class PID:
@@ -89,6 +91,7 @@ class AgentConfig:
     controller: Controller = field(default_factory=Controller)
     buffer: Buffer = field(default_factory=Buffer)
     inference: Inference = field(default_factory=Inference)
+    safety_brake: SafetyBrake = field(default_factory=SafetyBrake)
     closed_loop: ClosedLoop = field(default_factory=ClosedLoop)
     preprocess: Preprocess = field(default_factory=Preprocess)
     expect: Expect = field(default_factory=Expect)

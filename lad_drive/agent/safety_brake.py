@@ -1,0 +1,92 @@
+"""A LiDAR safety brake: stop when something taller than the road's kerbs stands in the path the car is about to drive.
+
+Why (not in the paper; docs/results.md §15): a quarter of the validation routes end with a vehicle collision,
+each a 0.6 penalty on the route's score, and the model sees other cars only through its pooled tokens. The LiDAR
+sees them exactly. Rule-based guards of this kind sit under the learned planner in several CARLA agents
+(InterFuser's safety controller, TCP's and TransFuser's creep / brake rules); this one only ever *adds* a brake, it
+never steers. The corridor follows the selected trajectory (extended straight ahead to the braking distance), so a
+car in the next lane or round the bend the car is not taking does not stop it. Returns are counted only between
+``min_height_m`` and ``max_height_m`` above the ground: the embedded world's kerbs and rails are 1 m walls that a
+plan running along them must not stop at, vehicles are taller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lad_drive.config import typed
+from lad_drive.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SafetyBrake:
+    """``agent.safety_brake``: the corridor's half width, the braking distance (``min_distance_m`` +
+    ``headway_s`` × speed), which returns count as an obstacle and how many of them stop the car."""
+
+    enabled: bool = False
+    half_width_m: float = 1.2
+    min_distance_m: float = 4.0
+    headway_s: float = 1.0
+    min_height_m: float = 1.1
+    max_height_m: float = 2.5
+    min_points: int = 3
+    sensor_height_m: float = 2.5  # the clouds' origin is the sensor: the ground lies this far below it
+    sensor_x_m: float = 1.3       # ... and this far ahead of the vehicle's origin (the trajectories' frame)
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> SafetyBrake:
+        """``agent.safety_brake`` (a mapping; None: the defaults) checked: unknown keys, types and ranges."""
+        brake = typed(cls, cfg, "agent.safety_brake")
+        if brake.half_width_m <= 0 or brake.min_distance_m <= 0 or brake.headway_s < 0 or brake.min_points < 1:
+            raise ConfigError("agent.safety_brake: half_width_m and min_distance_m must be > 0, headway_s >= 0, "
+                              "min_points >= 1")
+        if not brake.min_height_m < brake.max_height_m:
+            raise ConfigError("agent.safety_brake.min_height_m must be below max_height_m")
+        return brake
+
+    def obstacle_ahead(self, cloud: np.ndarray | None, trajectory: np.ndarray, speed: float) -> bool:
+        """True when at least ``min_points`` returns of ``cloud`` [N, 4] (ego axes, sensor origin) stand within
+        ``half_width_m`` of the path [0, 0] → ``trajectory`` [W, 2] (ego frame, extended along its last
+        direction) closer along it than the braking distance."""
+        if not self.enabled or cloud is None or len(cloud) == 0:
+            return False
+        points = np.asarray(cloud, dtype=np.float64).reshape(-1, 4)
+        height = points[:, 2] + self.sensor_height_m
+        xy = points[(height >= self.min_height_m) & (height <= self.max_height_m), :2] + [self.sensor_x_m, 0.0]
+        reach = self.min_distance_m + self.headway_s * max(float(speed), 0.0)
+        xy = xy[np.linalg.norm(xy, axis=1) <= reach + self.half_width_m]
+        if len(xy) < self.min_points:
+            return False
+        path = _path(np.asarray(trajectory, dtype=np.float64).reshape(-1, 2), reach)
+        along, across = _project(xy, path)
+        return int(np.count_nonzero((across <= self.half_width_m) & (along <= reach))) >= self.min_points
+
+
+def _path(trajectory: np.ndarray, reach: float) -> np.ndarray:
+    """[P, 2] polyline from the car through the waypoints, extended straight on to at least ``reach`` metres."""
+    path = np.vstack([np.zeros((1, 2)), trajectory])
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    length = float(steps.sum())
+    moving = np.flatnonzero(steps > 1e-3)
+    direction = np.diff(path, axis=0)[moving[-1]] / steps[moving[-1]] if len(moving) else np.array([1.0, 0.0])
+    if length < reach:
+        path = np.vstack([path, path[-1] + direction * (reach - length)])
+    return path
+
+
+def _project(points: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distance along ``path`` to each point's nearest path point, distance across to it) for points [N, 2]."""
+    start, seg = path[:-1], np.diff(path, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    keep = lengths > 1e-6
+    start, seg, lengths = start[keep], seg[keep], lengths[keep]
+    offsets = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    rel = points[:, None, :] - start[None]
+    t = np.clip((rel * seg[None]).sum(-1) / lengths[None] ** 2, 0.0, 1.0)  # [N, S]
+    across = np.linalg.norm(rel - t[..., None] * seg[None], axis=-1)
+    best = np.argmin(across, axis=1)
+    rows = np.arange(len(points))
+    return offsets[best] + t[rows, best] * lengths[best], across[rows, best]
