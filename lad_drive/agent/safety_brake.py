@@ -21,7 +21,7 @@ from lad_drive.config import typed
 from lad_drive.errors import ConfigError
 
 
-@dataclass(frozen=True)
+@dataclass
 class SafetyBrake:
     """``agent.safety_brake``: the corridor's half width, the braking distance (``min_distance_m`` +
     ``headway_s`` × speed), which returns count as an obstacle and how many of them stop the car."""
