@@ -66,6 +66,10 @@ agent:                      # the closed-loop stage's agent (the DAgger rounds d
     target_margin_m: 2.0    # drive the most confident of the modes heading for the route's target point, not the
                             # most confident of all: +20.5 DS [+15.7, +25.3] on the validation routes of two seeds
                             # (docs/results.md §35; the paper's argmax: null)
+  safety_brake:
+    enabled: true           # a full brake when taller-than-kerb LiDAR returns stand in the chosen path within the
+                            # braking distance: +5.3 DS [+2.3, +8.7] on top of the selection, validation routes of two
+                            # seeds (docs/results.md §37; conf/agent/default.yaml keeps it off)
 on_policy:
   rounds: 2                 # two DAgger rounds, the expert taking over where the car deviates: +5.2 DS [+2.5, +7.8]
                             # over 4 training seeds x 96 validation routes, +6.6 on the fresh ones (docs/results.md §19)
