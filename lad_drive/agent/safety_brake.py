@@ -16,29 +16,22 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from lad_drive.config import typed
 from lad_drive.errors import ConfigError
+from lad_drive.schemas.agent import SafetyBrakeConfig
 
 
 @dataclass
-class SafetyBrake:
-    """``agent.safety_brake``: the corridor's half width, the braking distance (``min_distance_m`` +
-    ``headway_s`` × speed), which returns count as an obstacle and how many of them stop the car."""
-
-    enabled: bool = False
-    half_width_m: float = 1.2
-    min_distance_m: float = 4.0
-    headway_s: float = 1.0
-    min_height_m: float = 1.1
-    max_height_m: float = 2.5
-    min_points: int = 3
-    sensor_height_m: float = 2.5  # the clouds' origin is the sensor: the ground lies this far below it
-    sensor_x_m: float = 1.3       # ... and this far ahead of the vehicle's origin (the trajectories' frame)
+class SafetyBrake(SafetyBrakeConfig):
+    """The brake of an ``agent.safety_brake`` section: its fields are the schema's (lad_drive/schemas/agent.py)."""
 
     @classmethod
     def from_config(cls, cfg: Any) -> SafetyBrake:
         """``agent.safety_brake`` (a mapping; None: the defaults) checked: unknown keys, types and ranges."""
+        if OmegaConf.is_config(cfg):  # the composed agent config's section is typed by the schema, not by cls
+            cfg = OmegaConf.to_container(cfg, resolve=True)
         brake = typed(cls, cfg, "agent.safety_brake")
         if brake.half_width_m <= 0 or brake.min_distance_m <= 0 or brake.headway_s < 0 or brake.min_points < 1:
             raise ConfigError("agent.safety_brake: half_width_m and min_distance_m must be > 0, headway_s >= 0, "

@@ -12,8 +12,6 @@ from typing import Any
 
 from omegaconf import MISSING
 
-from lad_drive.agent.safety_brake import SafetyBrake  # its own dataclass is the section's schema (one field list)
-
 
 @dataclass
 class PID:
@@ -87,11 +85,28 @@ class Expect:
 
 
 @dataclass
+class SafetyBrakeConfig:
+    """``agent.safety_brake`` (lad_drive/agent/safety_brake.py builds its brake on these fields): the corridor's half
+    width, the braking distance (``min_distance_m`` + ``headway_s`` x speed), which returns count as an obstacle and
+    how many of them stop the car. Defaults as in conf/agent/default.yaml, so a brake can be built without it."""
+
+    enabled: bool = False
+    half_width_m: float = 1.2
+    min_distance_m: float = 4.0
+    headway_s: float = 1.0
+    min_height_m: float = 1.1
+    max_height_m: float = 2.5
+    min_points: int = 3
+    sensor_height_m: float = 2.5  # the clouds' origin is the sensor: the ground lies this far below it
+    sensor_x_m: float = 1.3       # ... and this far ahead of the vehicle's origin (the trajectories' frame)
+
+
+@dataclass
 class AgentConfig:
     controller: Controller = field(default_factory=Controller)
     buffer: Buffer = field(default_factory=Buffer)
     inference: Inference = field(default_factory=Inference)
-    safety_brake: SafetyBrake = field(default_factory=SafetyBrake)
+    safety_brake: SafetyBrakeConfig = field(default_factory=SafetyBrakeConfig)
     closed_loop: ClosedLoop = field(default_factory=ClosedLoop)
     preprocess: Preprocess = field(default_factory=Preprocess)
     expect: Expect = field(default_factory=Expect)
