@@ -251,7 +251,11 @@ def merge_checked(what: str, *configs) -> DictConfig:
 def typed(schema: type, cfg, what: str):
     """The dataclass ``schema`` built from a config mapping (None: its defaults) through OmegaConf's structured
     configs, the one config system: missing keys keep the dataclass's defaults, an unknown key or a value of the
-    wrong type is a one-line ConfigError naming ``what`` and the key."""
+    wrong type is a one-line ConfigError naming ``what`` and the key. A DictConfig is resolved to plain values
+    first: a section already typed by another schema (the agent config's ``safety_brake`` by its fields' dataclass)
+    would otherwise keep that type through the merge and build the other class."""
+    if OmegaConf.is_config(cfg):
+        cfg = OmegaConf.to_container(cfg, resolve=True)
     return _tuples(OmegaConf.to_object(merge_onto_schema(schema, cfg or {}, what)))
 
 

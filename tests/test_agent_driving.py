@@ -195,7 +195,8 @@ def test_the_safety_brake_stops_the_car_and_leaves_the_steer_to_the_plan(tiny_mo
     guarded = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 1,
                                                     "safety_brake.enabled": True}), RUN_CFG)
     assert free.safety_brake.enabled is False and guarded.safety_brake.enabled is True
-    guarded.safety_brake = type("Blocked", (SafetyBrake,), {"obstacle_ahead": lambda self, *a: True})(enabled=True)
+    guarded.safety_brake = type("Blocked", (SafetyBrake,), {"obstacle_ahead": lambda self, *a: True}).from_config(
+        {"enabled": True})
     for t in range(3):
         plain, braked = free.step(_observation(t)), guarded.step(_observation(t))
     assert guarded.last.safety_brake and not free.last.safety_brake

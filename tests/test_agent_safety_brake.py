@@ -13,7 +13,7 @@ import pytest
 from lad_drive.agent.safety_brake import SafetyBrake
 from lad_drive.errors import ConfigError
 
-ON = SafetyBrake(enabled=True)
+ON = SafetyBrake.from_config({"enabled": True})  # conf/agent/default.yaml's corridor, switched on
 STRAIGHT = np.stack([np.linspace(2.0, 10.0, 5), np.zeros(5)], -1)
 
 
@@ -28,7 +28,7 @@ def car_at(x: float, y: float, height: float = 1.5, points: int = 5) -> np.ndarr
 
 def test_a_car_in_the_path_within_the_braking_distance_stops_the_car():
     assert ON.obstacle_ahead(car_at(3.5, 0.0), STRAIGHT, speed=0.0)
-    assert not SafetyBrake().obstacle_ahead(car_at(3.5, 0.0), STRAIGHT, speed=0.0), "off by default"
+    assert not SafetyBrake.from_config(None).obstacle_ahead(car_at(3.5, 0.0), STRAIGHT, speed=0.0), "off by default"
     assert not ON.obstacle_ahead(car_at(6.0, 0.0), STRAIGHT, speed=0.0), "beyond 4 m when standing"
     assert not ON.obstacle_ahead(car_at(3.5, 3.5), STRAIGHT, speed=0.0), "a car in the next lane"
     assert not ON.obstacle_ahead(car_at(3.5, 0.0, height=0.9), STRAIGHT, speed=0.0), "a kerb-high wall"
@@ -48,7 +48,7 @@ def test_the_corridor_follows_the_trajectory_round_a_bend():
 
 def test_its_config_is_checked():
     assert SafetyBrake.from_config({"enabled": True, "half_width_m": 1.0}).half_width_m == 1.0
-    with pytest.raises(ConfigError, match="Key 'enable' not in 'SafetyBrake'"):
+    with pytest.raises(ConfigError, match="agent.safety_brake config: Key 'enable' not in"):
         SafetyBrake.from_config({"enable": True})
     with pytest.raises(ConfigError, match="min_height_m"):
         SafetyBrake.from_config({"min_height_m": 3.0})

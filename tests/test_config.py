@@ -111,6 +111,30 @@ def test_typed_builds_a_dataclass_through_the_structured_config_and_names_the_se
         typed(Knobs, {"rate": "fast"}, "knobs")
 
 
+def test_typed_builds_its_own_class_from_a_section_another_schema_typed():
+    """A composed config's section is typed by the schema's dataclass; a class that extends it with behaviour (the
+    agent's SafetyBrake over SafetyBrakeConfig) is still what ``typed`` builds, from the section's values."""
+    from dataclasses import dataclass
+
+    from omegaconf import OmegaConf
+
+    from lad_drive.config import typed
+
+    @dataclass
+    class Fields:
+        rate: float = 1.0
+        ratio: float = 0.5
+
+    @dataclass
+    class Behaviour(Fields):
+        def doubled(self) -> float:
+            return 2 * self.rate
+
+    section = OmegaConf.merge(OmegaConf.structured(Fields), {"rate": 3, "ratio": "${.rate}"})
+    built = typed(Behaviour, section, "behaviour")
+    assert type(built) is Behaviour and built.doubled() == 6.0 and built.ratio == 3.0
+
+
 def test_select_reads_dotted_keys_from_dicts_omegaconf_and_objects():
     """One lookup for configs however they arrive: composed (OmegaConf), read back from a checkpoint (dict)."""
     plain = {"data": {"features": {"max_frames": 16, "seed": None}}}

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
-from lad_drive.config import typed
+from lad_drive.config import merge_checked, typed
 from lad_drive.errors import ConfigError
 from lad_drive.schemas.agent import SafetyBrakeConfig
 
@@ -29,10 +29,12 @@ class SafetyBrake(SafetyBrakeConfig):
 
     @classmethod
     def from_config(cls, cfg: Any) -> SafetyBrake:
-        """``agent.safety_brake`` (a mapping; None: the defaults) checked: unknown keys, types and ranges."""
-        if OmegaConf.is_config(cfg):  # the composed agent config's section is typed by the schema, not by cls
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-        brake = typed(cls, cfg, "agent.safety_brake")
+        """``agent.safety_brake`` — the keys a mapping gives over conf/agent/default.yaml's (None: those) — checked:
+        unknown keys, types and ranges."""
+        from lad_drive.agent.config import load_agent_config
+
+        section = merge_checked("agent.safety_brake", load_agent_config().safety_brake, OmegaConf.create(cfg or {}))
+        brake = typed(cls, section, "agent.safety_brake")
         if brake.half_width_m <= 0 or brake.min_distance_m <= 0 or brake.headway_s < 0 or brake.min_points < 1:
             raise ConfigError("agent.safety_brake: half_width_m and min_distance_m must be > 0, headway_s >= 0, "
                               "min_points >= 1")

@@ -88,17 +88,17 @@ class Expect:
 class SafetyBrakeConfig:
     """``agent.safety_brake`` (lad_drive/agent/safety_brake.py builds its brake on these fields): the corridor's half
     width, the braking distance (``min_distance_m`` + ``headway_s`` x speed), which returns count as an obstacle and
-    how many of them stop the car. Defaults as in conf/agent/default.yaml, so a brake can be built without it."""
+    how many of them stop the car. The values are conf/agent/default.yaml's."""
 
-    enabled: bool = False
-    half_width_m: float = 1.2
-    min_distance_m: float = 4.0
-    headway_s: float = 1.0
-    min_height_m: float = 1.1
-    max_height_m: float = 2.5
-    min_points: int = 3
-    sensor_height_m: float = 2.5  # the clouds' origin is the sensor: the ground lies this far below it
-    sensor_x_m: float = 1.3       # ... and this far ahead of the vehicle's origin (the trajectories' frame)
+    enabled: bool = MISSING
+    half_width_m: float = MISSING
+    min_distance_m: float = MISSING
+    headway_s: float = MISSING
+    min_height_m: float = MISSING
+    max_height_m: float = MISSING
+    min_points: int = MISSING
+    sensor_height_m: float = MISSING  # the clouds' origin is the sensor: the ground lies this far below it
+    sensor_x_m: float = MISSING       # ... and this far ahead of the vehicle's origin (the trajectories' frame)
 
 
 @dataclass
