@@ -13,16 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from lad_drive.agent.polyline import car_path, project
+
 
 def path_distances(modes: np.ndarray, point: np.ndarray) -> np.ndarray:
     """[K]: the distance from ``point`` [2] to each mode's path — the polyline from the car (the ego-frame origin)
     through its waypoints [K, W, 2]."""
-    modes = np.asarray(modes, dtype=np.float64)
-    point = np.asarray(point, dtype=np.float64)
-    paths = np.concatenate([np.zeros((len(modes), 1, 2)), modes], axis=1)
-    start, step = paths[:, :-1], np.diff(paths, axis=1)
-    along = np.clip(((point - start) * step).sum(-1) / np.maximum((step * step).sum(-1), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(start + along[..., None] * step - point, axis=-1).min(axis=1)
+    point = np.asarray(point, dtype=np.float64).reshape(1, 2)
+    return np.array([project(point, car_path(mode))[1][0] for mode in np.asarray(modes)])
 
 
 def toward_point(modes: np.ndarray, scores: np.ndarray, point: np.ndarray, margin_m: float) -> int:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
+from lad_drive.agent.polyline import car_path, project
 from lad_drive.config import merge_checked, typed
 from lad_drive.errors import ConfigError
 from lad_drive.schemas.agent import SafetyBrakeConfig
@@ -55,14 +56,13 @@ class SafetyBrake(SafetyBrakeConfig):
         xy = xy[np.linalg.norm(xy, axis=1) <= reach + self.half_width_m]
         if len(xy) < self.min_points:
             return False
-        path = _path(np.asarray(trajectory, dtype=np.float64).reshape(-1, 2), reach)
-        along, across = _project(xy, path)
+        along, across = project(xy, _path(trajectory, reach))
         return int(np.count_nonzero((across <= self.half_width_m) & (along <= reach))) >= self.min_points
 
 
 def _path(trajectory: np.ndarray, reach: float) -> np.ndarray:
     """[P, 2] polyline from the car through the waypoints, extended straight on to at least ``reach`` metres."""
-    path = np.vstack([np.zeros((1, 2)), trajectory])
+    path = car_path(trajectory)
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
     length = float(steps.sum())
     moving = np.flatnonzero(steps > 1e-3)
@@ -70,18 +70,3 @@ def _path(trajectory: np.ndarray, reach: float) -> np.ndarray:
     if length < reach:
         path = np.vstack([path, path[-1] + direction * (reach - length)])
     return path
-
-
-def _project(points: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(distance along ``path`` to each point's nearest path point, distance across to it) for points [N, 2]."""
-    start, seg = path[:-1], np.diff(path, axis=0)
-    lengths = np.linalg.norm(seg, axis=1)
-    keep = lengths > 1e-6
-    start, seg, lengths = start[keep], seg[keep], lengths[keep]
-    offsets = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
-    rel = points[:, None, :] - start[None]
-    t = np.clip((rel * seg[None]).sum(-1) / lengths[None] ** 2, 0.0, 1.0)  # [N, S]
-    across = np.linalg.norm(rel - t[..., None] * seg[None], axis=-1)
-    best = np.argmin(across, axis=1)
-    rows = np.arange(len(points))
-    return offsets[best] + t[rows, best] * lengths[best], across[rows, best]
