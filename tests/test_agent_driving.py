@@ -201,3 +201,26 @@ def test_the_safety_brake_stops_the_car_and_leaves_the_steer_to_the_plan(tiny_mo
         plain, braked = free.step(_observation(t)), guarded.step(_observation(t))
     assert guarded.last.safety_brake and not free.last.safety_brake
     assert braked.brake == 1.0 and braked.throttle == 0.0 and braked.steer == pytest.approx(plain.steer)
+
+
+def test_kerb_avoidance_drives_the_most_confident_mode_whose_corridor_is_clear(tiny_model):
+    """``agent.kerb_avoidance`` (off by default): when the chosen mode's corridor holds kerb-high returns, the car
+    drives the most confident mode that is clear of them (and of the brake's obstacles); the brake still wins."""
+    from lad_drive.agent.safety_brake import SafetyBrake
+
+    agent = build_agent(tiny_model, _agent_cfg(**{"controller.initial_brake_ticks": 0,
+                                                  "kerb_avoidance.enabled": True}), RUN_CFG)
+    assert agent.kerb_avoidance.enabled and agent.kerb_avoidance.max_height_m <= agent.safety_brake.min_height_m
+    agent.reset(7)
+    agent.step(_observation(0))
+    best = int(np.argmax(agent.last.mode_scores))
+    blocked = agent.last.modes[best].copy()  # this tick's modes are drawn again from the same seed below
+    kerb = type("KerbAt", (SafetyBrake,), {"obstacle_ahead": lambda self, cloud, trajectory, speed:
+                                           bool(np.array_equal(trajectory, blocked))})
+    agent.kerb_avoidance = kerb.from_config({"enabled": True}, "kerb_avoidance")
+    agent.reset(7)
+    agent.step(_observation(0))
+    scores = agent.last.mode_scores.copy()
+    scores[best] = -np.inf
+    assert agent.last.kerb_avoided
+    np.testing.assert_array_equal(agent.last.trajectory, agent.last.modes[int(np.argmax(scores))])

@@ -56,3 +56,13 @@ def test_its_config_is_checked():
 
     assert as_agent_config(None).safety_brake.enabled is False
     assert as_agent_config({"safety_brake": {"enabled": True}}).safety_brake.enabled is True
+
+
+def test_the_kerb_corridor_sees_the_road_edge_walls_the_brake_ignores():
+    """``agent.kerb_avoidance`` is the same corridor test in the band below the brake's: a 1 m wall's returns."""
+    kerb = SafetyBrake.from_config({"enabled": True}, "kerb_avoidance")
+    assert kerb.max_height_m <= ON.min_height_m
+    assert kerb.obstacle_ahead(car_at(3.5, 0.0, height=0.8), STRAIGHT, speed=0.0), "a wall across the path"
+    assert not ON.obstacle_ahead(car_at(3.5, 0.0, height=0.8), STRAIGHT, speed=0.0)
+    assert not kerb.obstacle_ahead(car_at(3.5, 0.0, height=0.05), STRAIGHT, speed=0.0), "the ground"
+    assert not kerb.obstacle_ahead(car_at(3.5, 1.75 + 0.5, height=0.8), STRAIGHT, speed=0.0), "the lane's own kerb"

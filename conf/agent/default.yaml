@@ -37,6 +37,20 @@ safety_brake:
   sensor_height_m: 2.5         # the LiDAR's height above the ground (its clouds' origin; LMDrive's rig)
   sensor_x_m: 1.3              # the LiDAR's mount ahead of the vehicle origin (conf/sim/sensors.yaml)
 
+# The same LiDAR corridor at kerb height, to choose the mode (docs/results.md §40; not in the paper): when the chosen
+# trajectory's corridor holds returns of the road's edge walls within the braking distance (and the brake has no
+# obstacle there), drive the most confident mode among those the selection allows whose corridor is clear.
+kerb_avoidance:
+  enabled: false
+  half_width_m: 1.2            # the brake's corridor and braking distance
+  min_distance_m: 4.0
+  headway_s: 1.0
+  min_height_m: 0.3            # above the ground's returns ...
+  max_height_m: 1.1            # ... up to the kerbs' top (1 m walls) and below the brake's band
+  min_points: 3
+  sensor_height_m: 2.5
+  sensor_x_m: 1.3
+
 # History fed to the model: the same layout as training (lad_drive/agent/frame_buffer.py).
 buffer:
   max_frames: null             # frames in the window; null = the checkpoint's training window (data.max_frames, 40 = 8 s at paper scale)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from lad_drive.agent.frame_buffer import BufferEntry, FrameBuffer
-from lad_drive.agent.mode_selection import toward_point
+from lad_drive.agent.mode_selection import heading_for, most_confident
 from lad_drive.agent.pid import ControlDecision, WaypointController
 from lad_drive.agent.preprocess import ObservationPreprocessor
 from lad_drive.agent.safety_brake import SafetyBrake
@@ -50,6 +50,7 @@ class TickInfo:
     decision: ControlDecision | None = None
     control: Control | None = None
     safety_brake: bool = False  # the LiDAR guard braked this tick (agent.safety_brake)
+    kerb_avoided: bool = False  # the chosen mode headed into a kerb and a clear one was driven (agent.kerb_avoidance)
 
 
 def _device(name: str) -> torch.device:
@@ -71,6 +72,7 @@ class LADDriveAgent:
             buffer_cfg, inference = agent_cfg["buffer"], agent_cfg["inference"]
             self.controller = WaypointController(agent_cfg["controller"])
             self.safety_brake = SafetyBrake.from_config(agent_cfg.get("safety_brake"))
+            self.kerb_avoidance = SafetyBrake.from_config(agent_cfg.get("kerb_avoidance"), "kerb_avoidance")
             self.initial_brake_ticks = int(agent_cfg["controller"]["initial_brake_ticks"])
             self.buffer = FrameBuffer(buffer_cfg["max_frames"], buffer_cfg["frame_interval_s"])
             self.reset_on_instruction_change = bool(buffer_cfg["reset_on_instruction_change"])
@@ -207,17 +209,34 @@ class LADDriveAgent:
         info.trajectory = prediction["trajectory"]  # the highest-confidence mode of this tick (the paper's argmax)
         info.modes = prediction.get("modes")
         info.mode_scores = prediction.get("mode_scores")
+        allowed = None  # the modes the target-point selection lets the car drive (None: the model's argmax)
         if self.target_margin_m is not None and info.modes is not None and len(info.modes) > 1:
-            info.trajectory = info.modes[toward_point(info.modes, info.mode_scores, info.target_point,
-                                                      self.target_margin_m)]
+            allowed = heading_for(info.modes, info.target_point, self.target_margin_m)
+            info.trajectory = info.modes[most_confident(info.mode_scores, allowed)]
         info.action_probs = prediction.get("action_probs")
         if "heading_correction" in prediction:
             info.heading_correction = float(prediction["heading_correction"])
-        info.decision = self.controller.step(info.trajectory, float(frame["speed"]))
-        if self.safety_brake.obstacle_ahead(frame.get("lidar"), info.trajectory, float(frame["speed"])):
-            info.safety_brake = True
+        lidar, speed = frame.get("lidar"), float(frame["speed"])
+        info.safety_brake = self.safety_brake.obstacle_ahead(lidar, info.trajectory, speed)
+        if not info.safety_brake and self.kerb_avoidance.obstacle_ahead(lidar, info.trajectory, speed):
+            self._avoid_kerb(info, allowed, lidar, speed)
+        info.decision = self.controller.step(info.trajectory, speed)
+        if info.safety_brake:
             info.decision = replace(info.decision, throttle=0.0, brake=self.controller.brake_value,
                                     braking=True)
         info.control = Control(info.decision.steer, info.decision.throttle, info.decision.brake).clipped()
         self.last = info
         return info.control
+
+    def _avoid_kerb(self, info: TickInfo, allowed: np.ndarray | None, lidar: np.ndarray, speed: float) -> None:
+        """The chosen mode heads into a kerb: drive the most confident allowed mode whose corridor holds neither
+        kerb-high returns nor the brake's obstacles; none clear, the choice stands."""
+        if info.modes is None or len(info.modes) < 2:
+            return
+        allowed = np.ones(len(info.modes), bool) if allowed is None else allowed
+        clear = np.array([ok and not self.kerb_avoidance.obstacle_ahead(lidar, mode, speed)
+                          and not self.safety_brake.obstacle_ahead(lidar, mode, speed)
+                          for ok, mode in zip(allowed, info.modes)])
+        if clear.any():
+            info.trajectory = info.modes[most_confident(info.mode_scores, clear)]
+            info.kerb_avoided = True

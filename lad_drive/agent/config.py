@@ -10,7 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 from lad_drive.config import load_group, merge_checked
 from lad_drive.errors import ConfigError
 
-AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "safety_brake", "closed_loop", "preprocess",
+AGENT_SECTIONS: tuple[str, ...] = ("controller", "buffer", "inference", "safety_brake", "kerb_avoidance", "closed_loop", "preprocess",
                                    "expect")
 
 

@@ -23,9 +23,19 @@ def path_distances(modes: np.ndarray, point: np.ndarray) -> np.ndarray:
     return np.array([project(point, car_path(mode))[1][0] for mode in np.asarray(modes)])
 
 
+def heading_for(modes: np.ndarray, point: np.ndarray, margin_m: float) -> np.ndarray:
+    """[K] bool: the modes whose path passes within ``margin_m`` of the closest approach any mode makes to ``point``
+    (the closest mode always qualifies)."""
+    distance = path_distances(modes, point)
+    return distance <= distance.min() + float(margin_m)
+
+
+def most_confident(scores: np.ndarray, allowed: np.ndarray) -> int:
+    """Index of the highest score among the ``allowed`` modes (at least one)."""
+    return int(np.argmax(np.where(allowed, np.asarray(scores, dtype=np.float64), -np.inf)))
+
+
 def toward_point(modes: np.ndarray, scores: np.ndarray, point: np.ndarray, margin_m: float) -> int:
     """Index of the highest-scoring mode among those whose path passes within ``margin_m`` of the closest approach
     any mode makes to ``point`` (the closest mode always qualifies, so there is always a choice)."""
-    distance = path_distances(modes, point)
-    near = distance <= distance.min() + float(margin_m)
-    return int(np.argmax(np.where(near, np.asarray(scores, dtype=np.float64), -np.inf)))
+    return most_confident(scores, heading_for(modes, point, margin_m))

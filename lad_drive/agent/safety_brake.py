@@ -29,18 +29,18 @@ class SafetyBrake(SafetyBrakeConfig):
     """The brake of an ``agent.safety_brake`` section: its fields are the schema's (lad_drive/schemas/agent.py)."""
 
     @classmethod
-    def from_config(cls, cfg: Any) -> SafetyBrake:
-        """``agent.safety_brake`` — the keys a mapping gives over conf/agent/default.yaml's (None: those) — checked:
-        unknown keys, types and ranges."""
+    def from_config(cls, cfg: Any, section: str = "safety_brake") -> SafetyBrake:
+        """``agent.<section>`` (``safety_brake``, or ``kerb_avoidance``: the same corridor test at kerb height) — the
+        keys a mapping gives over conf/agent/default.yaml's (None: those) — checked: unknown keys, types and ranges."""
         from lad_drive.agent.config import load_agent_config
 
-        section = merge_checked("agent.safety_brake", load_agent_config().safety_brake, OmegaConf.create(cfg or {}))
-        brake = typed(cls, section, "agent.safety_brake")
+        what = f"agent.{section}"
+        merged = merge_checked(what, load_agent_config()[section], OmegaConf.create(cfg or {}))
+        brake = typed(cls, merged, what)
         if brake.half_width_m <= 0 or brake.min_distance_m <= 0 or brake.headway_s < 0 or brake.min_points < 1:
-            raise ConfigError("agent.safety_brake: half_width_m and min_distance_m must be > 0, headway_s >= 0, "
-                              "min_points >= 1")
+            raise ConfigError(f"{what}: half_width_m and min_distance_m must be > 0, headway_s >= 0, min_points >= 1")
         if not brake.min_height_m < brake.max_height_m:
-            raise ConfigError("agent.safety_brake.min_height_m must be below max_height_m")
+            raise ConfigError(f"{what}.min_height_m must be below max_height_m")
         return brake
 
     def obstacle_ahead(self, cloud: np.ndarray | None, trajectory: np.ndarray, speed: float) -> bool:

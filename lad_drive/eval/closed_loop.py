@@ -121,10 +121,11 @@ def _drive_route(agent, world, route, index: int, seed: int, loop_cfg, suite: st
         bev = BevRenderer(loop_cfg.bev_range_m)
     frames = []
     started = time.perf_counter()
-    done, ticks, braked = False, 0, 0
+    done, ticks, braked, avoided = False, 0, 0, 0
     while not done and ticks < cap:
         control = agent.step(obs, timestamp=obs.tick * world.tick_s)
         braked += int(bool(getattr(agent.last, "safety_brake", False)))
+        avoided += int(bool(getattr(agent.last, "kerb_avoided", False)))
         if bev is not None and ticks % int(loop_cfg.bev_every) == 0 and agent.last is not None:
             frames.append(bev.draw(agent.last, title=f"{suite} {route.route_id}"))
         obs, done = world.step(control)
@@ -133,6 +134,8 @@ def _drive_route(agent, world, route, index: int, seed: int, loop_cfg, suite: st
     extra = {"noise_seed": noise_seed}
     if getattr(getattr(agent, "safety_brake", None), "enabled", False):
         extra["safety_brake_ticks"] = braked  # ticks the LiDAR guard braked (agent.safety_brake)
+    if getattr(getattr(agent, "kerb_avoidance", None), "enabled", False):
+        extra["kerb_avoided_ticks"] = avoided  # ticks a kerb-clear mode replaced the choice (agent.kerb_avoidance)
     outcome = outcome_from_world_record(world.route_record(), index, elapsed, extra)
     if frames:
         from lad_drive.agent.bev import save_gif

@@ -107,6 +107,7 @@ class AgentConfig:
     buffer: Buffer = field(default_factory=Buffer)
     inference: Inference = field(default_factory=Inference)
     safety_brake: SafetyBrakeConfig = field(default_factory=SafetyBrakeConfig)
+    kerb_avoidance: SafetyBrakeConfig = field(default_factory=SafetyBrakeConfig)  # the same corridor, kerb-high returns
     closed_loop: ClosedLoop = field(default_factory=ClosedLoop)
     preprocess: Preprocess = field(default_factory=Preprocess)
     expect: Expect = field(default_factory=Expect)
