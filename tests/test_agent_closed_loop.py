@@ -100,8 +100,9 @@ def test_cli_closed_loop_from_a_checkpoint(checkpoint, tmp_path, capsys):
     guarded = tmp_path / "tiny_cli_guarded.json"
     assert lad_eval(["closed-loop", "--ckpt", str(checkpoint), "--suite", "tiny", "--out", str(guarded),
                      "--max-routes", "1", "closed_loop.max_ticks=4", "inference.autocast_bf16=false",
-                     "safety_brake.enabled=true"]) == 0
-    assert 0 <= read_results(guarded).records[0]["meta"]["safety_brake_ticks"] <= 4  # how often the guard braked
+                     "safety_brake.enabled=true", "kerb_avoidance.enabled=true"]) == 0
+    meta = read_results(guarded).records[0]["meta"]
+    assert 0 <= meta["safety_brake_ticks"] <= 4 and 0 <= meta["kerb_avoided_ticks"] <= 4  # how often each acted
 
 
 def test_cli_refuses_a_checkpoint_that_does_not_match_the_agent(checkpoint, tmp_path, capsys):

@@ -85,3 +85,4 @@ def test_the_embedded_default_selects_toward_the_target_in_its_closed_loop_stage
     assert as_agent_config(cfg).inference.target_margin_m == 2.0
     assert load_agent_config().inference.target_margin_m is None
     assert as_agent_config(cfg).safety_brake.enabled and not load_agent_config().safety_brake.enabled  # §37 too
+    assert as_agent_config(cfg).kerb_avoidance.enabled and not load_agent_config().kerb_avoidance.enabled  # §40

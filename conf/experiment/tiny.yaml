@@ -70,6 +70,9 @@ agent:                      # the closed-loop stage's agent (the DAgger rounds d
     enabled: true           # a full brake when taller-than-kerb LiDAR returns stand in the chosen path within the
                             # braking distance: +5.3 DS [+2.3, +8.7] on top of the selection, validation routes of two
                             # seeds (docs/results.md §37; conf/agent/default.yaml keeps it off)
+  kerb_avoidance:
+    enabled: true           # where kerb-high returns stand in the chosen mode's path, drive the most confident allowed
+                            # mode whose path is clear: ΔDS on the validation routes of three seeds, docs/results.md §40
 on_policy:
   rounds: 2                 # two DAgger rounds, the expert taking over where the car deviates: +5.2 DS [+2.5, +7.8]
                             # over 4 training seeds x 96 validation routes, +6.6 on the fresh ones (docs/results.md §19)
