@@ -86,9 +86,10 @@ class Expect:
 
 @dataclass
 class SafetyBrakeConfig:
-    """``agent.safety_brake`` (lad_drive/agent/safety_brake.py builds its brake on these fields): the corridor's half
-    width, the braking distance (``min_distance_m`` + ``headway_s`` x speed), which returns count as an obstacle and
-    how many of them stop the car. The values are conf/agent/default.yaml's."""
+    """A LiDAR corridor test — ``agent.safety_brake`` and ``agent.kerb_avoidance`` (lad_drive/agent/safety_brake.py
+    builds both on these fields): the corridor's half width, the braking distance (``min_distance_m`` + ``headway_s``
+    x speed), which returns count (their height band) and how many of them make an obstacle. The values are
+    conf/agent/default.yaml's."""
 
     enabled: bool = MISSING
     half_width_m: float = MISSING
