@@ -26,7 +26,9 @@ from lad_drive.schemas.agent import SafetyBrakeConfig
 
 @dataclass
 class SafetyBrake(SafetyBrakeConfig):
-    """The brake of an ``agent.safety_brake`` section: its fields are the schema's (lad_drive/schemas/agent.py)."""
+    """A LiDAR corridor test built from an agent section — ``agent.safety_brake`` (the brake) or
+    ``agent.kerb_avoidance`` (the same test at kerb height, which picks the mode): its fields are the schema's
+    (lad_drive/schemas/agent.py)."""
 
     @classmethod
     def from_config(cls, cfg: Any, section: str = "safety_brake") -> SafetyBrake:
